@@ -1,0 +1,3 @@
+"""External map formats and the dataset file format."""
+
+__all__: list = []

@@ -1,0 +1,153 @@
+"""The movement model (DESIGN.md §3) and a plain reference path checker.
+
+- 2D: 8-connected (default) or 4-connected; 3D: 26-connected (default), 18- or 6-connected.
+- Step cost = Euclidean length of the move (1, sqrt 2, sqrt 3).
+- No corner cutting by default: a move is legal only if every cell of its sub-box (the
+  axis-aligned box spanned by the two cells) is free. This is the MovingAI rule, so the
+  scenario files are an exact oracle. ``corner_cutting=True`` only requires the target cell.
+
+Everything here is plain numpy and written to be obviously right: it is the reference the
+tests hold the JAX kernels to, and what ``pbjax.eval`` mirrors in JAX.
+"""
+
+from __future__ import annotations
+
+import itertools
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_CONNECTIVITY",
+    "check_connectivity",
+    "moves",
+    "move_costs",
+    "sweep_offsets",
+    "step_is_legal",
+    "path_is_legal",
+    "path_cost",
+]
+
+DEFAULT_CONNECTIVITY = {2: 8, 3: 26}
+_VALID = {2: (4, 8), 3: (6, 18, 26)}
+
+
+def check_connectivity(nd: int, connectivity: int | None) -> int:
+    """Returns the connectivity to use for ``nd`` dimensions, raising a clear error if invalid."""
+    if nd not in _VALID:
+        raise ValueError(f"ndim: only 2D and 3D maps are supported, got {nd} dimensions")
+    if connectivity is None:
+        return DEFAULT_CONNECTIVITY[nd]
+    if connectivity not in _VALID[nd]:
+        raise ValueError(f"connectivity: must be one of {_VALID[nd]} in {nd}D, got {connectivity!r}")
+    return int(connectivity)
+
+
+@lru_cache(maxsize=None)
+def _moves(nd: int, connectivity: int) -> np.ndarray:
+    max_nonzero = {4: 1, 8: 2, 6: 1, 18: 2, 26: 3}[connectivity]
+    out = [d for d in itertools.product((-1, 0, 1), repeat=nd) if 0 < sum(map(abs, d)) <= max_nonzero]
+    arr = np.asarray(out, dtype=np.int32)
+    arr.setflags(write=False)
+    return arr
+
+
+def moves(nd: int, connectivity: int | None = None) -> np.ndarray:
+    """The move offsets, ``int32[K, nd]``, in a fixed lexicographic order (used for tie-breaks)."""
+    return _moves(nd, check_connectivity(nd, connectivity))
+
+
+def move_costs(nd: int, connectivity: int | None = None) -> np.ndarray:
+    """``float64[K]`` Euclidean length of each move of :func:`moves`."""
+    return np.sqrt(np.sum(moves(nd, connectivity).astype(np.float64) ** 2, axis=1))
+
+
+def sweep_offsets(offset) -> np.ndarray:
+    """Offsets of every cell of a move's sub-box except the origin, ``int32[M, nd]``.
+
+    For a 2D diagonal (1, 1): (0, 1), (1, 0), (1, 1). For a straight move: just the target.
+    """
+    offset = np.asarray(offset, dtype=np.int32)
+    ranges = [(0, int(o)) if o != 0 else (0,) for o in offset]
+    cells = [c for c in itertools.product(*ranges) if any(c)]
+    return np.asarray(cells, dtype=np.int32).reshape(-1, offset.size)
+
+
+def _blocked(occ: np.ndarray, cell) -> bool:
+    cell = tuple(int(c) for c in cell)
+    if any(c < 0 or c >= n for c, n in zip(cell, occ.shape)):
+        return True  # outside the array counts as blocked
+    return bool(occ[cell])
+
+
+def step_is_legal(occ: np.ndarray, a, b, *, connectivity: int | None = None, corner_cutting: bool = False) -> bool:
+    """Whether the single move from cell ``a`` to cell ``b`` is legal on ``occ`` (``bool[*S]``)."""
+    occ = np.asarray(occ)
+    nd = occ.ndim
+    conn = check_connectivity(nd, connectivity)
+    a = np.asarray(a, dtype=np.int64)
+    d = np.asarray(b, dtype=np.int64) - a
+    if np.any(np.abs(d) > 1) or not np.any(d):
+        return False
+    if int(np.abs(d).sum()) > {4: 1, 8: 2, 6: 1, 18: 2, 26: 3}[conn]:
+        return False
+    if _blocked(occ, a) or _blocked(occ, a + d):
+        return False
+    if corner_cutting:
+        return True
+    return all(not _blocked(occ, a + s) for s in sweep_offsets(d))
+
+
+def path_is_legal(
+    occ,
+    path,
+    path_len: int | None = None,
+    *,
+    start=None,
+    goal=None,
+    connectivity: int | None = None,
+    corner_cutting: bool = False,
+) -> bool:
+    """Reference check of a grid path: integer cells, every step a legal move.
+
+    Args:
+      occ: ``bool[*S]`` occupancy of one map (True = blocked).
+      path: ``[L, nd]`` waypoints; only the first ``path_len`` are used (default all).
+      start, goal: when given, the path must begin at ``start`` and end at ``goal``.
+      connectivity, corner_cutting: the movement model (DESIGN.md §3).
+
+    Returns:
+      True when the path is non-empty, made of integer cells, starts on a free cell and every
+      step is legal (and it starts/ends at ``start``/``goal`` when given).
+    """
+    occ = np.asarray(occ, dtype=bool)
+    p = np.asarray(path, dtype=np.float64)
+    if path_len is not None:
+        p = p[: int(path_len)]
+    if p.shape[0] == 0:
+        return False
+    if not np.all(p == np.round(p)):
+        return False
+    p = p.astype(np.int64)
+    if start is not None and not np.array_equal(p[0], np.asarray(start)):
+        return False
+    if goal is not None and not np.array_equal(p[-1], np.asarray(goal)):
+        return False
+    if _blocked(occ, p[0]):
+        return False
+    for a, b in zip(p[:-1], p[1:]):
+        if np.array_equal(a, b):
+            continue  # a repeated waypoint is a zero-length no-op
+        if not step_is_legal(occ, a, b, connectivity=connectivity, corner_cutting=corner_cutting):
+            return False
+    return True
+
+
+def path_cost(path, path_len: int | None = None) -> float:
+    """Euclidean length of a path's first ``path_len`` waypoints, summed in float64."""
+    p = np.asarray(path, dtype=np.float64)
+    if path_len is not None:
+        p = p[: int(path_len)]
+    if p.shape[0] < 2:
+        return 0.0
+    return float(np.sqrt(np.sum(np.diff(p, axis=0) ** 2, axis=1)).sum())

@@ -1,0 +1,110 @@
+"""The planner registry: ``make(name, **options)``, ``names()``, ``register``.
+
+A planner is any object with ``name`` and ``plan(key, problems) -> PlanResult``. A new planner
+is one module that calls :func:`register` at import time; the modules of this package are
+imported automatically, a user's own module registers itself when the user imports it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from typing import Any, Callable, Protocol, runtime_checkable
+
+import jax
+
+from pbjax.types import PlanResult, Problems
+
+__all__ = ["Planner", "PlannerInfo", "register", "make", "names", "info", "unregister"]
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """The planner interface (DESIGN.md §4)."""
+
+    name: str
+
+    def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
+        """Plans every problem of the batch; deterministic planners ignore ``key``."""
+        ...
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerInfo:
+    name: str
+    factory: Callable[..., Planner]
+    family: str  # "graph", "sensor", "potential", "sampling", "learned"
+    backend: str  # "jax" or "ompl"
+    dims: tuple  # supported spatial dimensions
+    description: str
+
+
+_REGISTRY: dict[str, PlannerInfo] = {}
+
+
+def register(
+    name: str,
+    factory: Callable[..., Planner] | None = None,
+    *,
+    family: str = "graph",
+    backend: str = "jax",
+    dims: tuple = (2, 3),
+    description: str = "",
+    overwrite: bool = False,
+):
+    """Registers ``factory(**options) -> Planner`` under ``name``; usable as a decorator.
+
+    Example::
+
+        @pbjax.planners.register("greedy", family="graph", dims=(2,))
+        def make_greedy(connectivity=8):
+            return GreedyPlanner(connectivity)
+    """
+
+    def deco(f):
+        if name in _REGISTRY and not overwrite and _REGISTRY[name].factory is not f:
+            raise ValueError(f"planner {name!r} is already registered (pass overwrite=True to replace it)")
+        doc = description or ((f.__doc__ or "").strip().splitlines() or [""])[0]
+        _REGISTRY[name] = PlannerInfo(name, f, family, backend, tuple(dims), doc)
+        return f
+
+    return deco(factory) if factory is not None else deco
+
+
+def unregister(name: str) -> None:
+    _REGISTRY.pop(name, None)
+
+
+def _lookup(name: str) -> PlannerInfo:
+    if name not in _REGISTRY:
+        close = difflib.get_close_matches(name, list(_REGISTRY), n=3)
+        hint = f" Did you mean {', '.join(map(repr, close))}?" if close else ""
+        raise KeyError(f"unknown planner {name!r}.{hint} Registered planners: {', '.join(names())}")
+    return _REGISTRY[name]
+
+
+def make(name: str, **options: Any) -> Planner:
+    """Builds the planner registered as ``name`` with static ``options``.
+
+    Raises:
+      KeyError: for an unknown name (the message lists the registered ones).
+      TypeError: for an option the planner does not take.
+    """
+    entry = _lookup(name)
+    try:
+        return entry.factory(**options)
+    except TypeError as e:
+        if "unexpected keyword argument" in str(e):
+            raise TypeError(f"planner {name!r}: {e}") from None
+        raise
+
+
+def info(name: str) -> PlannerInfo:
+    return _lookup(name)
+
+
+def names(*, backend: str | None = None, family: str | None = None) -> list[str]:
+    """Sorted names of the registered planners, optionally filtered."""
+    return sorted(
+        n for n, e in _REGISTRY.items() if (backend is None or e.backend == backend) and (family is None or e.family == family)
+    )

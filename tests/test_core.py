@@ -1,0 +1,78 @@
+"""Core types and the reference movement model, against hand-computed cases."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pbjax import PlanResult, make_problems
+from pbjax.moves import move_costs, moves, path_cost, path_is_legal, step_is_legal, sweep_offsets
+from pbjax.types import validate_result
+
+
+def test_moves_counts_and_costs():
+    assert len(moves(2)) == 8 and len(moves(2, 4)) == 4
+    assert len(moves(3)) == 26 and len(moves(3, 6)) == 6 and len(moves(3, 18)) == 18
+    c = sorted(set(np.round(move_costs(3), 6)))
+    assert c == [1.0, round(math.sqrt(2), 6), round(math.sqrt(3), 6)]
+    with pytest.raises(ValueError, match="connectivity"):
+        moves(2, 6)
+
+
+def test_sweep_offsets():
+    assert sorted(map(tuple, sweep_offsets((1, 1)))) == [(0, 1), (1, 0), (1, 1)]
+    assert len(sweep_offsets((1, -1, 1))) == 7
+    assert sweep_offsets((0, 1)).tolist() == [[0, 1]]
+
+
+def test_corner_cutting_rule():
+    occ = np.zeros((3, 3), bool)
+    occ[0, 1] = True
+    assert not step_is_legal(occ, (0, 0), (1, 1))
+    assert step_is_legal(occ, (0, 0), (1, 1), corner_cutting=True)
+    assert not step_is_legal(occ, (0, 0), (1, 1), connectivity=4)
+    assert step_is_legal(occ, (1, 0), (2, 1))
+    assert not step_is_legal(occ, (0, 0), (0, 2))  # not a unit move
+    assert not step_is_legal(occ, (0, 0), (-1, 0))  # outside is blocked
+
+
+def test_path_is_legal_and_cost():
+    occ = np.zeros((4, 4), bool)
+    occ[1, 1:3] = True
+    path = np.array([[0, 0], [0, 1], [0, 2], [0, 3], [1, 3], [2, 3], [3, 2]], float)
+    assert path_is_legal(occ, path, start=(0, 0), goal=(3, 2))
+    # (1, 3) -> (2, 2) would sweep the blocked (1, 2): corner cutting
+    assert not path_is_legal(occ, np.array([[1, 3], [2, 2]], float))
+    assert not path_is_legal(occ, path, goal=(3, 3))
+    assert abs(path_cost(path) - (5 + math.sqrt(2))) < 1e-12
+    through_wall = np.array([[0, 1], [1, 1], [2, 1]], float)
+    assert not path_is_legal(occ, through_wall)
+    assert not path_is_legal(occ, path[:0])
+    assert not path_is_legal(occ, np.array([[0.5, 0.0], [1.0, 0.0]]))
+
+
+def test_make_problems_validation_names_field():
+    occ = np.zeros((2, 5, 5), bool)
+    s = np.zeros((2, 2), np.int32)
+    g = np.full((2, 2), 4, np.int32)
+    p = make_problems(occ, s, g)
+    assert p.batch_size == 2 and p.shape == (5, 5) and np.isnan(np.asarray(p.optimal)).all()
+    with pytest.raises(TypeError, match="occupancy"):
+        make_problems(occ.astype(np.int8), s, g)
+    with pytest.raises(ValueError, match="goal"):
+        make_problems(occ, s, g[:1])
+    occ2 = occ.copy()
+    occ2[1, 4, 4] = True
+    with pytest.raises(ValueError, match="goal: problem 1"):
+        make_problems(occ2, s, g)
+    with pytest.raises(ValueError, match="start: problem 0.*outside"):
+        make_problems(occ, s - 1, g)
+
+
+def test_validate_result_names_field():
+    p = make_problems(np.zeros((2, 5, 5), bool), np.zeros((2, 2), np.int32), np.ones((2, 2), np.int32))
+    good = PlanResult(np.zeros((2, 3, 2), np.float32), np.zeros(2, np.int32), None, np.zeros(2, np.int32))
+    validate_result(good, p)
+    bad = good.replace(visited=np.zeros((2, 4, 5), bool))
+    with pytest.raises(ValueError, match="visited"):
+        validate_result(bad, p)
