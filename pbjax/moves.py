@@ -26,6 +26,8 @@ __all__ = [
     "step_is_legal",
     "path_is_legal",
     "path_cost",
+    "segment_cells",
+    "continuous_path_is_legal",
 ]
 
 DEFAULT_CONNECTIVITY = {2: 8, 3: 26}
@@ -151,3 +153,80 @@ def path_cost(path, path_len: int | None = None) -> float:
     if p.shape[0] < 2:
         return 0.0
     return float(np.sqrt(np.sum(np.diff(p, axis=0) ** 2, axis=1)).sum())
+
+
+def segment_cells(a, b, *, eps: float = 1e-9) -> np.ndarray:
+    """Supercover of the segment ``a -> b``: every cell whose closed box the segment touches.
+
+    Cell ``i`` covers ``[i - 0.5, i + 0.5]`` on each axis, so a segment through a cell corner
+    touches all cells meeting there (a grid diagonal touches both orthogonal neighbours, which
+    makes continuous legality agree with the no-corner-cutting rule).
+
+    Args:
+      a, b: ``[nd]`` points in cell coordinates.
+      eps: tolerance for lying on a cell boundary.
+
+    Returns:
+      ``int64[M, nd]`` distinct cells, in order along the segment.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    d = b - a
+    ts = [0.0, 1.0]
+    for k in range(a.size):
+        if abs(d[k]) > 0:
+            lo, hi = sorted((a[k], b[k]))
+            first = np.ceil(lo - 0.5 - eps) + 0.5
+            for x in np.arange(first, hi + eps, 1.0):
+                t = (x - a[k]) / d[k]
+                if -eps <= t <= 1 + eps:
+                    ts.append(float(np.clip(t, 0.0, 1.0)))
+    ts = np.unique(np.asarray(ts))
+    # sample every breakpoint and the middle of every interval between them
+    samples = np.concatenate([ts, (ts[:-1] + ts[1:]) / 2])
+    samples.sort()
+    cells = []
+    seen = set()
+    for t in samples:
+        p = a + t * d
+        axes = []
+        for x in p:
+            f = np.floor(x + 0.5)
+            if abs((x + 0.5) - f) <= eps:  # on the boundary between f - 1 and f
+                axes.append((int(f) - 1, int(f)))
+            elif abs((x + 0.5) - (f + 1)) <= eps:
+                axes.append((int(f), int(f) + 1))
+            else:
+                axes.append((int(f),))
+        for c in itertools.product(*axes):
+            if c not in seen:
+                seen.add(c)
+                cells.append(c)
+    return np.asarray(cells, dtype=np.int64).reshape(-1, a.size)
+
+
+def continuous_path_is_legal(occ, path, path_len: int | None = None, *, start=None, goal=None, goal_tol: float = 0.5) -> bool:
+    """Reference check of a continuous path: every segment's supercover touches only free cells.
+
+    Args:
+      occ: ``bool[*S]`` occupancy (True = blocked); outside the array is blocked.
+      path: ``[L, nd]`` points in cell coordinates; the first ``path_len`` are used.
+      start: when given, the first point must equal it (within 1e-6).
+      goal: when given, the last point must be within ``goal_tol`` cells of it.
+    """
+    occ = np.asarray(occ, dtype=bool)
+    p = np.asarray(path, dtype=np.float64)
+    if path_len is not None:
+        p = p[: int(path_len)]
+    if p.shape[0] == 0:
+        return False
+    if start is not None and np.linalg.norm(p[0] - np.asarray(start, np.float64)) > 1e-6:
+        return False
+    if goal is not None and np.linalg.norm(p[-1] - np.asarray(goal, np.float64)) > goal_tol + 1e-9:
+        return False
+    segs = [(p[0], p[0])] + list(zip(p[:-1], p[1:]))
+    for a, b in segs:
+        for c in segment_cells(a, b):
+            if _blocked(occ, c):
+                return False
+    return True

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pbjax import PlanResult, make_problems
-from pbjax.moves import move_costs, moves, path_cost, path_is_legal, step_is_legal, sweep_offsets
+from pbjax.moves import continuous_path_is_legal, segment_cells, move_costs, moves, path_cost, path_is_legal, step_is_legal, sweep_offsets
 from pbjax.types import validate_result
 
 
@@ -76,3 +76,25 @@ def test_validate_result_names_field():
     bad = good.replace(visited=np.zeros((2, 4, 5), bool))
     with pytest.raises(ValueError, match="visited"):
         validate_result(bad, p)
+
+
+def test_segment_cells_supercover():
+    # a grid diagonal passes through the shared corner: both orthogonal cells are touched
+    assert sorted(map(tuple, segment_cells((0, 0), (1, 1)))) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    # (0,0) -> (1,3) crosses the corner point (0.5, 1.5) at t = 1/2: four cells meet there
+    assert sorted(map(tuple, segment_cells((0, 0), (1, 3)))) == [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (1, 3)]
+    # (0,0) -> (1,2) crosses row 0.5 at t=1/2 where col = 1 (inside a cell): no corner
+    assert sorted(map(tuple, segment_cells((0, 0), (1, 2)))) == [(0, 0), (0, 1), (1, 1), (1, 2)]
+    assert segment_cells((0.2, 0.1), (0.3, 0.4)).tolist() == [[0, 0]]
+    assert len(segment_cells((0, 0, 0), (1, 1, 1))) == 8
+    assert segment_cells((0, 0), (0, 3)).tolist() == [[0, 0], [0, 1], [0, 2], [0, 3]]
+
+
+def test_continuous_path_is_legal():
+    occ = np.zeros((4, 4), bool)
+    occ[0, 1] = True
+    assert not continuous_path_is_legal(occ, [[0, 0], [1, 1]])  # clips the blocked corner
+    assert continuous_path_is_legal(occ, [[0, 0], [1, 0], [3, 3]], goal=(3, 3))
+    assert continuous_path_is_legal(occ, [[0, 0], [1, 0], [2.8, 2.7]], goal=(3, 3))
+    assert not continuous_path_is_legal(occ, [[0, 0], [1, 0], [2.0, 2.0]], goal=(3, 3))
+    assert not continuous_path_is_legal(occ, [[0, 0], [-1, 0]])
