@@ -1,0 +1,347 @@
+"""The nine metrics of DESIGN.md §5, batched in JAX for grid and continuous paths, 2D and 3D.
+
+One implementation for every planner: success is judged here from the path alone (never taken
+from the planner), the path deviation uses the exact optimum under the same movement model
+(a Dijkstra distance field from the start), and the clearance uses an exact Euclidean distance
+transform. Time and max memory are measured by the runner (:func:`pbjax.eval.benchmark`) and
+passed in.
+
+Legality, per problem:
+
+- a path whose valid waypoints are all integer cells and whose steps are all unit moves
+  (``|d|_inf <= 1``) is a *grid path* and is checked with the move rule of
+  :mod:`pbjax.moves` (connectivity and corner cutting as given, no corner cutting by default);
+- any other path is *continuous*: every segment, rasterised by the supercover rule of
+  :func:`pbjax.moves.segment_cells`, must touch only free cells.
+
+The plain numpy checkers ``pbjax.moves.path_is_legal`` / ``continuous_path_is_legal`` are the
+reference these kernels are tested against.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from functools import partial
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pbjax.moves import check_connectivity
+from pbjax.types import PlanResult, Problems, validate_result
+
+__all__ = ["METRICS", "metrics", "optimal_lengths", "clearance_field"]
+
+#: The metric columns, in the order of DESIGN.md §5.
+METRICS = (
+    "success",
+    "path_length",
+    "distance_left",
+    "time",
+    "path_deviation",
+    "search_space",
+    "max_memory",
+    "obstacle_clearance",
+    "smoothness",
+)
+
+_MAX_NONZERO = {4: 1, 8: 2, 6: 1, 18: 2, 26: 3}
+_START_TOL = 1e-4  # float32 start check (the reference uses 1e-6 in float64)
+_GOAL_TOL = 0.5  # continuous paths must end within half a cell of the goal
+_EPS = 1e-5  # on-a-cell-boundary tolerance of the supercover rule in float32
+_CLEARANCE_STEP = 0.5  # clearance is sampled every <= 0.5 cell along the path
+
+
+def optimal_lengths(problems: Problems, *, connectivity: Optional[int] = None, corner_cutting: bool = False) -> jax.Array:
+    """Exact shortest grid path length from start to goal, in cells: ``float32[B]`` (inf if none).
+
+    Uses ``pbjax.planners.field.distance_field`` (Dijkstra under the movement model of §3).
+    """
+    from pbjax.planners.field import distance_field
+
+    field = distance_field(problems.occupancy, problems.start, connectivity=connectivity, corner_cutting=corner_cutting)
+    b = field.shape[0]
+    return field[(jnp.arange(b),) + tuple(problems.goal.T)].astype(jnp.float32)
+
+
+def clearance_field(problems: Problems) -> jax.Array:
+    """Euclidean distance of every cell centre to the nearest blocked cell: ``float32[B, *S]``."""
+    from pbjax.edt import distance_transform
+
+    return distance_transform(problems.occupancy).astype(jnp.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# kernels for one problem (vmapped below)
+
+
+def _blocked(occ: jax.Array, cells: jax.Array) -> jax.Array:
+    """``cells: int[..., nd]`` -> ``bool[...]``; outside the array counts as blocked."""
+    shape = jnp.asarray(occ.shape, jnp.int32)
+    outside = jnp.any((cells < 0) | (cells >= shape), axis=-1)
+    idx = tuple(jnp.clip(cells[..., k], 0, occ.shape[k] - 1) for k in range(occ.ndim))
+    return outside | occ[idx]
+
+
+def _corner_masks(nd: int) -> jax.Array:
+    """``int32[2**nd, nd]``: every 0/1 choice per axis (the corners of a move's sub-box)."""
+    return jnp.asarray(list(itertools.product((0, 1), repeat=nd)), jnp.int32)
+
+
+def _grid_legal(occ, path, seg_valid, *, connectivity: int, corner_cutting: bool):
+    """Move-rule check of a grid path (integer waypoints, unit steps)."""
+    nd = occ.ndim
+    cells = jnp.round(path).astype(jnp.int32)  # [L, nd]
+    a, b = cells[:-1], cells[1:]
+    d = b - a  # [L-1, nd]
+    moving = jnp.any(d != 0, axis=-1)
+    unit = jnp.all(jnp.abs(d) <= 1, axis=-1) & (jnp.sum(jnp.abs(d), axis=-1) <= _MAX_NONZERO[connectivity])
+    if corner_cutting:
+        swept = jnp.stack([a, b], axis=1)  # [L-1, 2, nd]
+    else:
+        masks = _corner_masks(nd)  # [M, nd]
+        swept = a[:, None, :] + masks[None] * d[:, None, :]  # the sub-box, [L-1, M, nd]
+    free = ~jnp.any(_blocked(occ, swept), axis=-1)
+    step_ok = ~moving | (unit & free)
+    return ~_blocked(occ, cells[0]) & jnp.all(step_ok | ~seg_valid)
+
+
+def _supercover_blocked(occ, a, b, *, cap: int):
+    """Whether the supercover of segment ``a -> b`` (``float[nd]``) touches a blocked cell.
+
+    Samples every boundary crossing (up to ``cap`` per axis, enough for any segment that
+    stays inside the map) and the middle of every interval between them; at a sample lying on
+    cell boundaries every cell meeting there is checked (as ``pbjax.moves.segment_cells``).
+    """
+    nd = occ.ndim
+    d = b - a
+    j = jnp.arange(cap, dtype=jnp.float32)
+    ts = [jnp.zeros((1,), jnp.float32), jnp.ones((1,), jnp.float32)]
+    for k in range(nd):
+        up = jnp.ceil(a[k] - 0.5 - _EPS) + 0.5 + j
+        down = jnp.floor(a[k] + 0.5 + _EPS) - 0.5 - j
+        x = jnp.where(d[k] > 0, up, down)
+        safe = jnp.where(d[k] == 0, 1.0, d[k])
+        t = (x - a[k]) / safe
+        ok = (d[k] != 0) & (t >= -_EPS) & (t <= 1.0 + _EPS)
+        ts.append(jnp.where(ok, jnp.clip(t, 0.0, 1.0), 0.0))
+    ts = jnp.sort(jnp.concatenate(ts))
+    samples = jnp.concatenate([ts, 0.5 * (ts[:-1] + ts[1:])])  # [S]
+    pts = a[None, :] + samples[:, None] * d[None, :]  # [S, nd]
+    r = pts + 0.5
+    f = jnp.round(r)
+    on_boundary = jnp.abs(r - f) <= _EPS
+    lo = jnp.where(on_boundary, f - 1, jnp.floor(r)).astype(jnp.int32)
+    hi = jnp.where(on_boundary, f, jnp.floor(r)).astype(jnp.int32)
+    masks = _corner_masks(nd)  # [M, nd]
+    cells = jnp.where(masks[None] == 1, hi[:, None, :], lo[:, None, :])  # [S, M, nd]
+    return jnp.any(_blocked(occ, cells))
+
+
+def _continuous_legal(occ, path, seg_valid, *, cap: int):
+    """Supercover check of a continuous path (the first point, then every valid segment)."""
+    first = _supercover_blocked(occ, path[0], path[0], cap=1)
+    segs = jax.vmap(partial(_supercover_blocked, occ, cap=cap))(path[:-1], path[1:])
+    return ~first & ~jnp.any(segs & seg_valid)
+
+
+def _interp(field, pts):
+    """Multilinear interpolation of ``field: float[*S]`` at ``pts: float[N, nd]`` (clamped)."""
+    nd = field.ndim
+    hi_idx = jnp.asarray(field.shape, jnp.float32) - 1
+    p = jnp.clip(pts, 0.0, hi_idx)
+    base = jnp.clip(jnp.floor(p), 0.0, jnp.maximum(hi_idx - 1, 0.0))
+    w = p - base
+    base = base.astype(jnp.int32)
+    out = jnp.zeros(pts.shape[0], jnp.float32)
+    for corner in itertools.product((0, 1), repeat=nd):
+        c = jnp.asarray(corner, jnp.int32)
+        idx = jnp.minimum(base + c, jnp.asarray(field.shape, jnp.int32) - 1)
+        weight = jnp.prod(jnp.where(c == 1, w, 1.0 - w), axis=-1)
+        out = out + weight * field[tuple(idx[:, k] for k in range(nd))]
+    return out
+
+
+def _clearance(edt, path, plen, seg_valid, seglen, *, k: int):
+    """Mean interpolated EDT over points every <= 0.5 cell along the path (NaN if empty)."""
+    n = jnp.where(seg_valid & (seglen > 0), jnp.ceil(seglen / _CLEARANCE_STEP - 1e-6), 0.0)
+    n = jnp.minimum(n, float(k))  # k is chosen on the host to cover the longest segment
+    j = jnp.arange(k, dtype=jnp.float32)
+    use = j[None, :] < n[:, None]  # [L-1, k]
+    t = j[None, :] / jnp.maximum(n[:, None], 1.0)
+    a, d = path[:-1], path[1:] - path[:-1]
+    pts = a[:, None, :] + t[..., None] * d[:, None, :]  # [L-1, k, nd]
+    vals = _interp(edt, pts.reshape(-1, path.shape[-1])).reshape(use.shape)
+    last = path[jnp.maximum(plen - 1, 0)]
+    total = jnp.sum(jnp.where(use, vals, 0.0)) + _interp(edt, last[None])[0]
+    count = jnp.sum(use) + 1
+    return jnp.where(plen > 0, total / count, jnp.nan)
+
+
+def _smoothness(path, seg_valid, seglen):
+    """Mean turning angle in degrees between consecutive non-zero segments (0 if none)."""
+    d = path[1:] - path[:-1]
+    nz = seg_valid & (seglen > 1e-6)
+    u = d / jnp.where(nz, seglen, 1.0)[:, None]
+    idx = jnp.arange(d.shape[0])
+    last_nz = jax.lax.cummax(jnp.where(nz, idx, -1))
+    prev = jnp.concatenate([jnp.full((1,), -1, last_nz.dtype), last_nz[:-1]])
+    has_prev = nz & (prev >= 0)
+    v = u[jnp.maximum(prev, 0)]
+    # arccos(u . v) written as 2 atan2(|u - v|, |u + v|): exact near 0 and 180 degrees in float32
+    ang = jnp.degrees(2.0 * jnp.arctan2(jnp.linalg.norm(u - v, axis=-1), jnp.linalg.norm(u + v, axis=-1)))
+    cnt = jnp.sum(has_prev)
+    return jnp.where(cnt > 0, jnp.sum(jnp.where(has_prev, ang, 0.0)) / jnp.maximum(cnt, 1), 0.0)
+
+
+def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivity, corner_cutting, cap, k, has_visited):
+    L = path.shape[0]
+    path = path.astype(jnp.float32)
+    wp_valid = jnp.arange(L) < plen
+    seg_valid = jnp.arange(L - 1) + 1 < plen
+    d = path[1:] - path[:-1]
+    seglen = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    length = jnp.sum(jnp.where(seg_valid, seglen, 0.0))
+    start_f = start.astype(jnp.float32)
+    goal_f = goal.astype(jnp.float32)
+    last = jnp.where(plen > 0, path[jnp.maximum(plen - 1, 0)], start_f)
+
+    integer = jnp.all((path == jnp.round(path)) | ~wp_valid[:, None])
+    unit = jnp.all((jnp.max(jnp.abs(d), axis=-1) <= 1.0) | ~seg_valid)
+    is_grid = integer & unit
+    legal = _grid_legal(occ, path, seg_valid, connectivity=connectivity, corner_cutting=corner_cutting)
+    if cap > 0:
+        legal = jnp.where(is_grid, legal, _continuous_legal(occ, path, seg_valid, cap=cap))
+    starts = jnp.linalg.norm(path[0] - start_f) <= _START_TOL
+    left = jnp.linalg.norm(last - goal_f)
+    ends = left <= _GOAL_TOL + _EPS
+    success = (plen > 0) & starts & ends & legal
+
+    deviation = jnp.where(optimal > 0, (length - optimal) / jnp.where(optimal > 0, optimal, 1.0) * 100.0, 0.0)
+    deviation = jnp.where(success & jnp.isfinite(optimal), deviation, jnp.nan)
+    if has_visited:
+        free = ~occ
+        search = jnp.sum(visited & free) / jnp.maximum(jnp.sum(free), 1) * 100.0
+    else:
+        search = jnp.nan
+    return dict(
+        success=success,
+        path_length=length * res,
+        distance_left=jnp.where(success, 0.0, left * res),
+        path_deviation=deviation,
+        search_space=jnp.asarray(search, jnp.float32),
+        obstacle_clearance=_clearance(edt, path, plen, seg_valid, seglen, k=k) * res,
+        smoothness=_smoothness(path, seg_valid, seglen),
+        optimal=optimal * res,
+        grid_path=is_grid,
+    )
+
+
+@partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "cap", "k", "has_visited"))
+def _metrics_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivity, corner_cutting, cap, k, has_visited):
+    fn = partial(_one, connectivity=connectivity, corner_cutting=corner_cutting, cap=cap, k=k, has_visited=has_visited)
+    vis_axis = 0 if has_visited else None
+    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, vis_axis, 0, 0, 0))(occ, start, goal, path, plen, visited, edt, res, optimal)
+
+
+@jax.jit
+def _scan_paths(path, plen):
+    """Host-side sizing: (any continuous path, longest |d_k| and longest segment length)."""
+    path = path.astype(jnp.float32)
+    L = path.shape[1]
+    wp_valid = jnp.arange(L)[None] < plen[:, None]
+    seg_valid = jnp.arange(L - 1)[None] + 1 < plen[:, None]
+    d = path[:, 1:] - path[:, :-1]
+    absd = jnp.max(jnp.abs(d), axis=-1)
+    integer = jnp.all((path == jnp.round(path)) | ~wp_valid[..., None], axis=(1, 2))
+    unit = jnp.all((absd <= 1.0) | ~seg_valid, axis=1)
+    max_abs = jnp.max(jnp.where(seg_valid, absd, 0.0), initial=0.0)
+    max_len = jnp.max(jnp.where(seg_valid, jnp.linalg.norm(d, axis=-1), 0.0), initial=0.0)
+    return jnp.any(~(integer & unit)), max_abs, max_len
+
+
+def _bucket(n: int) -> int:
+    """Next power of two (>= 1), so the static caps take few distinct values."""
+    return 1 << max(0, math.ceil(math.log2(max(n, 1))))
+
+
+def metrics(
+    problems: Problems,
+    result: PlanResult,
+    *,
+    connectivity: Optional[int] = None,
+    corner_cutting: bool = False,
+    optimal=None,
+    clearance=None,
+    time_s=None,
+    memory_mb=None,
+) -> dict:
+    """All nine metrics of DESIGN.md §5 for a batch, computed in JAX.
+
+    Args:
+      problems: the batch, ``occupancy: bool[B, *S]``; True = blocked.
+      result: the planner's ``PlanResult`` (``path: float[B, L, nd]``, ``path_len: int[B]``).
+      connectivity, corner_cutting: the movement model the grid paths are checked under and
+        the optimum is computed with (DESIGN.md §3); default 8 / 26-connected, no corner cutting.
+      optimal: ``float[B]`` optimal lengths in cells (inf = unreachable), e.g. from
+        :func:`optimal_lengths` computed once for several planners; default: computed here.
+      clearance: ``float[B, *S]`` Euclidean distance transform (:func:`clearance_field`);
+        default: computed here.
+      time_s: planning seconds per problem (scalar or ``float[B]``) measured by the runner;
+        NaN when not given.
+      memory_mb: max memory per problem in MB measured by the runner; NaN when not given.
+
+    Returns:
+      dict of ``[B]`` arrays: ``success`` (bool), ``path_length``, ``distance_left``, ``time``,
+      ``path_deviation`` (NaN unless successful), ``search_space`` (% of free cells; NaN when
+      ``visited`` is None), ``max_memory``, ``obstacle_clearance``, ``smoothness`` (degrees),
+      plus ``optimal`` (the reference length) and ``grid_path`` (which legality rule applied).
+      Lengths and clearance are in cells x resolution.
+    """
+    validate_result(result, problems)
+    nd = problems.ndim
+    conn = check_connectivity(nd, connectivity)
+    b = problems.batch_size
+    if optimal is None:
+        optimal = optimal_lengths(problems, connectivity=conn, corner_cutting=corner_cutting)
+    optimal = jnp.asarray(optimal, jnp.float32)
+    if optimal.shape != (b,):
+        raise ValueError(f"optimal: expected float[B={b}], got shape {tuple(optimal.shape)}")
+    if clearance is None:
+        clearance = clearance_field(problems)
+    clearance = jnp.asarray(clearance, jnp.float32)
+    if clearance.shape != problems.occupancy.shape:
+        raise ValueError(f"clearance: expected float{list(problems.occupancy.shape)}, got {tuple(clearance.shape)}")
+    path = jnp.asarray(result.path, jnp.float32)
+    if path.shape[1] < 2:  # a one-waypoint buffer: pad so every kernel has a segment axis
+        path = jnp.concatenate([path, path[:, -1:]], axis=1)
+    plen = jnp.asarray(result.path_len, jnp.int32)
+    any_cont, max_abs, max_len = (np.asarray(x) for x in jax.device_get(_scan_paths(path, plen)))
+    cap = 0
+    if bool(any_cont):
+        cap = min(_bucket(int(math.ceil(float(max_abs))) + 2), max(problems.shape) + 2)
+    k = _bucket(int(math.ceil(float(max_len) / _CLEARANCE_STEP)) + 1)
+    has_visited = result.visited is not None
+    visited = result.visited if has_visited else jnp.zeros((), bool)
+    out = _metrics_kernel(
+        problems.occupancy,
+        problems.start,
+        problems.goal,
+        path,
+        plen,
+        visited,
+        clearance,
+        problems.resolution,
+        optimal,
+        connectivity=conn,
+        corner_cutting=bool(corner_cutting),
+        cap=int(cap),
+        k=int(k),
+        has_visited=has_visited,
+    )
+    nan = jnp.full((b,), jnp.nan, jnp.float32)
+    out["time"] = nan if time_s is None else jnp.broadcast_to(jnp.asarray(time_s, jnp.float32), (b,))
+    out["max_memory"] = nan if memory_mb is None else jnp.broadcast_to(jnp.asarray(memory_mb, jnp.float32), (b,))
+    return {name: out[name] for name in METRICS + ("optimal", "grid_path")}

@@ -1,0 +1,346 @@
+"""Metric tests: hand-computed cases and a plain numpy/scipy reference on random paths."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from pbjax import PlanResult, make_problems
+from pbjax import moves as mv
+from pbjax.eval import metrics
+from pbjax.eval.metrics import clearance_field, optimal_lengths
+
+SQ2 = math.sqrt(2.0)
+
+
+# ------------------------------------------------------------------------------------------
+# independent references (numpy + scipy)
+
+
+def ref_edt(occ):
+    """Exact EDT to the nearest blocked cell centre, outside the array blocked (scipy)."""
+    padded = np.pad(~np.asarray(occ, bool), 1, constant_values=False)
+    d = ndimage.distance_transform_edt(padded)
+    return d[(slice(1, -1),) * occ.ndim]
+
+
+def ref_optimal(occ, start, goal, connectivity=None, corner_cutting=False):
+    """Shortest grid path length by scipy's csgraph Dijkstra on the move graph."""
+    occ = np.asarray(occ, bool)
+    nd = occ.ndim
+    idx = np.arange(occ.size).reshape(occ.shape)
+    rows, cols, w = [], [], []
+    for cell in np.argwhere(~occ):
+        for d in mv.moves(nd, connectivity):
+            nb = cell + d
+            if mv.step_is_legal(occ, cell, nb, connectivity=connectivity, corner_cutting=corner_cutting):
+                rows.append(idx[tuple(cell)])
+                cols.append(idx[tuple(nb)])
+                w.append(float(np.linalg.norm(d)))
+    g = csr_matrix((w, (rows, cols)), shape=(occ.size, occ.size))
+    return float(dijkstra(g, indices=idx[tuple(start)])[idx[tuple(goal)]])
+
+
+def ref_interp(field, p):
+    return float(ndimage.map_coordinates(field, np.asarray(p, float).reshape(-1, 1), order=1, mode="nearest")[0])
+
+
+def ref_metrics(occ, start, goal, path, plen, visited=None, connectivity=None, corner_cutting=False):
+    """Plain loop implementation of DESIGN.md §5 for one problem."""
+    occ = np.asarray(occ, bool)
+    p = np.asarray(path, np.float64)[:plen]
+    grid = plen > 0 and np.all(p == np.round(p)) and (plen < 2 or np.abs(np.diff(p, axis=0)).max() <= 1)
+    if grid:
+        legal = mv.path_is_legal(occ, p, start=start, goal=goal, connectivity=connectivity, corner_cutting=corner_cutting)
+    else:
+        legal = plen > 0 and mv.continuous_path_is_legal(occ, p, start=start, goal=goal)
+    length = mv.path_cost(p)
+    last = p[-1] if plen else np.asarray(start, float)
+    left = 0.0 if legal else float(np.linalg.norm(last - np.asarray(goal, float)))
+    opt = ref_optimal(occ, start, goal, connectivity, corner_cutting)
+    dev = (length - opt) / opt * 100 if legal and opt > 0 else (0.0 if legal else np.nan)
+    edt = ref_edt(occ)
+    samples = []
+    for a, b in zip(p[:-1], p[1:]):
+        seg = np.linalg.norm(b - a)
+        if seg == 0:
+            continue
+        n = int(math.ceil(seg / 0.5 - 1e-6))
+        samples += [a + (j / n) * (b - a) for j in range(n)]
+    if plen:
+        samples.append(p[-1])
+    clear = np.mean([ref_interp(edt, s) for s in samples]) if samples else np.nan
+    angles = []
+    prev = None
+    for a, b in zip(p[:-1], p[1:]):
+        d = b - a
+        n = np.linalg.norm(d)
+        if n <= 1e-6:
+            continue
+        u = d / n
+        if prev is not None:
+            angles.append(math.degrees(math.acos(np.clip(np.dot(u, prev), -1, 1))))
+        prev = u
+    smooth = float(np.mean(angles)) if angles else 0.0
+    search = np.nan if visited is None else (np.asarray(visited) & ~occ).sum() / (~occ).sum() * 100
+    return dict(
+        success=bool(legal),
+        path_length=length,
+        distance_left=left,
+        path_deviation=dev,
+        obstacle_clearance=clear,
+        smoothness=smooth,
+        search_space=search,
+    )
+
+
+# ------------------------------------------------------------------------------------------
+# helpers
+
+
+def _result(paths, visited=None, L=None):
+    """PlanResult from a list of waypoint lists (padded by repeating the last waypoint)."""
+    nd = len(next(p for p in paths if len(p))[0])
+    L = L or max(2, max(len(p) for p in paths))
+    out = np.zeros((len(paths), L, nd), np.float32)
+    for i, p in enumerate(paths):
+        if len(p):
+            out[i, : len(p)] = p
+            out[i, len(p) :] = p[-1]
+    return PlanResult(
+        path=jnp.asarray(out),
+        path_len=jnp.asarray([len(p) for p in paths], jnp.int32),
+        visited=None if visited is None else jnp.asarray(visited),
+        expansions=jnp.zeros(len(paths), jnp.int32),
+    )
+
+
+def _metrics(problems, result, **kw):
+    out = metrics(problems, result, **kw)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _corridor():
+    """7 x 9 map, all free except a wall in column 4 with a gap at row 5."""
+    occ = np.zeros((7, 9), bool)
+    occ[:, 4] = True
+    occ[5, 4] = False
+    return occ
+
+
+# ------------------------------------------------------------------------------------------
+# hand-computed cases
+
+
+def test_straight_path_hand_computed():
+    occ = np.zeros((5, 9), bool)  # open 5 x 9 room; outside the array counts as blocked
+    path = [(2, c) for c in range(2, 7)]
+    p = make_problems(occ, np.array([2, 2]), np.array([2, 6]))
+    m = _metrics(p, _result([path]), optimal=[4.0])
+    assert m["success"][0]
+    assert m["path_length"][0] == pytest.approx(4.0)
+    assert m["distance_left"][0] == 0.0
+    assert m["path_deviation"][0] == pytest.approx(0.0)
+    assert m["smoothness"][0] == pytest.approx(0.0)
+    # every sampled point is 3 cells from the nearest outside row/column centre
+    assert m["obstacle_clearance"][0] == pytest.approx(3.0, abs=1e-5)
+    assert np.isnan(m["search_space"][0]) and np.isnan(m["time"][0]) and np.isnan(m["max_memory"][0])
+
+
+def test_l_shaped_path_hand_computed():
+    occ = np.zeros((9, 9), bool)
+    path = [(2, 2), (3, 2), (4, 2), (4, 3), (4, 4)]  # down 2, right 2: one 90 degree turn
+    p = make_problems(occ, np.array([2, 2]), np.array([4, 4]))
+    m = _metrics(p, _result([path]))
+    assert m["success"][0]
+    assert m["path_length"][0] == pytest.approx(4.0)
+    # 3 segment pairs, angles 0, 90, 0
+    assert m["smoothness"][0] == pytest.approx(30.0, abs=1e-4)
+    # optimum is 2 diagonals: 2 sqrt 2
+    assert m["optimal"][0] == pytest.approx(2 * SQ2, abs=1e-5)
+    assert m["path_deviation"][0] == pytest.approx((4 - 2 * SQ2) / (2 * SQ2) * 100, rel=1e-4)
+    # clearance: cells (2,2) 3, (3,2) 3, (4,2) 3, (4,3) 4, (4,4) 5 (to the outside border);
+    # 2 samples per unit segment: midpoints interpolate linearly
+    samples = [3, 3, 3, 3, 3, 3.5, 4, 4.5, 5]
+    assert m["obstacle_clearance"][0] == pytest.approx(np.mean(samples), abs=1e-5)
+
+
+def test_zigzag_path_hand_computed():
+    occ = np.zeros((6, 10), bool)
+    # alternating diagonals: (1,1)->(2,2)->(1,3)->(2,4)->(1,5), each turn 90 degrees
+    path = [(1, 1), (2, 2), (1, 3), (2, 4), (1, 5)]
+    p = make_problems(occ, np.array([1, 1]), np.array([1, 5]))
+    m = _metrics(p, _result([path]))
+    assert m["success"][0]
+    assert m["path_length"][0] == pytest.approx(4 * SQ2, abs=1e-5)
+    assert m["smoothness"][0] == pytest.approx(90.0, abs=1e-4)
+    assert m["path_deviation"][0] == pytest.approx((4 * SQ2 - 4) / 4 * 100, rel=1e-4)
+    # a reversal counts as a 180 degree turn (PathBench counted it as none)
+    back = make_problems(occ, np.array([1, 1]), np.array([1, 1]))
+    m2 = _metrics(back, _result([[(1, 1), (1, 2), (1, 1)]]))
+    assert m2["success"][0] and m2["smoothness"][0] == pytest.approx(180.0, abs=1e-3)
+    assert m2["path_deviation"][0] == 0.0  # start == goal: optimum 0, no division by zero
+
+
+def test_path_through_wall_fails():
+    occ = _corridor()
+    start, goal = np.array([1, 2]), np.array([1, 6])
+    through = [(1, c) for c in range(2, 7)]  # steps onto the wall cell (1, 4)
+    # through the gap at (5, 4); a diagonal (4, 3) -> (5, 4) would cut the wall's corner
+    around = [(1, 2), (2, 3), (3, 3), (4, 3), (5, 3), (5, 4), (5, 5), (4, 6), (3, 6), (2, 6), (1, 6)]
+    cut = [(1, 2), (2, 3), (3, 3), (4, 3), (5, 4), (5, 5), (4, 6), (3, 6), (2, 6), (1, 6)]
+    p = make_problems(np.stack([occ] * 3), np.stack([start] * 3), np.stack([goal] * 3))
+    m = _metrics(p, _result([through, around, cut]))
+    assert list(m["success"]) == [False, True, False]
+    # the failed runs end on the goal, so their distance left is 0 although they failed
+    assert m["distance_left"][0] == 0.0 and np.isnan(m["path_deviation"][0])
+    assert m["path_length"][1] == pytest.approx(2 * SQ2 + 8, abs=1e-5)
+    assert m["optimal"][1] == pytest.approx(ref_optimal(occ, start, goal), abs=1e-5)
+    # the same straight line as a continuous path (one segment) also fails: its supercover
+    # touches the wall
+    p1 = p[0]
+    m3 = _metrics(p1, _result([[(1.0, 2.0), (1.0, 6.0)]]))
+    assert not m3["success"][0]
+
+
+def test_corner_cutting_rule():
+    occ = np.zeros((3, 3), bool)
+    occ[0, 1] = True
+    p = make_problems(occ, np.array([0, 0]), np.array([1, 1]))
+    r = _result([[(0, 0), (1, 1)]])
+    assert not _metrics(p, r)["success"][0]  # diagonal past a blocked orthogonal neighbour
+    assert _metrics(p, r, corner_cutting=True, optimal=[SQ2])["success"][0]
+    # 4-connected: a diagonal is not a move at all
+    free = make_problems(np.zeros((3, 3), bool), np.array([0, 0]), np.array([1, 1]))
+    assert not _metrics(free, r, connectivity=4, optimal=[2.0])["success"][0]
+
+
+def test_stops_short_distance_left():
+    occ = np.zeros((8, 8), bool)
+    p = make_problems(occ, np.array([1, 1]), np.array([6, 5]))
+    short = [(1, 1), (2, 2), (3, 3)]  # stops at (3, 3): left = |(3, 2)| = sqrt 13
+    m = _metrics(p, _result([short]))
+    assert not m["success"][0]
+    assert m["distance_left"][0] == pytest.approx(math.sqrt(13), abs=1e-5)
+    assert m["path_length"][0] == pytest.approx(2 * SQ2, abs=1e-5)
+    # no path at all: distance left from the start
+    m0 = _metrics(p, _empty(p))
+    assert not m0["success"][0]
+    assert m0["distance_left"][0] == pytest.approx(math.hypot(5, 4), abs=1e-5)
+    assert np.isnan(m0["obstacle_clearance"][0])
+
+
+def _empty(p):
+    return PlanResult(
+        path=jnp.broadcast_to(p.start.astype(jnp.float32)[:, None, :], (1, 4, 2)),
+        path_len=jnp.zeros(1, jnp.int32),
+        visited=None,
+        expansions=jnp.zeros(1, jnp.int32),
+    )
+
+
+def test_wrong_start_or_goal_fails_and_continuous_goal_tolerance():
+    occ = np.zeros((6, 6), bool)
+    p = make_problems(occ, np.array([1, 1]), np.array([4, 4]))
+    assert not _metrics(p, _result([[(1, 2), (2, 3), (3, 4), (4, 4)]]))["success"][0]  # wrong start
+    cont = _result([[(1.0, 1.0), (2.5, 2.6), (3.7, 3.8)]])  # ends 0.36 from the goal: success
+    m = _metrics(p, cont)
+    assert m["success"][0] and not m["grid_path"][0]
+    assert m["distance_left"][0] == 0.0
+    far = _result([[(1.0, 1.0), (2.5, 2.6), (3.4, 3.5)]])  # ends 0.78 away: failure
+    m = _metrics(p, far)
+    assert not m["success"][0]
+    assert m["distance_left"][0] == pytest.approx(math.hypot(0.6, 0.5), abs=1e-5)
+
+
+def test_search_space_and_resolution():
+    occ = np.zeros((4, 5), bool)
+    occ[0, :] = True  # 15 free cells
+    vis = np.zeros((1, 4, 5), bool)
+    vis[0, 1, :] = True  # 5 visited free cells
+    vis[0, 0, 0] = True  # a visited blocked cell does not count
+    p = make_problems(occ, np.array([1, 0]), np.array([1, 4]), resolution=0.5)
+    m = _metrics(p, _result([[(1, c) for c in range(5)]], visited=vis))
+    assert m["search_space"][0] == pytest.approx(100 * 5 / 15, abs=1e-4)
+    assert m["path_length"][0] == pytest.approx(4 * 0.5)
+    assert m["path_deviation"][0] == pytest.approx(0.0, abs=1e-5)
+
+
+def test_3d_hand_computed():
+    occ = np.zeros((4, 4, 4), bool)
+    path = [(0, 0, 0), (1, 1, 1), (2, 2, 2), (2, 2, 3)]
+    p = make_problems(occ, np.array([0, 0, 0]), np.array([2, 2, 3]))
+    m = _metrics(p, _result([path]))
+    assert m["success"][0]
+    assert m["path_length"][0] == pytest.approx(2 * math.sqrt(3) + 1, abs=1e-5)
+    # angle between (1,1,1) and (0,0,1): arccos(1/sqrt 3); mean over 2 pairs (0 and that)
+    assert m["smoothness"][0] == pytest.approx(math.degrees(math.acos(1 / math.sqrt(3))) / 2, abs=1e-3)
+    occ2 = occ.copy()
+    occ2[0, 0, 1] = True  # a sub-box cell of the first diagonal move
+    p2 = make_problems(occ2, np.array([0, 0, 0]), np.array([2, 2, 3]))
+    assert not _metrics(p2, _result([path]))["success"][0]
+
+
+# ------------------------------------------------------------------------------------------
+# random paths vs the plain reference
+
+
+def _random_paths(rng, occ, n_paths, kind):
+    """Random walks (grid) or random jittered polylines (continuous) from a free start."""
+    free = np.argwhere(~occ)
+    paths = []
+    for _ in range(n_paths):
+        s = free[rng.integers(len(free))]
+        if kind == "grid":
+            k = rng.integers(1, 12)
+            pts = [s]
+            dirs = mv.moves(occ.ndim)
+            for _ in range(k):
+                pts.append(pts[-1] + dirs[rng.integers(len(dirs))] * rng.integers(0, 2))
+            paths.append([tuple(map(float, q)) for q in pts])
+        else:
+            k = rng.integers(1, 6)
+            pts = [s.astype(float)] + [
+                np.clip(s + rng.normal(0, 2.5, occ.ndim), -0.4, np.asarray(occ.shape) - 0.6) for _ in range(k)
+            ]
+            paths.append([tuple(q) for q in pts])
+    return paths
+
+
+@pytest.mark.parametrize("nd,kind", [(2, "grid"), (2, "cont"), (3, "grid"), (3, "cont")])
+def test_random_paths_match_reference(nd, kind):
+    rng = np.random.default_rng(10 + nd + (kind == "cont"))
+    shape = (12, 12) if nd == 2 else (6, 6, 6)
+    n = 24
+    occ = rng.random((n,) + shape) < 0.2
+    paths, starts, goals = [], [], []
+    for i in range(n):
+        occ[i][tuple(np.argwhere(~occ[i])[0])] = False
+        (path,) = _random_paths(rng, occ[i], 1, kind)
+        s = np.asarray(np.round(path[0]), int)
+        occ[i][tuple(s)] = False
+        end = np.clip(np.round(path[-1]).astype(int), 0, np.asarray(shape) - 1)
+        # half of them aim at their own end point (some succeed), half at a random free cell
+        g = end if (i % 2 == 0 and not occ[i][tuple(end)]) else np.argwhere(~occ[i])[rng.integers((~occ[i]).sum())]
+        paths.append(path)
+        starts.append(s)
+        goals.append(g)
+    visited = rng.random((n,) + shape) < 0.3
+    p = make_problems(occ, np.stack(starts), np.stack(goals))
+    m = _metrics(p, _result(paths, visited=visited, L=16))
+    for i in range(n):
+        ref = ref_metrics(occ[i], starts[i], goals[i], paths[i], len(paths[i]), visited[i])
+        for name, want in ref.items():
+            got = m[name][i]
+            if name == "success":
+                assert bool(got) == want, (i, name, paths[i])
+            elif np.isnan(want) or np.isinf(want):
+                assert np.isnan(got), (i, name)
+            else:
+                assert got == pytest.approx(want, rel=1e-4, abs=1e-4), (i, name, paths[i])
+    assert 0 < m["success"].sum() < n  # the test exercises both outcomes
