@@ -1,0 +1,278 @@
+"""Shared pieces of the map readers: the error type, padding to bucketed shapes, and stacking.
+
+Every reader turns a map into ``occupancy: bool[*S]`` (True = blocked) plus problems on it;
+:func:`problems_on_map` pads that map with blocked cells to a bucketed shape and builds a
+:class:`~pbjax.types.Problems` whose ``extent`` keeps the original size, and
+:func:`stack_problems` concatenates batches of different maps into one batch of a common shape
+(so one compiled kernel serves all of them).
+
+Memory: ``Problems.occupancy`` holds one map per problem, so ``B`` problems on a 512 x 512 map
+take ``B * 256 KiB``. Select problems (``max_problems``, ``bucket``) before loading thousands.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from typing import Optional, Sequence, Union
+
+import jax.numpy as jnp
+import numpy as np
+
+from pbjax.types import Problems, make_problems, validate_problems
+
+__all__ = ["MapFormatError", "bucket_shape", "pad_occupancy", "pad_problems", "problems_on_map", "stack_problems"]
+
+PadSpec = Union[None, int, str, Sequence[int]]
+
+
+class MapFormatError(ValueError):
+    """A map, scenario, image or dataset file that cannot be read as its format says.
+
+    Attributes:
+      path: the file (``str``).
+      line: 1-based line number of the offending line, or None when the problem is not tied
+        to a line (a truncated binary image, a missing key, ...).
+    """
+
+    def __init__(self, path, line: Optional[int], msg: str):
+        self.path = str(path)
+        self.line = line
+        self.msg = msg
+        where = f"{self.path}:{line}" if line is not None else self.path
+        super().__init__(f"{where}: {msg}")
+
+
+def read_bytes(path) -> bytes:
+    """The whole file, with a clear error for a missing file."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path!r}: no such file")
+    with open(path, "rb") as f:
+        return f.read()
+
+
+def bucket_shape(shape: Sequence[int], pad: PadSpec = 64) -> tuple:
+    """The padded shape a map of ``shape`` is stored in.
+
+    Args:
+      shape: original spatial shape ``(H, W)`` or ``(D, H, W)``.
+      pad: ``None`` keeps ``shape``; an int ``m`` rounds every axis up to a multiple of ``m``;
+        ``"pow2"`` rounds every axis up to a power of two; a sequence is the exact target shape
+        (it must be at least ``shape`` on every axis).
+
+    Returns:
+      The padded shape, a tuple of ints.
+    """
+    shape = tuple(int(s) for s in shape)
+    if pad is None:
+        return shape
+    if isinstance(pad, str):
+        if pad != "pow2":
+            raise ValueError(f"pad: expected None, an int, 'pow2' or a shape, got {pad!r}")
+        return tuple(1 << max(0, int(s - 1).bit_length()) for s in shape)
+    if isinstance(pad, (int, np.integer)):
+        m = int(pad)
+        if m < 1:
+            raise ValueError(f"pad: multiple must be >= 1, got {m}")
+        return tuple(-(-s // m) * m for s in shape)
+    target = tuple(int(s) for s in pad)
+    if len(target) != len(shape):
+        raise ValueError(f"pad: target shape {target} has {len(target)} axes, the map has {len(shape)}")
+    if any(t < s for t, s in zip(target, shape)):
+        raise ValueError(f"pad: target shape {target} is smaller than the map shape {shape}")
+    return target
+
+
+def pad_occupancy(occupancy: np.ndarray, shape: Sequence[int]) -> np.ndarray:
+    """Pads ``bool[..., *S]`` with blocked cells (True) at the high end of every spatial axis.
+
+    Args:
+      occupancy: ``bool[*lead, *S]``; the last ``len(shape)`` axes are spatial.
+      shape: target spatial shape, at least ``S`` on every axis.
+    """
+    occupancy = np.asarray(occupancy)
+    nd = len(shape)
+    cur = occupancy.shape[-nd:]
+    widths = [(0, 0)] * (occupancy.ndim - nd) + [(0, int(t) - int(c)) for t, c in zip(shape, cur)]
+    if any(w[1] < 0 for w in widths):
+        raise ValueError(f"pad_occupancy: target shape {tuple(shape)} is smaller than {tuple(cur)}")
+    if all(w[1] == 0 for w in widths):
+        return occupancy
+    return np.pad(occupancy, widths, mode="constant", constant_values=True)
+
+
+def problems_on_map(
+    occupancy,
+    start,
+    goal,
+    *,
+    optimal=None,
+    resolution: float = 1.0,
+    family: str = "",
+    map_name: str = "",
+    pad: PadSpec = None,
+) -> Problems:
+    """A batch of problems sharing one map, padded to a bucketed shape.
+
+    Args:
+      occupancy: ``bool[*S]`` one map; True = blocked.
+      start, goal: ``int[B, nd]`` cells in the axis order of ``occupancy``.
+      optimal: ``float[B]`` reference optimal lengths (cells); NaN when unknown (default).
+      resolution: metres per cell.
+      family: family name (``families = (family,)``, ``family_id = 0``).
+      map_name: map name (``map_names = (map_name,)``, ``map_id = 0``).
+      pad: see :func:`bucket_shape`; padded cells are blocked, ``extent`` keeps ``S``.
+
+    Returns:
+      A validated :class:`Problems` of ``B`` problems (starts and goals checked free).
+    """
+    occ = np.asarray(occupancy)
+    if occ.dtype != np.bool_ or occ.ndim not in (2, 3):
+        raise ValueError(f"occupancy: expected bool[H, W] or bool[D, H, W], got {occ.dtype}{list(occ.shape)}")
+    start = np.asarray(start, dtype=np.int32).reshape(-1, occ.ndim)
+    goal = np.asarray(goal, dtype=np.int32).reshape(-1, occ.ndim)
+    b = start.shape[0]
+    if goal.shape[0] != b:
+        raise ValueError(f"goal: expected {b} goals to match the starts, got {goal.shape[0]}")
+    padded = pad_occupancy(occ, bucket_shape(occ.shape, pad))
+    stacked = jnp.broadcast_to(jnp.asarray(padded), (b,) + padded.shape)
+    return make_problems(
+        stacked,
+        start,
+        goal,
+        extent=np.broadcast_to(np.asarray(occ.shape, np.int32), (b, occ.ndim)),
+        optimal=None if optimal is None else np.asarray(optimal, np.float32).reshape(b),
+        resolution=float(resolution),
+        map_id=np.zeros(b, np.int32),
+        family_id=np.zeros(b, np.int32),
+        families=(family,),
+        map_names=(map_name,),
+        check_free=True,
+    )
+
+
+def pad_problems(problems: Problems, pad: PadSpec) -> Problems:
+    """Pads a batch's maps with blocked cells to ``bucket_shape(problems.shape, pad)``."""
+    shape = bucket_shape(problems.shape, pad)
+    if shape == problems.shape:
+        return problems
+    occ = pad_occupancy(np.asarray(problems.occupancy), shape)
+    return problems.replace_arrays(occupancy=jnp.asarray(occ))
+
+
+def _merge_table(tables: Sequence[tuple], ids: Sequence[np.ndarray], what: str):
+    """Union of name tables (first-seen order) and the ids remapped into it."""
+    merged: list = []
+    index: dict = {}
+    out = []
+    for k, (table, idx) in enumerate(zip(tables, ids)):
+        idx = np.asarray(idx, np.int64)
+        if not table:
+            # no names: give each batch's ids their own anonymous names
+            table = tuple(f"{what}{k}:{i}" for i in range(int(idx.max()) + 1 if idx.size else 0))
+        remap = np.empty(len(table), np.int32)
+        for i, name in enumerate(table):
+            if name not in index:
+                index[name] = len(merged)
+                merged.append(name)
+            remap[i] = index[name]
+        out.append(remap[idx] if idx.size else idx.astype(np.int32))
+    return tuple(merged), out
+
+
+def stack_problems(batches: Sequence[Problems], *, pad: PadSpec = None) -> Problems:
+    """Concatenates batches (possibly of different map shapes) along the batch axis.
+
+    Maps are padded with blocked cells to the elementwise maximum of the batches' shapes,
+    rounded up by ``pad`` (see :func:`bucket_shape`). Family and map-name tables are merged
+    (a name that appears in several batches gets one id); batches without map names get
+    generated ones (``"map<k>:<i>"``) so their problems stay distinguishable.
+
+    Args:
+      batches: one or more :class:`Problems` with the same number of spatial dimensions.
+      pad: rounding of the common shape.
+
+    Returns:
+      One validated :class:`Problems`.
+    """
+    batches = list(batches)
+    if not batches:
+        raise ValueError("stack_problems: expected at least one batch")
+    nds = {p.ndim for p in batches}
+    if len(nds) != 1:
+        raise ValueError(f"stack_problems: batches mix 2D and 3D maps (ndim {sorted(nds)})")
+    shape = tuple(np.max([p.shape for p in batches], axis=0).tolist())
+    shape = bucket_shape(shape, pad)
+    occ = np.concatenate([pad_occupancy(np.asarray(p.occupancy), shape) for p in batches], axis=0)
+    families, fam_ids = _merge_table([p.families for p in batches], [np.asarray(p.family_id) for p in batches], "family")
+    if all(not p.families for p in batches):
+        families, fam_ids = (), [np.asarray(p.family_id, np.int32) for p in batches]
+    map_names, map_ids = _merge_table([p.map_names for p in batches], [np.asarray(p.map_id) for p in batches], "map")
+    cat = lambda name: np.concatenate([np.asarray(getattr(p, name)) for p in batches], axis=0)  # noqa: E731
+    out = Problems(
+        occupancy=jnp.asarray(occ),
+        start=jnp.asarray(cat("start"), jnp.int32),
+        goal=jnp.asarray(cat("goal"), jnp.int32),
+        extent=jnp.asarray(cat("extent"), jnp.int32),
+        optimal=jnp.asarray(cat("optimal"), jnp.float32),
+        resolution=jnp.asarray(cat("resolution"), jnp.float32),
+        map_id=jnp.asarray(np.concatenate(map_ids), jnp.int32),
+        family_id=jnp.asarray(np.concatenate(fam_ids), jnp.int32),
+        families=families,
+        map_names=map_names,
+    )
+    validate_problems(out)
+    return out
+
+
+def parse_numeric_table(path, body: bytes, first_line: int, nfields: int, dtype) -> tuple:
+    """Vectorised parse of whitespace-separated numeric lines with ``nfields`` fields each.
+
+    Blank lines are skipped. The fast path is ``np.fromstring``; on any failure a per-line
+    scan finds the offending line for the error message.
+
+    Args:
+      path: the file, for error messages.
+      body: the text after the header lines.
+      first_line: 1-based line number of the first line of ``body``.
+      nfields: fields per line.
+      dtype: ``np.int64`` or ``np.float64``.
+
+    Returns:
+      ``(values[N, nfields], line[N])``: the numbers and each row's 1-based line number.
+
+    Raises:
+      MapFormatError: a line with another number of fields or a field that is not a number.
+    """
+    buf = np.frombuffer(body, dtype=np.uint8)
+    if buf.size == 0:
+        return np.zeros((0, nfields), dtype), np.zeros(0, np.int32)
+    nl = buf == 10
+    ws = nl | (buf == 32) | (buf == 9) | (buf == 13)
+    tok_start = ~ws & np.concatenate([[True], ws[:-1]])
+    line_of = np.concatenate([[0], np.cumsum(nl)[:-1]])  # line index of every byte
+    n_lines = int(line_of[-1]) + 1
+    counts = np.bincount(line_of[tok_start], minlength=n_lines)
+    bad = np.flatnonzero((counts != nfields) & (counts != 0))
+    if bad.size:
+        i = int(bad[0])
+        raise MapFormatError(path, first_line + i, f"expected {nfields} whitespace-separated fields, got {counts[i]}")
+    rows = np.flatnonzero(counts == nfields)
+    values = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            values = np.fromstring(body, dtype=dtype, sep=" ")
+        except (ValueError, DeprecationWarning):
+            values = None
+    if values is None or values.size != rows.size * nfields:
+        conv = int if np.dtype(dtype).kind in "iu" else float
+        for i, raw in enumerate(body.split(b"\n")):
+            for tok in raw.split():
+                try:
+                    conv(tok)
+                except ValueError:
+                    raise MapFormatError(path, first_line + i, f"not a number: {tok[:40]!r}") from None
+        raise MapFormatError(path, first_line, "could not parse the numeric table")  # pragma: no cover
+    return values.reshape(rows.size, nfields), (rows + first_line).astype(np.int32)
