@@ -1,1 +1,33 @@
-"""pbjax.train."""
+"""Training for learned planners: labels, datasets, the optax loop, orbax checkpoints."""
+
+from pbjax.train.checkpoint import build_model, load_model, save_model
+from pbjax.train.config import TrainConfig, load_config
+from pbjax.train.data import Dataset, augment, augment_file, batches, from_problems, load_dataset, save_dataset, split_indices
+from pbjax.train.fit import FitResult, evaluate, fit, make_optimizer, make_train_step
+from pbjax.train.label import cost_to_go, dense_labels, legal_moves, optimal_trajectories, step_features
+
+__all__ = [
+    "TrainConfig",
+    "load_config",
+    "Dataset",
+    "from_problems",
+    "augment",
+    "augment_file",
+    "save_dataset",
+    "load_dataset",
+    "split_indices",
+    "batches",
+    "fit",
+    "FitResult",
+    "evaluate",
+    "make_optimizer",
+    "make_train_step",
+    "build_model",
+    "save_model",
+    "load_model",
+    "legal_moves",
+    "cost_to_go",
+    "dense_labels",
+    "optimal_trajectories",
+    "step_features",
+]

@@ -1,0 +1,71 @@
+"""Value Iteration Network (Tamar et al., NeurIPS 2016) with a dense per-cell policy head.
+
+``h``: 3x3 conv of the [free, goal] input to ``h_channels`` (150); ``r``: 1x1 conv to one reward
+channel; ``q``: ``kernel`` x ``kernel`` (3x3) conv of ``[r, v]`` to ``q_channels`` (10);
+``v = max_q``; ``k`` iterations. The policy is a per-cell linear map of the final ``q`` to the
+moves of the movement model, so one forward pass gives the policy at every cell (the
+original attends to the agent's cell only; dense labels train every cell at once).
+
+The recurrence ``q = W_r * r + W_v * v`` is computed as a 1x1-channel convolution by shifted
+adds (:func:`pbjax.nets.common.shift_conv`), with ``W_r * r`` computed once outside the loop.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from pbjax.moves import moves
+from pbjax.nets.common import grid_inputs, shift_conv
+
+__all__ = ["VIN"]
+
+
+class VIN(nnx.Module):
+    """VIN for 2D grids.
+
+    Args:
+      k: number of value-iteration steps (>= 1).
+      h_channels: channels of the first conv ``h``.
+      q_channels: channels of ``q`` (the "actions" of the value iteration).
+      kernel: odd side of the ``q`` convolution.
+      connectivity: 4 or 8, the number of policy outputs.
+      rngs: ``nnx.Rngs`` for initialisation (keyword).
+
+    Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``
+    logits over ``pbjax.moves.moves(2, connectivity)``.
+    """
+
+    def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8, rngs: nnx.Rngs):
+        if k < 1:
+            raise ValueError(f"k: must be >= 1, got {k}")
+        if kernel < 1 or kernel % 2 == 0:
+            raise ValueError(f"kernel: must be a positive odd size, got {kernel}")
+        self.k = int(k)
+        self.n_actions = len(moves(2, connectivity))
+        self.h = nnx.Conv(2, h_channels, (3, 3), rngs=rngs)
+        self.r = nnx.Conv(h_channels, 1, (1, 1), use_bias=False, rngs=rngs)
+        init = nnx.initializers.normal(0.01)  # small, as in the reference code: v stays bounded over k steps
+        self.w_r = nnx.Param(init(rngs.params(), (kernel, kernel, q_channels)))
+        self.w_v = nnx.Param(init(rngs.params(), (kernel, kernel, q_channels)))
+        self.policy = nnx.Linear(q_channels, self.n_actions, kernel_init=init, rngs=rngs)
+
+    def values(self, occupancy: jax.Array, goal: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """The final ``q: float32[B, H, W, q_channels]`` and ``v: float32[B, H, W]``."""
+        x = grid_inputs(occupancy, goal)
+        r = self.r(self.h(x))[..., 0]
+        qr = shift_conv(r, self.w_r[...])
+        w_v = self.w_v[...]
+
+        def step(v, _):
+            return jnp.max(qr + shift_conv(v, w_v), -1), None
+
+        v0 = jnp.max(qr, -1)
+        v, _ = jax.lax.scan(step, v0, None, length=self.k - 1)
+        q = qr + shift_conv(v, w_v)
+        return q, jnp.max(q, -1)
+
+    def __call__(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
+        q, _ = self.values(occupancy, goal)
+        return self.policy(q)

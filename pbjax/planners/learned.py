@@ -1,0 +1,200 @@
+"""Learned grid planners (``vin``, ``gppn``): a trained network's greedy policy, rolled out.
+
+One forward pass gives move logits at every cell of every map; the rollout then follows the
+arg-max legal move (illegal moves are masked under the movement model the network was trained
+for) from the start, batched as one ``vmap``-ed ``while_loop``. A rollout stops at the goal,
+when it would re-enter a cell it has visited (a deterministic policy then loops forever), when
+no move is legal, or at a step cap of ``max_steps_factor * (H + W)`` steps, a function of the
+map size only, never of the optimal path.
+
+``extras["stop"]``: 1 goal, 2 loop, 3 cap, 4 no legal move.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pbjax.moves import moves
+from pbjax.planners.registry import register
+from pbjax.types import PlanResult, Problems
+
+__all__ = ["LearnedPlanner", "rollout", "shipped_weights", "STOP_GOAL", "STOP_LOOP", "STOP_CAP", "STOP_STUCK"]
+
+STOP_GOAL, STOP_LOOP, STOP_CAP, STOP_STUCK = 1, 2, 3, 4
+_WEIGHTS = Path(__file__).resolve().parents[1] / "nets" / "weights"
+
+
+def shipped_weights(name: str) -> Path:
+    """Folder of the pretrained weights shipped for planner ``name`` (may not exist)."""
+    return _WEIGHTS / name
+
+
+@partial(jax.jit, static_argnames=("max_steps", "connectivity"))
+def rollout(logits, legal, start, goal, *, max_steps: int, connectivity: int):
+    """Greedy rollouts of per-cell policies.
+
+    Args:
+      logits: ``float[B, H, W, K]`` move scores at every cell.
+      legal: ``bool[B, H, W, K]`` legal moves (masked before the arg-max).
+      start, goal: ``int32[B, 2]``.
+      max_steps: static step cap.
+      connectivity: the moves ``K`` index (``pbjax.moves.moves(2, connectivity)``).
+
+    Returns:
+      ``(path int32[B, max_steps + 1, 2], path_len int32[B], visited bool[B, H, W],
+      steps int32[B], stop int32[B])``.
+    """
+    mv = jnp.asarray(moves(2, connectivity))
+    neg = jnp.finfo(jnp.float32).min
+    act = jnp.argmax(jnp.where(legal, logits, neg), -1)
+    has = jnp.any(legal, -1)
+
+    def one(act, has, s, g):
+        h, w = act.shape
+        path0 = jnp.broadcast_to(s, (max_steps + 1, 2))
+        vis0 = jnp.zeros((h, w), bool).at[s[0], s[1]].set(True)
+        stop0 = jnp.where(jnp.all(s == g), STOP_GOAL, 0)
+
+        def cond(c):
+            return c[4] == 0
+
+        def body(c):
+            t, pos, path, vis, stop = c
+            a = act[pos[0], pos[1]]
+            stuck = ~has[pos[0], pos[1]]
+            nxt = pos + mv[a]
+            loop = vis[nxt[0], nxt[1]]
+            move = ~stuck & ~loop
+            pos2 = jnp.where(move, nxt, pos)
+            path = jnp.where(move, path.at[t + 1].set(nxt), path)
+            vis = vis.at[pos2[0], pos2[1]].set(True)
+            t2 = t + move.astype(t.dtype)
+            stop = jnp.where(
+                stuck, STOP_STUCK, jnp.where(loop, STOP_LOOP, jnp.where(jnp.all(pos2 == g), STOP_GOAL, jnp.where(t2 >= max_steps, STOP_CAP, 0)))
+            )
+            return t2, pos2, path, vis, stop
+
+        t, pos, path, vis, stop = jax.lax.while_loop(cond, body, (jnp.int32(0), s, path0, vis0, stop0))
+        n = t + 1
+        last = path[t]
+        path = jnp.where((jnp.arange(max_steps + 1) < n)[:, None], path, last)
+        return path, n, vis, t, stop
+
+    return jax.vmap(one)(act, has, start, goal)
+
+
+class LearnedPlanner:
+    """A trained dense-policy network behind the planner interface.
+
+    Args:
+      name: planner name.
+      model: an ``nnx`` module ``model(occupancy, goal) -> logits[B, H, W, K]``.
+      config: its :class:`pbjax.train.config.TrainConfig` (movement model, step cap).
+      max_steps: fixed step cap; default ``ceil(config.max_steps_factor * (H + W))``.
+      batch_size: maps per network forward pass (bounds memory).
+    """
+
+    def __init__(self, name, model, config, *, max_steps: int | None = None, batch_size: int = 64):
+        from flax import nnx
+
+        if max_steps is not None and int(max_steps) < 1:
+            raise ValueError(f"max_steps: must be >= 1, got {max_steps}")
+        if int(batch_size) < 1:
+            raise ValueError(f"batch_size: must be >= 1, got {batch_size}")
+        self.name = name
+        self.config = config
+        self.max_steps = None if max_steps is None else int(max_steps)
+        self.batch_size = int(batch_size)
+        graphdef, state = nnx.split(model)
+        self._params = state
+
+        @jax.jit
+        def forward(state, occ, goal):
+            from pbjax.train.label import legal_moves
+
+            logits = nnx.merge(graphdef, state)(occ, goal)
+            return logits, legal_moves(occ, connectivity=config.connectivity, corner_cutting=config.corner_cutting)
+
+        self._forward = forward
+
+    def cap(self, shape) -> int:
+        """The step cap for maps of spatial ``shape``."""
+        if self.max_steps is not None:
+            return self.max_steps
+        return int(math.ceil(self.config.max_steps_factor * sum(shape)))
+
+    def policy(self, problems: Problems):
+        """``(logits float32[B, H, W, K], legal bool[B, H, W, K])`` for the batch, in chunks."""
+        b, bs = problems.batch_size, self.batch_size
+        outs = []
+        for lo in range(0, b, bs):
+            occ = problems.occupancy[lo : lo + bs]
+            goal = problems.goal[lo : lo + bs]
+            n = occ.shape[0]
+            if n < bs and b > bs:  # pad the last chunk so one compile serves the whole batch
+                occ = jnp.concatenate([occ, jnp.repeat(occ[:1], bs - n, 0)])
+                goal = jnp.concatenate([goal, jnp.repeat(goal[:1], bs - n, 0)])
+            lg, lm = self._forward(self._params, occ, goal)
+            outs.append((lg[:n], lm[:n]))
+        return jnp.concatenate([o[0] for o in outs]), jnp.concatenate([o[1] for o in outs])
+
+    def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
+        """Rolls the greedy policy out for every problem (``key`` is unused: greedy)."""
+        del key
+        if problems.ndim != 2:
+            raise ValueError(f"problems: planner {self.name!r} handles 2D maps only, got {problems.ndim}D")
+        logits, legal = self.policy(problems)
+        path, n, vis, steps, stop = rollout(
+            logits, legal, problems.start, problems.goal, max_steps=self.cap(problems.shape), connectivity=self.config.connectivity
+        )
+        return PlanResult(
+            path=path.astype(jnp.float32),
+            path_len=n.astype(jnp.int32),
+            visited=vis,
+            expansions=steps.astype(jnp.int32),
+            extras={"stop": stop.astype(jnp.int32)},
+        )
+
+
+def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None, max_steps: int | None = None, batch_size: int = 64):
+    from pbjax.train import checkpoint as ckpt
+    from pbjax.train.config import TrainConfig
+
+    if checkpoint is None and config is None and init_seed is None:
+        checkpoint = shipped_weights(name)
+        if not (checkpoint / "config.json").is_file():
+            raise FileNotFoundError(
+                f"planner {name!r}: no pretrained weights are shipped in {str(checkpoint)!r} yet; train a model "
+                f"(`pbjax train {name} --config FILE`) and pass checkpoint='<workdir>/best', or pass init_seed=0 for an untrained network"
+            )
+    if checkpoint is not None:
+        path = Path(checkpoint)
+        if (path / "best" / "config.json").is_file():  # a training workdir
+            path = path / "best"
+        model, cfg, _ = ckpt.load_model(path)
+        if cfg.model != name:
+            raise ValueError(f"checkpoint: {str(path)!r} holds a {cfg.model!r} model, not {name!r}")
+    else:
+        cfg = config if config is not None else TrainConfig(model=name)
+        if cfg.model != name:
+            raise ValueError(f"config: model is {cfg.model!r}, not {name!r}")
+        model = ckpt.build_model(cfg, jax.random.key(0 if init_seed is None else int(init_seed)))
+    return LearnedPlanner(name, model, cfg, max_steps=max_steps, batch_size=batch_size)
+
+
+@register("vin", family="learned", backend="jax", dims=(2,))
+def make_vin(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64):
+    """Value Iteration Network (Tamar et al. 2016), greedy rollout of its dense policy."""
+    return _make("vin", checkpoint, config, init_seed, max_steps, batch_size)
+
+
+@register("gppn", family="learned", backend="jax", dims=(2,))
+def make_gppn(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64):
+    """Gated Path Planning Network (Lee et al. 2018), greedy rollout of its dense policy."""
+    return _make("gppn", checkpoint, config, init_seed, max_steps, batch_size)

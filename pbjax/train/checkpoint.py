@@ -1,0 +1,104 @@
+"""Orbax checkpoints of training state and of finished models.
+
+- :func:`save_state` / :func:`restore_state`: the full training state (parameters, optimiser
+  state, best parameters, step) plus JSON metadata (config, history, counters), so that an
+  interrupted run resumes exactly.
+- :func:`save_model` / :func:`load_model`: one model's parameters and config, the form the
+  learned planners load (also the form of shipped weights).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+from flax import nnx
+
+from pbjax.train.config import TrainConfig
+
+__all__ = ["checkpoint_manager", "latest_step", "save_state", "restore_state", "save_model", "load_model", "build_model"]
+
+
+def checkpoint_manager(directory, *, max_to_keep: int = 2) -> ocp.CheckpointManager:
+    """An orbax manager for ``directory`` (created if missing)."""
+    directory = Path(directory).resolve()
+    return ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True))
+
+
+def latest_step(directory) -> int | None:
+    """The newest saved step under ``directory``, or None when there is none."""
+    directory = Path(directory).resolve()
+    if not directory.is_dir():
+        return None
+    with ocp.CheckpointManager(directory) as m:
+        return m.latest_step()
+
+
+def save_state(manager: ocp.CheckpointManager, step: int, state: dict, meta: dict) -> None:
+    """Saves the pytree ``state`` and the JSON-serialisable ``meta`` as checkpoint ``step``."""
+    manager.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)), force=True)
+    manager.wait_until_finished()
+
+
+def restore_state(manager: ocp.CheckpointManager, like: dict, step: int | None = None) -> tuple[dict, dict, int]:
+    """Restores ``(state, meta, step)``; ``like`` gives the pytree structure, shapes and dtypes.
+
+    Raises:
+      FileNotFoundError: when the manager's directory holds no checkpoint.
+    """
+    step = manager.latest_step() if step is None else int(step)
+    if step is None:
+        raise FileNotFoundError(f"no checkpoint in {str(manager.directory)!r}")
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+    out = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
+    return out.state, out.meta, step
+
+
+def build_model(cfg: TrainConfig, key: jax.Array) -> nnx.Module:
+    """The untrained network that ``cfg`` describes, initialised from ``key``."""
+    from pbjax.nets import GPPN, VIN
+
+    rngs = nnx.Rngs(params=key)
+    if cfg.model == "vin":
+        return VIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, kernel=cfg.kernel, connectivity=cfg.connectivity, rngs=rngs)
+    if cfg.model == "gppn":
+        return GPPN(k=cfg.k, hidden=cfg.channels, kernel=cfg.kernel, connectivity=cfg.connectivity, rngs=rngs)
+    raise ValueError(f"model: unknown model {cfg.model!r}")
+
+
+def save_model(path, params: Any, cfg: TrainConfig, *, extra: dict | None = None) -> Path:
+    """Writes a model (pure-dict ``params`` + config + optional ``extra`` JSON) to ``path``."""
+    path = Path(path).resolve()
+    path.mkdir(parents=True, exist_ok=True)
+    with ocp.StandardCheckpointer() as c:
+        c.save(path / "params", params, force=True)
+    (path / "config.json").write_text(json.dumps({"config": cfg.to_dict(), **(extra or {})}, indent=1))
+    return path
+
+
+def load_model(path) -> tuple[nnx.Module, TrainConfig, dict]:
+    """Loads a model saved by :func:`save_model`.
+
+    Returns:
+      ``(model, config, extra)``: the network with its trained parameters, its config and the
+      extra JSON entries (e.g. test results).
+
+    Raises:
+      FileNotFoundError: when ``path`` holds no saved model.
+    """
+    path = Path(path).resolve()
+    if not (path / "config.json").is_file() or not (path / "params").is_dir():
+        raise FileNotFoundError(f"{str(path)!r} holds no saved model (expected config.json and params/)")
+    blob = json.loads((path / "config.json").read_text())
+    cfg = TrainConfig.from_dict(blob.pop("config"), source=str(path / "config.json"))
+    model = build_model(cfg, jax.random.key(0))
+    state = nnx.state(model, nnx.Param)
+    like = state.to_pure_dict()
+    with ocp.StandardCheckpointer() as c:
+        params = c.restore(path / "params", jax.tree.map(ocp.utils.to_shape_dtype_struct, like))
+    nnx.replace_by_pure_dict(state, params)
+    nnx.update(model, state)
+    return model, cfg, blob

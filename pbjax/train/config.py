@@ -1,0 +1,175 @@
+"""The training configuration: one frozen, validated dataclass per run.
+
+A config is written as TOML or JSON (a flat table of the fields below) and read with
+:func:`load_config`; every field is checked on construction and a wrong one raises a
+``ValueError`` naming the field, its value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+__all__ = ["TrainConfig", "load_config", "MODELS", "OPTIMIZERS", "VAL_METRICS"]
+
+MODELS = ("vin", "gppn")
+OPTIMIZERS = ("adam", "adamw", "sgd", "rmsprop")
+VAL_METRICS = ("accuracy", "loss")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of one training run.
+
+    Attributes:
+      model: ``"vin"`` or ``"gppn"``.
+      k: recurrence iterations of the network.
+      channels: VIN ``h`` channels / GPPN hidden channels.
+      q_channels: VIN ``q`` channels (ignored by GPPN).
+      kernel: VIN ``q`` kernel / GPPN recurrence kernel ``F`` (odd).
+      connectivity: 4 or 8 moves (labels, masks and the policy head).
+      corner_cutting: movement model of labels and rollouts.
+      optimizer: one of ``adam, adamw, sgd, rmsprop``.
+      learning_rate: > 0.
+      weight_decay: >= 0 (adamw only; must be 0 otherwise).
+      momentum: sgd momentum in [0, 1).
+      grad_clip: global-norm clip; 0 disables it.
+      batch_size: maps per step.
+      epochs: passes over the training split.
+      seed: seeds the split, the initialisation and the batch order.
+      split: train / validation / test fractions (sum 1).
+      val_metric: ``"accuracy"`` (higher is better) or ``"loss"`` (lower is better) keeps
+        the best model.
+      checkpoint_every: also checkpoint every this many steps (0: only at epoch ends).
+      max_to_keep: checkpoints kept (the best model is kept separately).
+      dataset: path of a saved dataset (``.npz``); empty to generate one from the fields below.
+      families: map families to generate (``pbjax.maps.generate``).
+      n_maps: maps per family to generate.
+      shape: generated map shape ``(H, W)``.
+      max_steps_factor: learned-planner rollout cap as a multiple of ``H + W`` (not of the
+        optimal path).
+    """
+
+    model: str = "vin"
+    k: int = 40
+    channels: int = 150
+    q_channels: int = 10
+    kernel: int = 3
+    connectivity: int = 8
+    corner_cutting: bool = False
+    optimizer: str = "adam"
+    learning_rate: float = 1e-3
+    weight_decay: float = 0.0
+    momentum: float = 0.0
+    grad_clip: float = 1.0
+    batch_size: int = 32
+    epochs: int = 10
+    seed: int = 0
+    split: tuple = (0.6, 0.2, 0.2)
+    val_metric: str = "accuracy"
+    checkpoint_every: int = 0
+    max_to_keep: int = 2
+    dataset: str = ""
+    families: tuple = ("uniform",)
+    n_maps: int = 1000
+    shape: tuple = (64, 64)
+    max_steps_factor: float = 8.0
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.type == "tuple" and isinstance(v, list):
+                object.__setattr__(self, f.name, tuple(v))
+        self._validate()
+
+    def _validate(self):
+        def bad(name, allowed):
+            raise ValueError(f"config field {name!r}: got {getattr(self, name)!r}; expected {allowed}")
+
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            want = {"int": int, "float": (int, float), "bool": bool, "str": str, "tuple": tuple}[f.type]
+            if f.type in ("int", "float") and isinstance(v, bool) or not isinstance(v, want):
+                bad(f.name, f"a value of type {f.type}")
+        if self.model not in MODELS:
+            bad("model", f"one of {MODELS}")
+        if self.optimizer not in OPTIMIZERS:
+            bad("optimizer", f"one of {OPTIMIZERS}")
+        if self.val_metric not in VAL_METRICS:
+            bad("val_metric", f"one of {VAL_METRICS}")
+        if self.connectivity not in (4, 8):
+            bad("connectivity", "4 or 8 (2D maps)")
+        for name in ("k", "channels", "q_channels", "batch_size", "epochs", "max_to_keep", "n_maps"):
+            if getattr(self, name) < 1:
+                bad(name, "an integer >= 1")
+        if self.kernel < 1 or self.kernel % 2 == 0:
+            bad("kernel", "a positive odd integer")
+        if not self.learning_rate > 0:
+            bad("learning_rate", "a number > 0")
+        if self.weight_decay < 0 or (self.weight_decay > 0 and self.optimizer != "adamw"):
+            bad("weight_decay", ">= 0, and > 0 only with optimizer 'adamw'")
+        if not 0 <= self.momentum < 1:
+            bad("momentum", "a number in [0, 1)")
+        if self.grad_clip < 0:
+            bad("grad_clip", "a number >= 0 (0 disables clipping)")
+        if self.checkpoint_every < 0 or self.seed < 0:
+            bad("checkpoint_every" if self.checkpoint_every < 0 else "seed", "an integer >= 0")
+        if len(self.split) != 3 or any(not isinstance(x, (int, float)) or x < 0 for x in self.split) or abs(sum(self.split) - 1) > 1e-6:
+            bad("split", "three non-negative fractions (train, validation, test) summing to 1")
+        if self.split[0] == 0 or self.split[1] == 0:
+            bad("split", "non-zero train and validation fractions")
+        if len(self.shape) != 2 or any(not isinstance(x, int) or x < 2 for x in self.shape):
+            bad("shape", "two integers >= 2, (H, W)")
+        if not self.families or any(not isinstance(x, str) for x in self.families):
+            bad("families", "a non-empty list of family names")
+        if not self.max_steps_factor > 0:
+            bad("max_steps_factor", "a number > 0")
+
+    def replace(self, **kw) -> "TrainConfig":
+        """A copy with fields changed (validated)."""
+        return dataclasses.replace(self, **kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable dict (tuples become lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], *, source: str = "config") -> "TrainConfig":
+        """Builds a config from a flat dict, rejecting unknown keys by name."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"{source}: unknown config field(s) {unknown}; valid fields: {', '.join(sorted(names))}")
+        return cls(**d)
+
+
+def load_config(path, **overrides) -> TrainConfig:
+    """Reads a TOML (``.toml``) or JSON (``.json``) config file; ``overrides`` win.
+
+    Raises:
+      FileNotFoundError: when ``path`` does not exist.
+      ValueError: for a parse error, an unknown field or an invalid value (naming the file).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file {str(path)!r} not found")
+    text = path.read_text()
+    try:
+        if path.suffix == ".toml":
+            import tomllib
+
+            d = tomllib.loads(text)
+        elif path.suffix == ".json":
+            d = json.loads(text)
+        else:
+            raise ValueError(f"{path}: config files must end in .toml or .json")
+    except (ValueError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: cannot parse config: {e}") from None
+    d.update(overrides)
+    try:
+        return TrainConfig.from_dict(d, source=str(path))
+    except (TypeError, ValueError) as e:
+        msg = str(e)
+        raise ValueError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None

@@ -1,0 +1,346 @@
+"""The optax training loop for dense-label grid planners (VIN, GPPN, ...).
+
+The network sees a map and its goal and outputs move logits at every cell; the loss at
+each labelled cell is ``-log P(optimal set)`` = ``logsumexp(legal logits) - logsumexp(optimal
+logits)`` (illegal moves are masked out, so ties among optimal moves are never penalised),
+averaged over the labelled cells of the batch. Accuracy = the arg-max legal move is optimal.
+
+:func:`fit` runs epochs of a jitted train step over a seeded 60/20/20 split, validates every
+epoch, keeps the best parameters by the validation metric, checkpoints with orbax (parameters,
+optimiser state, config, history) and resumes an interrupted run exactly: the batch order is
+a function of (seed, epoch) and the checkpoint holds everything else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import nnx
+
+from pbjax.train import checkpoint as ckpt
+from pbjax.train.config import TrainConfig
+from pbjax.train.data import Dataset, split_indices
+from pbjax.train.label import legal_moves
+
+__all__ = [
+    "make_optimizer",
+    "model_fns",
+    "loss_and_metrics",
+    "make_train_step",
+    "make_eval_step",
+    "evaluate",
+    "fit",
+    "FitResult",
+    "plot_history",
+]
+
+log = logging.getLogger("pbjax.train")
+log.propagate = False  # the run's log goes to its train.log (the CLI adds a console handler)
+
+
+def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
+    """The optax optimiser of ``cfg`` (with global-norm clipping when ``grad_clip > 0``)."""
+    if cfg.optimizer == "adam":
+        tx = optax.adam(cfg.learning_rate)
+    elif cfg.optimizer == "adamw":
+        tx = optax.adamw(cfg.learning_rate, weight_decay=cfg.weight_decay)
+    elif cfg.optimizer == "sgd":
+        tx = optax.sgd(cfg.learning_rate, momentum=cfg.momentum or None)
+    elif cfg.optimizer == "rmsprop":
+        tx = optax.rmsprop(cfg.learning_rate, momentum=cfg.momentum)
+    else:
+        raise ValueError(f"optimizer: unknown optimizer {cfg.optimizer!r}")
+    return optax.chain(optax.clip_by_global_norm(cfg.grad_clip), tx) if cfg.grad_clip > 0 else tx
+
+
+def model_fns(cfg: TrainConfig, key: jax.Array) -> tuple[Callable, dict]:
+    """A pure ``apply(params, occupancy, goal) -> logits`` and the initial pure-dict params."""
+    model = ckpt.build_model(cfg, key)
+    return pure_apply(model)
+
+
+def pure_apply(model: nnx.Module) -> tuple[Callable, dict]:
+    """Splits an nnx model into a pure apply function and its pure-dict parameters."""
+    graphdef, state = nnx.split(model)
+
+    def apply(params, occupancy, goal):
+        st = jax.tree.map(lambda x: x, state)
+        nnx.replace_by_pure_dict(st, params)
+        return nnx.merge(graphdef, st)(occupancy, goal)
+
+    return apply, state.to_pure_dict()
+
+
+def loss_and_metrics(logits: jax.Array, labels: jax.Array, legal: jax.Array, weight: jax.Array | None = None) -> dict:
+    """Sums of the set loss and of correct arg-max moves over labelled cells.
+
+    Args:
+      logits: ``float[B, *S, K]``.
+      labels: ``bool[B, *S, K]`` multi-hot optimal moves (a subset of ``legal``).
+      legal: ``bool[B, *S, K]`` legal moves.
+      weight: ``float[B]`` per-map weight (0 drops a padding map); default 1.
+
+    Returns:
+      dict of scalars ``loss_sum``, ``correct``, ``count`` (labelled cells).
+    """
+    neg = jnp.finfo(jnp.float32).min
+    lse_all = jax.nn.logsumexp(jnp.where(legal, logits, neg), axis=-1)
+    lse_opt = jax.nn.logsumexp(jnp.where(labels, logits, neg), axis=-1)
+    has = jnp.any(labels, axis=-1).astype(jnp.float32)
+    if weight is not None:
+        has = has * weight.reshape((-1,) + (1,) * (has.ndim - 1))
+    best = jnp.argmax(jnp.where(legal, logits, neg), axis=-1)
+    hit = jnp.take_along_axis(labels, best[..., None], axis=-1)[..., 0]
+    return {
+        "loss_sum": jnp.sum(has * (lse_all - lse_opt)),
+        "correct": jnp.sum(has * hit),
+        "count": jnp.sum(has),
+    }
+
+
+def _batch_terms(apply, cfg, params, batch, weight=None):
+    occ, goal, labels = batch["occupancy"], batch["goal"], batch["labels"]
+    legal = legal_moves(occ, connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting)
+    logits = apply(params, occ, goal)
+    return loss_and_metrics(logits, labels, legal, weight)
+
+
+def make_train_step(apply: Callable, tx: optax.GradientTransformation, cfg: TrainConfig) -> Callable:
+    """The jitted ``step(params, opt_state, batch) -> (params, opt_state, metrics)``.
+
+    ``batch`` holds ``occupancy: bool[B, H, W]``, ``goal: int32[B, 2]``,
+    ``labels: bool[B, H, W, K]``; ``metrics`` has ``loss`` and ``accuracy`` of the batch.
+    """
+
+    def loss_fn(params, batch):
+        t = _batch_terms(apply, cfg, params, batch)
+        n = jnp.maximum(t["count"], 1.0)
+        return t["loss_sum"] / n, t["correct"] / n
+
+    @jax.jit
+    def step(params, opt_state, batch):
+        (loss, acc), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, batch)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, {"loss": loss, "accuracy": acc}
+
+    return step
+
+
+def make_eval_step(apply: Callable, cfg: TrainConfig) -> Callable:
+    """The jitted ``eval(params, batch, weight) -> {loss_sum, correct, count}``."""
+    return jax.jit(lambda params, batch, weight: _batch_terms(apply, cfg, params, batch, weight))
+
+
+def _gather(ds: Dataset, idx: np.ndarray) -> dict:
+    return {k: jnp.asarray(ds[k][idx]) for k in ("occupancy", "goal", "labels")}
+
+
+def evaluate(eval_step: Callable, params, ds: Dataset, idx: np.ndarray, batch_size: int) -> dict:
+    """Mean loss and accuracy over the labelled cells of maps ``idx`` (fixed batch shape)."""
+    tot = {"loss_sum": 0.0, "correct": 0.0, "count": 0.0}
+    idx = np.asarray(idx)
+    for lo in range(0, len(idx), batch_size):
+        part = idx[lo : lo + batch_size]
+        w = np.ones(batch_size, np.float32)
+        if len(part) < batch_size:  # pad with copies of the first map at weight 0
+            w[len(part) :] = 0.0
+            part = np.concatenate([part, np.full(batch_size - len(part), part[0])])
+        t = jax.device_get(eval_step(params, _gather(ds, part), jnp.asarray(w)))
+        for k in tot:
+            tot[k] += float(t[k])
+    n = max(tot["count"], 1.0)
+    return {"loss": tot["loss_sum"] / n, "accuracy": tot["correct"] / n}
+
+
+@dataclasses.dataclass
+class FitResult:
+    """What :func:`fit` returns.
+
+    Attributes:
+      params: final parameters; best_params: parameters of the best validation epoch.
+      history: one dict per finished epoch (epoch, step, train/val loss and accuracy, seconds).
+      step: number of train steps done; finished: whether all epochs ran.
+      split: train / validation / test map indices.
+      apply: the pure ``apply(params, occupancy, goal) -> logits``.
+    """
+
+    params: Any
+    best_params: Any
+    history: list
+    step: int
+    finished: bool
+    split: tuple
+    apply: Callable
+    workdir: Path
+
+
+def _better(metric: str, new: float, old: float | None) -> bool:
+    if old is None:
+        return True
+    return new > old if metric == "accuracy" else new < old
+
+
+def fit(
+    cfg: TrainConfig,
+    dataset: Dataset,
+    workdir,
+    *,
+    max_steps: int | None = None,
+    resume: bool = True,
+    progress: bool = True,
+    plot: bool = True,
+) -> FitResult:
+    """Trains ``cfg.model`` on ``dataset`` (which needs the ``labels`` field).
+
+    Args:
+      cfg: the training config.
+      dataset: a labelled dataset whose movement model matches ``cfg``.
+      workdir: run folder: ``checkpoints/``, ``best/`` (the best model, :func:`load_model`
+        form), ``train.log``, ``curves.png``.
+      max_steps: stop after this many total steps (simulates an interruption; a later call
+        with ``resume=True`` continues).
+      resume: continue from the newest checkpoint in ``workdir`` when there is one.
+      progress: show a progress bar.
+      plot: write ``curves.png`` after every epoch.
+
+    Returns:
+      A :class:`FitResult`.
+    """
+    if "labels" not in dataset:
+        raise ValueError("dataset: needs the 'labels' field (pbjax.train.data.augment(ds, ['labels']))")
+    m = dataset.meta
+    if m.get("connectivity") != cfg.connectivity or bool(m.get("corner_cutting")) != cfg.corner_cutting:
+        raise ValueError(
+            f"dataset: labelled with connectivity={m.get('connectivity')}, corner_cutting={m.get('corner_cutting')} "
+            f"but the config asks for connectivity={cfg.connectivity}, corner_cutting={cfg.corner_cutting}"
+        )
+    workdir = Path(workdir).resolve()
+    workdir.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(workdir / "train.log")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        return _fit(cfg, dataset, workdir, max_steps, resume, progress, plot)
+    finally:
+        log.removeHandler(handler)
+        handler.close()
+
+
+def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
+    key = jax.random.key(cfg.seed)
+    k_split, k_init, k_shuffle = jax.random.split(key, 3)
+    train_idx, val_idx, test_idx = split_indices(k_split, len(dataset), cfg.split)
+    spe = len(train_idx) // cfg.batch_size
+    if spe == 0:
+        raise ValueError(f"batch_size: {cfg.batch_size} exceeds the {len(train_idx)} training maps")
+    total = spe * cfg.epochs
+    apply, params = model_fns(cfg, k_init)
+    tx = make_optimizer(cfg)
+    state = {"params": params, "opt_state": tx.init(params), "best_params": params, "step": jnp.asarray(0, jnp.int32)}
+    meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
+    manager = ckpt.checkpoint_manager(workdir / "checkpoints", max_to_keep=cfg.max_to_keep)
+    if resume and manager.latest_step() is not None:
+        state, meta, _ = ckpt.restore_state(manager, state)
+        if meta["config"] != cfg.to_dict():
+            raise ValueError(f"{workdir}: its checkpoints were made with a different config; use a new workdir or resume=False")
+        log.info("resumed at step %d", int(state["step"]))
+    step_fn = make_train_step(apply, tx, cfg)
+    eval_fn = make_eval_step(apply, cfg)
+    step = int(state["step"])
+    stop = total if max_steps is None else min(total, int(max_steps))
+    params, opt_state = state["params"], state["opt_state"]
+    best_params = state["best_params"]
+    history, best, running = meta["history"], meta["best"], list(meta["running"])
+    log.info("model %s, %d/%d/%d maps, %d steps/epoch, %d epochs", cfg.model, len(train_idx), len(val_idx), len(test_idx), spe, cfg.epochs)
+
+    def snapshot():
+        s = {"params": params, "opt_state": opt_state, "best_params": best_params, "step": jnp.asarray(step, jnp.int32)}
+        ckpt.save_state(manager, step, s, {"config": cfg.to_dict(), "history": history, "best": best, "running": running})
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total, initial=step, desc=f"train {cfg.model}", unit="step", leave=False)
+    t_epoch = time.perf_counter()
+    perm, perm_epoch = None, -1
+    while step < stop:
+        epoch, i = divmod(step, spe)
+        if perm_epoch != epoch:
+            perm = np.asarray(jax.random.permutation(jax.random.fold_in(k_shuffle, epoch), len(train_idx)))
+            perm_epoch = epoch
+        idx = train_idx[perm[i * cfg.batch_size : (i + 1) * cfg.batch_size]]
+        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx))
+        mt = jax.device_get(mt)
+        running = [running[0] + float(mt["loss"]), running[1] + float(mt["accuracy"]), running[2] + 1]
+        step += 1
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{float(mt['loss']):.4f}", acc=f"{float(mt['accuracy']):.3f}")
+        if not math.isfinite(float(mt["loss"])):
+            raise FloatingPointError(f"training diverged at step {step}: loss {mt['loss']}; lower learning_rate")
+        if step % spe == 0:
+            v = evaluate(eval_fn, params, dataset, val_idx, cfg.batch_size)
+            rec = {
+                "epoch": epoch + 1,
+                "step": step,
+                "train_loss": running[0] / running[2],
+                "train_accuracy": running[1] / running[2],
+                "val_loss": v["loss"],
+                "val_accuracy": v["accuracy"],
+                "seconds": time.perf_counter() - t_epoch,
+            }
+            t_epoch = time.perf_counter()
+            running = [0.0, 0.0, 0]
+            score = v[cfg.val_metric]
+            if _better(cfg.val_metric, score, None if best is None else best["score"]):
+                best = {"score": score, "epoch": epoch + 1}
+                best_params = params
+                ckpt.save_model(workdir / "best", best_params, cfg, extra={"epoch": epoch + 1, "val": v})
+            history.append(rec)
+            log.info(
+                "epoch %d step %d train loss %.4f acc %.4f | val loss %.4f acc %.4f | %.1fs",
+                rec["epoch"], step, rec["train_loss"], rec["train_accuracy"], rec["val_loss"], rec["val_accuracy"], rec["seconds"],
+            )
+            if plot:
+                plot_history(history, workdir / "curves.png")
+            snapshot()
+        elif cfg.checkpoint_every and step % cfg.checkpoint_every == 0:
+            snapshot()
+    if bar is not None:
+        bar.close()
+    if manager.latest_step() != step:
+        snapshot()
+    manager.close()
+    return FitResult(params, best_params, history, step, step >= total, (train_idx, val_idx, test_idx), apply, workdir)
+
+
+def plot_history(history: list, path) -> None:
+    """Loss and accuracy per epoch (train and validation) as a two-panel PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [h["epoch"] for h in history]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    for j, name in enumerate(("loss", "accuracy")):
+        ax[j].plot(ep, [h[f"train_{name}"] for h in history], "o-", label="train")
+        ax[j].plot(ep, [h[f"val_{name}"] for h in history], "s-", label="validation")
+        ax[j].set_xlabel("epoch")
+        ax[j].set_ylabel(name)
+        ax[j].grid(alpha=0.3)
+        ax[j].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

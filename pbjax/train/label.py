@@ -1,0 +1,365 @@
+"""Ground truth for learned planners, from the exact cost-to-go under the movement model.
+
+Everything here is batched JAX on fixed shapes (one compile per map shape):
+
+- :func:`legal_moves` — which moves of :func:`pbjax.moves.moves` are legal at every cell;
+- :func:`cost_to_go` — the exact distance to the goal (the distance field from the goal;
+  moves are symmetric, so cost-to-go to the goal equals the field from the goal);
+- :func:`dense_labels` — the multi-hot set of optimal moves at every free cell, so tied
+  optimal moves are never counted as errors;
+- :func:`optimal_trajectories` — start-to-goal optimal paths as padded sequences with masks;
+- :func:`step_features` — the per-step features of PathBench's generator (positions,
+  direction/distance/angle to the goal, obstacle rays, valid moves, a k x k local view).
+
+A move ``m`` is optimal at cell ``c`` when it is legal and ``cost(m) + d(c + m) == d(c)``
+within ``tol`` (``d`` = cost-to-go). Cells that are blocked, unreachable or the goal itself
+have no optimal move.
+"""
+
+from __future__ import annotations
+
+import itertools
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pbjax.moves import check_connectivity, move_costs, moves, sweep_offsets
+
+__all__ = [
+    "shift",
+    "legal_moves",
+    "cost_to_go",
+    "dense_labels",
+    "optimal_trajectories",
+    "ray_directions",
+    "ray_distances",
+    "step_features",
+    "FEATURE_NAMES",
+]
+
+DEFAULT_TOL = 1e-3
+
+
+def shift(x: jax.Array, offset, fill) -> jax.Array:
+    """``out[b, c] = x[b, c + offset]``, with ``fill`` where ``c + offset`` leaves the map.
+
+    Args:
+      x: ``[B, *S, ...]`` array; the spatial axes are ``1 .. len(offset)``.
+      offset: ``int[nd]`` static cell offset.
+      fill: value for cells whose source lies outside the map.
+    """
+    nd = len(offset)
+    pad = [(0, 0)] + [(1, 1)] * nd + [(0, 0)] * (x.ndim - 1 - nd)
+    xp = jnp.pad(x, pad, constant_values=fill)
+    idx = (slice(None),) + tuple(slice(1 + int(o), 1 + int(o) + n) for o, n in zip(offset, x.shape[1 : 1 + nd]))
+    return xp[idx]
+
+
+def _check_occupancy(occupancy) -> jax.Array:
+    occ = jnp.asarray(occupancy)
+    if occ.ndim not in (3, 4):
+        raise ValueError(f"occupancy: expected bool[B, H, W] or bool[B, D, H, W], got shape {occ.shape}")
+    if occ.dtype != jnp.bool_:
+        raise TypeError(f"occupancy: expected dtype bool (True = blocked), got {occ.dtype}")
+    return occ
+
+
+def legal_moves(occupancy, *, connectivity: int | None = None, corner_cutting: bool = False) -> jax.Array:
+    """Legality of every move at every cell, under the movement model (DESIGN.md §3).
+
+    Args:
+      occupancy: ``bool[B, *S]``; True = blocked (outside the map counts as blocked).
+      connectivity: 4/8 in 2D, 6/18/26 in 3D; default 8 / 26.
+      corner_cutting: when False (default) every cell a move sweeps must be free.
+
+    Returns:
+      ``bool[B, *S, K]``, False at blocked cells; move ``k`` is ``moves(nd, connectivity)[k]``.
+    """
+    occ = _check_occupancy(occupancy)
+    nd = occ.ndim - 1
+    mv = moves(nd, connectivity)
+    free = ~occ
+    out = []
+    for m in mv:
+        ok = free & ~shift(occ, m, True)
+        if not corner_cutting:
+            for s in sweep_offsets(m):
+                ok = ok & ~shift(occ, s, True)
+        out.append(ok)
+    return jnp.stack(out, axis=-1)
+
+
+@partial(jax.jit, static_argnames=("connectivity", "corner_cutting"))
+def _bellman_ford(occupancy, goal, connectivity, corner_cutting):
+    """Exact distance field from ``goal`` by synchronous relaxation (converges as a batch)."""
+    nd = occupancy.ndim - 1
+    mv = moves(nd, connectivity)
+    cost = move_costs(nd, connectivity).astype(np.float32)
+    legal = legal_moves(occupancy, connectivity=connectivity, corner_cutting=corner_cutting)
+    b = occupancy.shape[0]
+    onehot = jnp.zeros(occupancy.shape, bool).at[(jnp.arange(b),) + tuple(goal.T)].set(True)
+    d0 = jnp.where(onehot & ~occupancy, 0.0, jnp.inf).astype(jnp.float32)
+    cap = int(np.prod(occupancy.shape[1:]))
+
+    def relax(d):
+        cand = [jnp.where(legal[..., k], cost[k] + shift(d, m, jnp.inf), jnp.inf) for k, m in enumerate(mv)]
+        return jnp.minimum(d, jnp.min(jnp.stack(cand, -1), -1))
+
+    def cond(s):
+        i, _, changed = s
+        return changed & (i < cap)
+
+    def body(s):
+        i, d, _ = s
+        nxt = relax(d)
+        return i + 1, nxt, jnp.any(nxt != d)
+
+    _, d, _ = jax.lax.while_loop(cond, body, (0, d0, True))
+    return d
+
+
+def cost_to_go(occupancy, goal, *, connectivity: int | None = None, corner_cutting: bool = False) -> jax.Array:
+    """Exact shortest-path cost from every cell to ``goal`` under the movement model.
+
+    Uses ``pbjax.planners.field.distance_field`` (the shared exact field) when it is
+    available, else an equivalent batched Bellman-Ford relaxation.
+
+    Args:
+      occupancy: ``bool[B, *S]``; True = blocked.
+      goal: ``int[B, nd]`` goal cells.
+
+    Returns:
+      ``float32[B, *S]``; 0 at the goal, ``inf`` at unreachable and blocked cells.
+    """
+    occ = _check_occupancy(occupancy)
+    goal = jnp.asarray(goal, jnp.int32)
+    nd = occ.ndim - 1
+    if goal.shape != (occ.shape[0], nd):
+        raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
+    conn = check_connectivity(nd, connectivity)
+    try:
+        from pbjax.planners.field import distance_field
+    except ImportError:  # the shared field is not in this checkout: same result, plainer kernel
+        return _bellman_ford(occ, goal, conn, bool(corner_cutting))
+    d = distance_field(occ, goal, connectivity=conn, corner_cutting=bool(corner_cutting))
+    return jnp.where(occ, jnp.inf, jnp.asarray(d, jnp.float32))
+
+
+def dense_labels(
+    occupancy,
+    dist,
+    *,
+    connectivity: int | None = None,
+    corner_cutting: bool = False,
+    tol: float = DEFAULT_TOL,
+) -> jax.Array:
+    """The multi-hot set of optimal moves at every cell.
+
+    Args:
+      occupancy: ``bool[B, *S]``; True = blocked.
+      dist: ``float[B, *S]`` cost-to-go to the goal (:func:`cost_to_go`).
+      tol: absolute tolerance of the optimality test ``cost(m) + d(c + m) == d(c)``. The
+        default 1e-3 separates distinct path costs ``a + b·sqrt(2)`` for paths up to a few
+        hundred cells while absorbing float32 rounding in the field.
+
+    Returns:
+      ``bool[B, *S, K]``; all False at blocked, unreachable and goal cells.
+    """
+    occ = _check_occupancy(occupancy)
+    dist = jnp.asarray(dist, jnp.float32)
+    if dist.shape != occ.shape:
+        raise ValueError(f"dist: expected shape {tuple(occ.shape)} (same as occupancy), got {tuple(dist.shape)}")
+    nd = occ.ndim - 1
+    mv = moves(nd, connectivity)
+    cost = move_costs(nd, connectivity).astype(np.float32)
+    legal = legal_moves(occ, connectivity=connectivity, corner_cutting=corner_cutting)
+    finite = jnp.isfinite(dist)
+    out = []
+    for k, m in enumerate(mv):
+        dn = shift(dist, m, jnp.inf)
+        ok = legal[..., k] & finite & jnp.isfinite(dn) & (jnp.abs(cost[k] + dn - dist) <= tol)
+        out.append(ok)
+    return jnp.stack(out, axis=-1)
+
+
+@partial(jax.jit, static_argnames=("max_len", "connectivity"))
+def _follow(labels, start, goal, max_len, connectivity):
+    nd = start.shape[-1]
+    mv = jnp.asarray(moves(nd, connectivity))
+
+    def one(lab, s, g):
+        def step(pos, _):
+            here = lab[tuple(pos)]
+            at_goal = jnp.all(pos == g)
+            can = jnp.any(here) & ~at_goal
+            a = jnp.argmax(here)  # lowest-index optimal move: a fixed tie-break
+            nxt = jnp.where(can, pos + mv[a], pos)
+            return nxt, (nxt, jnp.where(can, a, -1), can)
+
+        _, (cells, acts, valid) = jax.lax.scan(step, s, None, length=max_len)
+        cells = jnp.concatenate([s[None], cells], 0)
+        n = jnp.sum(valid)
+        reached = jnp.all(cells[-1] == g)
+        return cells, acts, valid, n, reached
+
+    return jax.vmap(one)(labels, start, goal)
+
+
+def optimal_trajectories(labels, start, goal, *, max_len: int, connectivity: int | None = None):
+    """Optimal start-to-goal trajectories as padded sequences, following the dense labels.
+
+    At each step the lowest-index optimal move is taken (a fixed tie-break), so the path is
+    optimal whenever ``labels`` are.
+
+    Args:
+      labels: ``bool[B, *S, K]`` from :func:`dense_labels`.
+      start, goal: ``int[B, nd]``.
+      max_len: static number of steps (pad length); trajectories longer than this are cut
+        (``reached`` is then False).
+      connectivity: must match the labels' ``K``.
+
+    Returns:
+      dict with ``cells: int32[B, max_len + 1, nd]`` (padded by repeating the last cell),
+      ``actions: int32[B, max_len]`` (-1 on padding), ``mask: bool[B, max_len]`` (True on
+      real steps), ``length: int32[B]`` (number of steps) and ``reached: bool[B]``.
+    """
+    labels = jnp.asarray(labels, bool)
+    start = jnp.asarray(start, jnp.int32)
+    goal = jnp.asarray(goal, jnp.int32)
+    nd = start.shape[-1]
+    k = len(moves(nd, connectivity))
+    if labels.ndim != nd + 2 or labels.shape[-1] != k:
+        raise ValueError(f"labels: expected bool[B, *S, K={k}] for {nd}D connectivity {connectivity}, got {tuple(labels.shape)}")
+    if int(max_len) < 1:
+        raise ValueError(f"max_len: must be >= 1, got {max_len}")
+    cells, acts, valid, n, reached = _follow(labels, start, goal, int(max_len), check_connectivity(nd, connectivity))
+    return {"cells": cells, "actions": acts.astype(jnp.int32), "mask": valid, "length": n.astype(jnp.int32), "reached": reached}
+
+
+def ray_directions(nd: int) -> np.ndarray:
+    """``int32[R, nd]`` ray directions: 8 in 2D, 26 in 3D (all non-zero unit offsets)."""
+    return np.asarray([d for d in itertools.product((-1, 0, 1), repeat=nd) if any(d)], np.int32)
+
+
+@jax.jit
+def ray_distances(occupancy) -> jax.Array:
+    """Free cells along each ray direction before the first blocked cell or the map edge.
+
+    Args:
+      occupancy: ``bool[B, *S]``; True = blocked.
+
+    Returns:
+      ``float32[B, *S, R]``, ``R`` = 8 (2D) / 26 (3D) in :func:`ray_directions` order; 0 when
+      the neighbour in that direction is blocked; undefined meaning (0) at blocked cells.
+    """
+    occ = occupancy
+    nd = occ.ndim - 1
+    n = max(occ.shape[1:])
+    out = []
+    for d in ray_directions(nd):
+        blocked_next = shift(occ, d, True)
+
+        def body(_, r, d=d, blocked_next=blocked_next):
+            return jnp.where(blocked_next, 0.0, 1.0 + shift(r, d, 0.0))
+
+        r = jax.lax.fori_loop(0, n, body, jnp.zeros(occ.shape, jnp.float32))
+        out.append(jnp.where(occ, 0.0, r))
+    return jnp.stack(out, -1)
+
+
+FEATURE_NAMES = (
+    "agent_pos",
+    "goal_pos",
+    "goal_dir",
+    "goal_dir_unit",
+    "goal_dist",
+    "goal_dist_norm",
+    "goal_angle",
+    "rays",
+    "valid_moves",
+    "local_view",
+)
+
+
+@partial(jax.jit, static_argnames=("view", "connectivity", "corner_cutting"))
+def _features(occ, pos, goal, view, connectivity, corner_cutting):
+    nd = occ.ndim - 1
+    shape = jnp.asarray(occ.shape[1:], jnp.float32)
+    legal = legal_moves(occ, connectivity=connectivity, corner_cutting=corner_cutting)
+    rays = ray_distances(occ)
+    half = view // 2
+    occ_pad = jnp.pad(occ, [(0, 0)] + [(half, half)] * nd, constant_values=True)
+
+    def one(o, op, lg, ry, p, g):  # p: [T, nd]
+        def at(p1):
+            idx = tuple(jnp.clip(p1, 0, jnp.asarray(o.shape) - 1))
+            win = jax.lax.dynamic_slice(op, tuple(p1), (view,) * nd)
+            return lg[idx], ry[idx], win
+
+        return jax.vmap(at)(p)
+
+    valid, ray, local = jax.vmap(one)(occ, occ_pad, legal, rays, pos, goal)
+    posf = pos.astype(jnp.float32)
+    goalf = jnp.broadcast_to(goal[:, None, :], pos.shape).astype(jnp.float32)
+    diff = goalf - posf
+    dist = jnp.sqrt(jnp.sum(diff**2, -1, keepdims=True))
+    unit = jnp.where(dist > 0, diff / jnp.maximum(dist, 1e-12), 0.0)
+    diag = jnp.sqrt(jnp.sum((shape - 1.0) ** 2))
+    if nd == 2:
+        angle = jnp.arctan2(diff[..., 0], diff[..., 1])[..., None]  # radians, atan2(d_row, d_col)
+    else:
+        az = jnp.arctan2(diff[..., 1], diff[..., 2])
+        el = jnp.arctan2(diff[..., 0], jnp.sqrt(diff[..., 1] ** 2 + diff[..., 2] ** 2))
+        angle = jnp.stack([az, el], -1)
+    return {
+        "agent_pos": posf,
+        "goal_pos": goalf,
+        "goal_dir": diff,
+        "goal_dir_unit": unit,
+        "goal_dist": dist,
+        "goal_dist_norm": dist / jnp.maximum(diag, 1.0),
+        "goal_angle": angle,
+        "rays": ray,
+        "valid_moves": valid,
+        "local_view": local,
+    }
+
+
+def step_features(
+    occupancy,
+    positions,
+    goal,
+    *,
+    view: int = 5,
+    connectivity: int | None = None,
+    corner_cutting: bool = False,
+) -> dict:
+    """Per-step features of PathBench's generator at given agent positions.
+
+    Args:
+      occupancy: ``bool[B, *S]``; True = blocked (the global map feature is this array).
+      positions: ``int[B, T, nd]`` agent cells (e.g. a trajectory's ``cells``).
+      goal: ``int[B, nd]``.
+      view: odd side ``k`` of the local ``k x k`` (``k^3`` in 3D) view; outside is blocked.
+
+    Returns:
+      dict of ``[B, T, ...]`` float32/bool arrays named in :data:`FEATURE_NAMES`:
+      ``agent_pos, goal_pos, goal_dir`` (goal - agent) ``[.., nd]``; ``goal_dir_unit``;
+      ``goal_dist`` and ``goal_dist_norm`` (Euclidean, raw and divided by the map diagonal)
+      ``[.., 1]``; ``goal_angle`` ``[.., 1]`` in 2D (atan2(d_row, d_col)), ``[.., 2]`` in 3D
+      (azimuth, elevation); ``rays`` ``[.., R]`` obstacle distances; ``valid_moves``
+      ``bool[.., K]``; ``local_view`` ``bool[.., k, k]``.
+    """
+    occ = _check_occupancy(occupancy)
+    nd = occ.ndim - 1
+    positions = jnp.asarray(positions, jnp.int32)
+    goal = jnp.asarray(goal, jnp.int32)
+    if positions.ndim != 3 or positions.shape[0] != occ.shape[0] or positions.shape[2] != nd:
+        raise ValueError(f"positions: expected int[B={occ.shape[0]}, T, nd={nd}], got {tuple(positions.shape)}")
+    if goal.shape != (occ.shape[0], nd):
+        raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
+    if view < 1 or view % 2 == 0:
+        raise ValueError(f"view: must be a positive odd window side, got {view}")
+    return _features(occ, positions, goal, int(view), check_connectivity(nd, connectivity), bool(corner_cutting))
