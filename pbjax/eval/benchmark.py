@@ -1,0 +1,422 @@
+"""The batched benchmark runner: every planner on every problem, one long-format DataFrame.
+
+``benchmark(planners, problems, key=..., trials=..., out=...)``
+
+- splits the batch into fixed-size chunks (the last one padded by repeating its final problem,
+  so each planner compiles once per shape) and shards every chunk over all JAX devices with a
+  1-D device mesh over the batch axis;
+- compiles each JAX planner ahead of time (``jit(...).lower(...).compile()``) so compile time is
+  measured apart from planning time, and reads the peak memory from the compiled executable's
+  memory analysis (arguments + outputs + temporaries);
+- times the planning call after ``block_until_ready``;
+- computes the nine metrics (:func:`pbjax.eval.metrics`) with the optimum and the distance
+  transform shared by all planners of a chunk;
+- with ``out``, writes one CSV per (planner, trial, chunk) atomically (temp file +
+  ``os.replace``) and skips finished ones when started again, so an interrupted run resumes
+  without losing or duplicating rows; at the end it writes ``results.csv`` with
+  ``results.provenance.json`` beside it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Optional, Sequence, Union
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from pbjax.eval.metrics import METRICS, clearance_field, metrics, optimal_lengths
+from pbjax.eval.provenance import atomic_write_text, provenance, write_json
+from pbjax.types import PlanResult, Problems, validate_problems, validate_result
+
+__all__ = ["benchmark", "resolve_planners", "time_planner", "Progress", "RESULT_COLUMNS"]
+
+#: Columns of every results DataFrame, in order (metric columns as in DESIGN.md §5).
+RESULT_COLUMNS = (
+    ("planner", "trial", "problem", "family", "map_id", "map_name", "seed")
+    + METRICS
+    + ("optimal", "expansions", "path_waypoints", "batch_time_s", "batch_size", "compile_s", "load_s", "memory_batch_mb", "chunk")
+)
+
+_MB = 1024.0 * 1024.0
+
+
+class Progress:
+    """A small text progress bar on stderr (no dependency), updated once per finished unit."""
+
+    def __init__(self, total: int, *, enabled: bool = True, stream=None, width: int = 28):
+        self.total, self.done, self.enabled = int(total), 0, bool(enabled) and total > 0
+        self.stream = stream or sys.stderr
+        self.width, self.t0 = width, time.perf_counter()
+
+    def update(self, n: int = 1, note: str = "") -> None:
+        self.done += n
+        if not self.enabled:
+            return
+        frac = self.done / max(self.total, 1)
+        bar = "#" * int(round(frac * self.width))
+        elapsed = time.perf_counter() - self.t0
+        eta = elapsed / frac - elapsed if frac > 0 else float("nan")
+        self.stream.write(
+            f"\r[{bar:<{self.width}}] {self.done}/{self.total} {elapsed:6.1f}s eta {eta:6.1f}s {note[:40]:<40}"
+        )
+        if self.done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+# --------------------------------------------------------------------------------------------
+# planners and keys
+
+
+def resolve_planners(planners) -> list:
+    """``[(label, planner)]`` from names, planner objects, ``(label, planner)`` pairs or a dict."""
+    from pbjax import planners as registry
+
+    if isinstance(planners, str):
+        planners = [p for p in planners.split(",") if p]
+    items = planners.items() if isinstance(planners, Mapping) else planners
+    out = []
+    for item in items:
+        if isinstance(item, tuple):
+            label, p = item
+        elif isinstance(item, str):
+            label, p = item, None
+        else:
+            label, p = getattr(item, "name", type(item).__name__), item
+        if p is None or isinstance(p, str):
+            p = registry.make(p or label)
+        if not hasattr(p, "plan"):
+            raise TypeError(f"planners: {label!r} has no plan(key, problems) method")
+        out.append((str(label), p))
+    labels = [lab for lab, _ in out]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"planners: labels must be unique, got {labels} (pass a dict to name them)")
+    if not out:
+        raise ValueError("planners: nothing to run")
+    return out
+
+
+def _key_and_seed(key) -> tuple:
+    if isinstance(key, (int, np.integer)):
+        return jax.random.key(int(key)), int(key)
+    if not isinstance(key, jax.Array):
+        raise TypeError(f"key: expected a jax PRNG key or an int seed, got {type(key).__name__}")
+    data = np.asarray(jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key)
+    seed = int(data.ravel()[-1]) if data.size else 0
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return key, seed
+    return jax.random.wrap_key_data(key), seed
+
+
+def _is_jax_planner(label: str, planner) -> bool:
+    from pbjax.planners import registry
+
+    name = getattr(planner, "name", label)
+    try:
+        return registry.info(name).backend == "jax"
+    except KeyError:
+        return getattr(planner, "backend", "jax") == "jax"
+
+
+# --------------------------------------------------------------------------------------------
+# placement and compilation
+
+
+def _mesh() -> Optional[Mesh]:
+    devices = jax.devices()
+    return Mesh(np.asarray(devices), ("batch",)) if len(devices) > 1 else None
+
+
+def _place(tree, mesh: Optional[Mesh]):
+    """Puts every leading-batch-axis array of ``tree`` on the devices, sharded over the batch."""
+    if mesh is None:
+        return jax.device_put(tree)
+    sharding = NamedSharding(mesh, PartitionSpec("batch"))
+    return jax.tree_util.tree_map(lambda a: jax.device_put(a, sharding), tree)
+
+
+def _pad_batch(problems: Problems, size: int) -> Problems:
+    """Pads a batch to ``size`` problems by repeating its last problem (rows dropped later)."""
+    b = problems.batch_size
+    if b == size:
+        return problems
+    idx = np.minimum(np.arange(size), b - 1)
+    return jax.tree_util.tree_map(lambda a: a[idx], problems)
+
+
+class _Compiled:
+    """An ahead-of-time compiled ``planner.plan`` for one input layout."""
+
+    def __init__(self, planner, key, problems):
+        fn = jax.jit(lambda k, p: planner.plan(k, p))
+        t0 = time.perf_counter()
+        self.executable = fn.lower(key, problems).compile()
+        self.compile_s = time.perf_counter() - t0
+        self.memory_mb = _memory_mb(self.executable)
+
+    def __call__(self, key, problems):
+        return self.executable(key, problems)
+
+
+def _memory_mb(executable) -> float:
+    """Arguments + outputs + temporaries (less aliased buffers) of a compiled executable, in MB."""
+    try:
+        m = executable.memory_analysis()
+    except Exception:  # noqa: BLE001 - not every backend implements it
+        return float("nan")
+    if m is None:
+        return float("nan")
+    total = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes - m.alias_size_in_bytes
+    return total / _MB
+
+
+def _layout_key(tree) -> tuple:
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    return (treedef, tuple((tuple(x.shape), str(x.dtype), str(getattr(x, "sharding", ""))) for x in leaves))
+
+
+class _Runner:
+    """Runs one planner: AOT-compiled for JAX planners (cached per layout), eager otherwise."""
+
+    def __init__(self, label: str, planner):
+        self.label, self.planner = label, planner
+        self.jax = _is_jax_planner(label, planner)
+        self._cache: dict = {}
+
+    def __call__(self, key, problems) -> tuple:
+        """Returns ``(result, seconds, compile_seconds, memory_mb_per_batch)``."""
+        compile_s, mem = 0.0, float("nan")
+        call = None
+        if self.jax:
+            lk = _layout_key((key, problems))
+            if lk not in self._cache:
+                try:
+                    self._cache[lk] = _Compiled(self.planner, key, problems)
+                    compile_s = self._cache[lk].compile_s
+                except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError, jax.errors.TracerBoolConversionError):
+                    self.jax = False  # a host-side planner that was not declared as such
+            if self.jax:
+                call = self._cache[lk]
+                mem = call.memory_mb
+        t0 = time.perf_counter()
+        result = call(key, problems) if call is not None else self.planner.plan(key, problems)
+        result = jax.block_until_ready(result)
+        seconds = time.perf_counter() - t0
+        if not self.jax:
+            peak = result.extras.get("peak_memory_mb") if isinstance(result.extras, dict) else None
+            if peak is not None:
+                mem = float(np.nansum(np.asarray(peak)))
+        return result, seconds, compile_s, mem
+
+
+def time_planner(planner, key, problems, *, repeats: int = 3) -> float:
+    """Median seconds of a bare ``planner.plan`` call after ``block_until_ready`` (after a warm-up)."""
+    jax.block_until_ready(planner.plan(key, problems))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(planner.plan(key, problems))
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+# --------------------------------------------------------------------------------------------
+# rows, files, resume
+
+
+def _safe(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label)
+
+
+def _chunk_path(out: Path, label: str, trial: int, chunk: int) -> Path:
+    return out / "chunks" / f"{_safe(label)}__t{trial:03d}__c{chunk:05d}.csv"
+
+
+def _names(problems: Problems, idx: np.ndarray, field: str) -> list:
+    ids = np.asarray(getattr(problems, field))[idx]
+    table = problems.families if field == "family_id" else problems.map_names
+    if field == "family_id":
+        return [table[i] if table else "" for i in ids]
+    return [table[i] if table else f"map{i}" for i in ids]
+
+
+def _rows(label, trial, seed, chunk, lo, n_real, problems_chunk, result, m, seconds, compile_s, load_s, mem) -> pd.DataFrame:
+    m = {k: np.asarray(v)[:n_real] for k, v in jax.device_get(m).items()}
+    b = problems_chunk.batch_size
+    idx = np.arange(n_real)
+    cols: dict[str, Any] = {
+        "planner": [label] * n_real,
+        "trial": np.full(n_real, trial, np.int64),
+        "problem": lo + idx,
+        "family": _names(problems_chunk, idx, "family_id"),
+        "map_id": np.asarray(problems_chunk.map_id)[:n_real].astype(np.int64),
+        "map_name": _names(problems_chunk, idx, "map_id"),
+        "seed": np.full(n_real, seed, np.int64),
+    }
+    for name in METRICS + ("optimal",):
+        cols[name] = m[name].astype(bool) if name == "success" else m[name].astype(np.float64)
+    cols["expansions"] = np.asarray(result.expansions)[:n_real].astype(np.int64)
+    cols["path_waypoints"] = np.asarray(result.path_len)[:n_real].astype(np.int64)
+    cols["batch_time_s"] = np.full(n_real, seconds)
+    cols["batch_size"] = np.full(n_real, b, np.int64)
+    cols["compile_s"] = np.full(n_real, compile_s)
+    cols["load_s"] = np.full(n_real, load_s)
+    cols["memory_batch_mb"] = np.full(n_real, mem)
+    cols["chunk"] = np.full(n_real, chunk, np.int64)
+    return pd.DataFrame(cols, columns=list(RESULT_COLUMNS))
+
+
+def _to_csv(df: pd.DataFrame) -> str:
+    buf = io.StringIO()
+    df.to_csv(buf, index=False, float_format="%.17g")
+    return buf.getvalue()
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    df = pd.read_csv(path, keep_default_na=True, dtype={"planner": str, "family": str, "map_name": str})
+    df["family"] = df["family"].fillna("")
+    return df
+
+
+def _manifest(out: Path, config: dict) -> None:
+    path = out / "manifest.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old.get("config") != json.loads(json.dumps(config, default=str)):
+            raise ValueError(
+                f"out: {str(out)!r} holds results of a different run ({path} differs: "
+                f"{old.get('config')} vs {config}); pick another folder or delete it"
+            )
+        return
+    write_json(path, {"config": config, "provenance": provenance(seeds=config.get("seed"), generator=config.get("generator"))})
+
+
+# --------------------------------------------------------------------------------------------
+# the runner
+
+
+def benchmark(
+    planners,
+    problems: Problems,
+    *,
+    key,
+    trials: int = 1,
+    out: Union[str, Path, None] = None,
+    chunk_size: Optional[int] = None,
+    connectivity: Optional[int] = None,
+    corner_cutting: bool = False,
+    progress: Optional[bool] = None,
+    generator: Any = None,
+    load_time: Optional[float] = None,
+    shard: bool = True,
+) -> pd.DataFrame:
+    """Runs every planner on every problem ``trials`` times and evaluates the nine metrics.
+
+    Args:
+      planners: planner names (``"astar,dijkstra"`` or a list), planner objects, or a dict
+        ``{label: planner or name}``.
+      problems: the batch (``occupancy: bool[B, *S]``; True = blocked).
+      key: a JAX PRNG key or an int seed. Trial ``t``, chunk ``c`` uses
+        ``fold_in(fold_in(key, t), c)``.
+      trials: runs per (planner, problem); deterministic planners repeat the same path.
+      out: folder for incremental results (``chunks/*.csv``, ``manifest.json``, ``results.csv``,
+        ``results.provenance.json``); started again with the same arguments, a run resumes.
+      chunk_size: problems per planner call (default: the whole batch); the last chunk is
+        padded to this size so every planner compiles once.
+      connectivity, corner_cutting: the movement model the metrics judge by (DESIGN.md §3).
+      progress: show a progress bar (default: when stderr is a terminal).
+      generator: map generator / loader settings, stored in the provenance.
+      load_time: seconds spent generating or loading ``problems``, stored in the provenance.
+      shard: shard each chunk over all JAX devices (a mesh over the batch axis).
+
+    Returns:
+      A long-format DataFrame, one row per planner x problem x trial, with the columns of
+      :data:`RESULT_COLUMNS`: ``time`` is seconds per problem (batch time / batch size),
+      ``batch_time_s`` the whole call, ``compile_s`` the compile time (0 when reused),
+      ``load_s`` the time to place the chunk on the devices, ``max_memory`` MB per problem and
+      ``memory_batch_mb`` per call.
+    """
+    validate_problems(problems)
+    runners = [_Runner(label, p) for label, p in resolve_planners(planners)]
+    if int(trials) < 1:
+        raise ValueError(f"trials: must be at least 1, got {trials}")
+    key, seed = _key_and_seed(key)
+    b = problems.batch_size
+    if b == 0:
+        raise ValueError("problems: the batch is empty")
+    mesh = _mesh() if shard else None
+    ndev = 1 if mesh is None else mesh.size
+    size = int(chunk_size or b)
+    if size < 1:
+        raise ValueError(f"chunk_size: must be at least 1, got {chunk_size}")
+    size = int(math.ceil(min(size, b) / ndev) * ndev)  # every chunk divides over the devices
+    n_chunks = int(math.ceil(b / size))
+    out = Path(out) if out is not None else None
+    config = {
+        "planners": [r.label for r in runners],
+        "n_problems": b,
+        "shape": list(problems.shape),
+        "chunk_size": size,
+        "trials": int(trials),
+        "seed": seed,
+        "connectivity": connectivity,
+        "corner_cutting": bool(corner_cutting),
+        "generator": generator,
+    }
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        _manifest(out, config)
+    units = [(c, r, t) for c in range(n_chunks) for r in runners for t in range(int(trials))]
+    bar = Progress(len(units), enabled=sys.stderr.isatty() if progress is None else progress)
+    frames: dict = {}
+    for c in range(n_chunks):
+        todo = [(r, t) for r in runners for t in range(int(trials)) if out is None or not _chunk_path(out, r.label, t, c).exists()]
+        if not todo:
+            bar.update(len(runners) * int(trials), f"chunk {c + 1}/{n_chunks} (done before)")
+            continue
+        lo, hi = c * size, min((c + 1) * size, b)
+        t0 = time.perf_counter()
+        chunk = jax.block_until_ready(_place(_pad_batch(problems[lo:hi], size), mesh))
+        load_s = time.perf_counter() - t0
+        optimal = optimal_lengths(chunk, connectivity=connectivity, corner_cutting=corner_cutting)
+        clear = clearance_field(chunk)
+        if len(todo) < len(runners) * int(trials):
+            bar.update(len(runners) * int(trials) - len(todo), f"chunk {c + 1}/{n_chunks} (partly done before)")
+        for r, t in todo:
+            k = jax.random.fold_in(jax.random.fold_in(key, t), c)
+            result, seconds, compile_s, mem = r(k, chunk)
+            validate_result(result, chunk)
+            m = metrics(
+                chunk,
+                result,
+                connectivity=connectivity,
+                corner_cutting=corner_cutting,
+                optimal=optimal,
+                clearance=clear,
+                time_s=seconds / size,
+                memory_mb=mem / size,
+            )
+            df = _rows(r.label, t, seed, c, lo, hi - lo, chunk, result, m, seconds, compile_s, load_s, mem)
+            if out is not None:
+                atomic_write_text(_chunk_path(out, r.label, t, c), _to_csv(df))
+            else:
+                frames[(r.label, t, c)] = df
+            bar.update(1, f"{r.label} trial {t} chunk {c + 1}/{n_chunks}")
+    order = [(r.label, t, c) for r in runners for t in range(int(trials)) for c in range(n_chunks)]
+    if out is None:
+        return pd.concat([frames[o] for o in order], ignore_index=True)
+    df = pd.concat([_read_csv(_chunk_path(out, *o)) for o in order], ignore_index=True)
+    atomic_write_text(out / "results.csv", _to_csv(df))
+    prov = provenance(seeds={"seed": seed, "trials": int(trials)}, generator=generator, extra={"config": config, "load_time_s": load_time})
+    write_json(out / "results.provenance.json", prov)
+    return df

@@ -1,0 +1,189 @@
+"""Benchmark runner: rows, resume after interruption, host-side planners, 2-device sharding."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+import pbjax
+from pbjax import PlanResult, make_problems
+from pbjax import moves as mv
+from pbjax.eval import RESULT_COLUMNS, benchmark
+
+TIMING = ["time", "batch_time_s", "compile_s", "load_s"]
+
+
+class StraightLine:
+    """A host-side (numpy) planner: steps straight towards the goal, ignoring obstacles."""
+
+    name = "straight"
+
+    def __init__(self, fail_on_call=None):
+        self.calls = 0
+        self.fail_on_call = fail_on_call
+
+    def plan(self, key, problems):
+        self.calls += 1
+        if self.fail_on_call is not None and self.calls == self.fail_on_call:
+            raise KeyboardInterrupt("simulated interruption")
+        start, goal = np.asarray(problems.start), np.asarray(problems.goal)
+        L = sum(problems.shape)
+        paths = np.zeros((problems.batch_size, L, problems.ndim), np.float32)
+        for i in range(problems.batch_size):
+            cur = start[i].copy()
+            for j in range(L):
+                paths[i, j] = cur
+                cur = cur + np.sign(goal[i] - cur)
+        return PlanResult(
+            path=jnp.asarray(paths),
+            path_len=jnp.full(problems.batch_size, L, jnp.int32),
+            visited=None,
+            expansions=jnp.zeros(problems.batch_size, jnp.int32),
+        )
+
+
+class Counting:
+    """Wraps a planner, counting plan calls and optionally raising on one of them."""
+
+    def __init__(self, inner, fail_on_call=None):
+        self.inner, self.name, self.calls, self.fail_on_call = inner, inner.name, 0, fail_on_call
+
+    def plan(self, key, problems):
+        self.calls += 1
+        if self.fail_on_call is not None and self.calls == self.fail_on_call:
+            raise KeyboardInterrupt("simulated interruption")
+        return self.inner.plan(key, problems)
+
+
+def _problems(n=20, shape=(12, 12), seed=0):
+    rng = np.random.default_rng(seed)
+    occ = rng.random((n,) + shape) < 0.15
+    occ[: n // 4] = False  # a few open maps, where the straight-line planner succeeds
+    start = np.tile([1, 1], (n, 1))
+    goal = np.stack([rng.integers(6, 11, n), rng.integers(6, 11, n)], axis=1)
+    occ[np.arange(n), 1, 1] = False
+    occ[np.arange(n), goal[:, 0], goal[:, 1]] = False
+    return make_problems(occ, start, goal, family_id=np.arange(n) % 2, families=("a", "b"))
+
+
+def _astar_legal(df, problems):
+    """Independent check of the runner's rows: A* succeeds exactly where scipy finds a path."""
+    from tests.eval.test_metrics import ref_optimal
+
+    occ = np.asarray(problems.occupancy)
+    for _, row in df[df.planner == "astar"].iterrows():
+        i = int(row.problem)
+        opt = ref_optimal(occ[i], np.asarray(problems.start[i]), np.asarray(problems.goal[i]))
+        assert bool(row.success) == np.isfinite(opt)
+        if np.isfinite(opt):
+            assert row.path_length == pytest.approx(opt, rel=1e-5)
+            assert row.optimal == pytest.approx(opt, rel=1e-5)
+
+
+def test_rows_columns_and_metrics():
+    p = _problems()
+    df = benchmark(["astar", StraightLine()], p, key=3, trials=2, chunk_size=8)
+    assert list(df.columns) == list(RESULT_COLUMNS)
+    assert len(df) == 2 * 20 * 2
+    assert not df.duplicated(["planner", "trial", "problem"]).any()
+    assert set(df.family) == {"a", "b"} and (df.seed == 3).all()
+    assert (df[df.planner == "astar"].compile_s.gt(0)).any()
+    assert (df.time > 0).all() and (df.batch_size == 8).all()
+    assert np.allclose(df.time, df.batch_time_s / df.batch_size)
+    astar = df[df.planner == "astar"]
+    assert (astar.memory_batch_mb > 0).all() and np.isfinite(astar.search_space).all()
+    assert np.isnan(df[df.planner == "straight"].max_memory).all()  # host-side: no compiled analysis
+    _astar_legal(df, p)
+    # the straight-line planner's success agrees with the numpy reference checker
+    s = df[(df.planner == "straight") & (df.trial == 0)].sort_values("problem")
+    planner = StraightLine()
+    r = planner.plan(None, p)
+    occ = np.asarray(p.occupancy)
+    want = [
+        mv.path_is_legal(occ[i], np.asarray(r.path[i]), start=np.asarray(p.start[i]), goal=np.asarray(p.goal[i]))
+        for i in range(20)
+    ]
+    assert list(s.success) == want and 0 < sum(want) < 20
+
+
+def test_resume_after_interruption(tmp_path):
+    p = _problems(n=20)
+    full = benchmark(["astar", StraightLine()], p, key=1, trials=2, chunk_size=8, out=tmp_path / "full")
+    assert (tmp_path / "full" / "results.csv").exists()
+    prov = json.loads((tmp_path / "full" / "results.provenance.json").read_text())
+    assert prov["pbjax_version"] == pbjax.__version__ and prov["versions"]["jax"] == jax.__version__
+    assert prov["seeds"]["seed"] == 1 and prov["device"]["count"] >= 1 and "date" in prov
+    assert "commit" in prov["git"] and prov["versions"]["ompl"]
+
+    out = tmp_path / "resumed"
+    astar = pbjax.planners.make("astar")
+    # 3 chunks x 2 trials x 2 planners = 12 units; the straight planner is interrupted on its 4th call
+    broken = Counting(StraightLine(), fail_on_call=4)
+    with pytest.raises(KeyboardInterrupt):
+        benchmark({"astar": astar, "straight": broken}, p, key=1, trials=2, chunk_size=8, out=out)
+    written = sorted((out / "chunks").glob("*.csv"))
+    assert 0 < len(written) < 12 and not (out / "results.csv").exists()
+    assert not list((out / "chunks").glob(".*tmp"))  # no half-written files
+    again_a, again_s = Counting(astar), Counting(StraightLine())
+    resumed = benchmark({"astar": again_a, "straight": again_s}, p, key=1, trials=2, chunk_size=8, out=out)
+    assert again_a.calls + again_s.calls == 12 - len(written)  # finished units are not redone
+    assert not resumed.duplicated(["planner", "trial", "problem"]).any() and len(resumed) == len(full)
+    pd.testing.assert_frame_equal(resumed.drop(columns=TIMING + ["memory_batch_mb", "max_memory"]),
+                                  full.drop(columns=TIMING + ["memory_batch_mb", "max_memory"]))
+    # a third run finds everything done and returns the same rows from disk
+    third = benchmark({"astar": Counting(astar), "straight": StraightLine()}, p, key=1, trials=2, chunk_size=8, out=out)
+    pd.testing.assert_frame_equal(third, resumed)
+    # resuming with different settings into the same folder is refused
+    with pytest.raises(ValueError, match="different run"):
+        benchmark(["astar"], p, key=1, trials=2, chunk_size=8, out=out)
+
+
+def test_bad_arguments():
+    p = _problems(n=4)
+    with pytest.raises(KeyError, match="unknown planner"):
+        benchmark(["no-such-planner"], p, key=0)
+    with pytest.raises(ValueError, match="trials"):
+        benchmark(["astar"], p, key=0, trials=0)
+    with pytest.raises(TypeError, match="key"):
+        benchmark(["astar"], p, key="zero")
+
+
+_SHARDED = textwrap.dedent(
+    """
+    import sys
+    import jax, numpy as np
+    from tests.eval.test_benchmark import _problems
+    from pbjax.eval import benchmark
+    from pbjax.eval.benchmark import _mesh, _place
+    assert jax.device_count() == 2, jax.devices()
+    p = _problems(n=20)
+    placed = _place(p, _mesh())
+    assert len(placed.occupancy.sharding.device_set) == 2
+    df = benchmark(["astar"], p, key=5, chunk_size=10)
+    df.to_csv(sys.argv[1], index=False, float_format="%.17g")
+    """
+)
+
+
+def test_sharded_two_devices_equals_one(tmp_path):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    root = Path(__file__).resolve().parents[2]
+    env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
+    csv = tmp_path / "sharded.csv"
+    proc = subprocess.run([sys.executable, "-c", _SHARDED, str(csv)], env=env, cwd=root, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    sharded = pd.read_csv(csv, keep_default_na=True, dtype={"family": str, "map_name": str})
+    assert jax.device_count() == 1
+    single = benchmark(["astar"], _problems(n=20), key=5, chunk_size=10)
+    cols = ["problem", "success", "path_length", "distance_left", "path_deviation", "search_space",
+            "obstacle_clearance", "smoothness", "optimal", "expansions", "path_waypoints"]
+    pd.testing.assert_frame_equal(sharded[cols].reset_index(drop=True), single[cols].reset_index(drop=True),
+                                  check_dtype=False, rtol=1e-6)
