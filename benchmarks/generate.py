@@ -1,0 +1,70 @@
+"""Time to generate a batch of maps with connected start/goal pairs, per family.
+
+Prints, per family: compile time (first call minus a warm call), the median and min of the
+warm ``generate`` time over repeats (end to end: kernel, host checks, ``Problems``), the
+map-only time (``map_batch``) as the same-run baseline, and maps per second.
+
+    python benchmarks/generate.py                      # 3000 maps of 64x64, 5 repeats
+    python benchmarks/generate.py --n 200 --shape 28 28 28 --repeats 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+
+import jax
+
+import pbjax
+import pbjax.maps as maps
+
+
+def _timed(fn, repeats: int) -> list[float]:
+    out = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(r))
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=3000, help="maps per batch (default 3000)")
+    ap.add_argument("--shape", type=int, nargs="+", default=[64, 64], help="map shape (default 64 64)")
+    ap.add_argument("--repeats", type=int, default=5, help="timed repeats after compilation (default 5)")
+    ap.add_argument("--families", nargs="*", default=None, help="families (default: all registered)")
+    ap.add_argument("--min-distance", type=float, default=0.0)
+    args = ap.parse_args(argv)
+    shape = tuple(args.shape)
+    families = args.families or maps.generator_names()
+    print(f"pbjax {pbjax.__version__}, jax {jax.__version__}, device {jax.devices()[0].device_kind}, "
+          f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}")
+    print(f"n={args.n} shape={shape} repeats={args.repeats} min_distance={args.min_distance}")
+    print(f"{'family':10s} {'compile_s':>9s} {'gen_median_s':>12s} {'gen_min_s':>9s} {'maps_only_s':>11s} {'maps/s':>9s}")
+    for fam in families:
+        key = jax.random.key(0)
+
+        def gen(r, fam=fam):
+            p = maps.generate(fam, jax.random.fold_in(key, r), args.n, shape=shape, min_distance=args.min_distance)
+            return p.occupancy
+
+        def only(r, fam=fam):
+            return maps.map_batch(fam, jax.random.fold_in(key, r), args.n, shape=shape)
+
+        t0 = time.perf_counter()
+        jax.block_until_ready(gen(1000))
+        first = time.perf_counter() - t0
+        jax.block_until_ready(only(1000))
+        times = _timed(gen, args.repeats)
+        base = _timed(only, args.repeats)
+        med = statistics.median(times)
+        print(f"{fam:10s} {first - med:9.2f} {med:12.3f} {min(times):9.3f} {statistics.median(base):11.3f} "
+              f"{args.n / med:9.0f}")
+
+
+if __name__ == "__main__":
+    main()
