@@ -55,3 +55,26 @@ def test_pad_problems_and_errors():
         stack_problems([a, problems_on_map(np.zeros((2, 2, 2), bool), [[0, 0, 0]], [[1, 1, 1]])])
     with pytest.raises(ValueError, match="at least one"):
         stack_problems([])
+
+
+def test_sample_problems_on_ros_map(data):
+    """Sampled pairs are free, far enough apart and in one 4-connected component (scipy oracle:
+    with no corner cutting, 8-connected reachability equals 4-connected components)."""
+    import jax
+    from scipy import ndimage
+
+    from pbjax.maps.io import load_ros, sample_problems_on_map
+
+    occ, meta = load_ros(data / "ros_maps" / "navigation_tutorials" / "lse_arena.yaml")
+    kw = dict(min_distance=20.0, resolution=meta["resolution"], family="ros", map_name=meta["name"], pad=64)
+    p = sample_problems_on_map(jax.random.key(3), occ, 6, **kw)
+    assert p.shape == (64, 128) and p.families == ("ros",) and float(p.resolution[0]) == pytest.approx(0.05)
+    s, g = np.asarray(p.start), np.asarray(p.goal)
+    assert not occ[tuple(s.T)].any() and not occ[tuple(g.T)].any()
+    assert (np.linalg.norm(s - g, axis=1) >= 20).all()
+    labels, _ = ndimage.label(~occ)  # default structure: 4-connected
+    np.testing.assert_array_equal(labels[tuple(s.T)], labels[tuple(g.T)])
+    q = sample_problems_on_map(jax.random.key(3), occ, 6, **kw)
+    np.testing.assert_array_equal(np.asarray(q.start), s)
+    with pytest.raises(ValueError, match="could not be drawn"):
+        sample_problems_on_map(jax.random.key(0), occ, 6, min_distance=200.0, max_tries=1)

@@ -16,6 +16,7 @@ from pbjax.maps.io.common import (
     pad_occupancy,
     pad_problems,
     problems_on_map,
+    sample_problems_on_map,
     stack_problems,
 )
 from pbjax.maps.io.dataset import DATASET_FORMAT, DATASET_VERSION, load_problems, save_problems
@@ -48,6 +49,7 @@ __all__ = [
     "pad_occupancy",
     "pad_problems",
     "problems_on_map",
+    "sample_problems_on_map",
     "stack_problems",
     "DATASET_FORMAT",
     "DATASET_VERSION",

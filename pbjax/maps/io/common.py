@@ -21,7 +21,15 @@ import numpy as np
 
 from pbjax.types import Problems, make_problems, validate_problems
 
-__all__ = ["MapFormatError", "bucket_shape", "pad_occupancy", "pad_problems", "problems_on_map", "stack_problems"]
+__all__ = [
+    "MapFormatError",
+    "bucket_shape",
+    "pad_occupancy",
+    "pad_problems",
+    "problems_on_map",
+    "sample_problems_on_map",
+    "stack_problems",
+]
 
 PadSpec = Union[None, int, str, Sequence[int]]
 
@@ -276,3 +284,64 @@ def parse_numeric_table(path, body: bytes, first_line: int, nfields: int, dtype)
                     raise MapFormatError(path, first_line + i, f"not a number: {tok[:40]!r}") from None
         raise MapFormatError(path, first_line, "could not parse the numeric table")  # pragma: no cover
     return values.reshape(rows.size, nfields), (rows + first_line).astype(np.int32)
+
+
+def sample_problems_on_map(
+    key,
+    occupancy,
+    n: int,
+    *,
+    min_distance: float = 0.0,
+    max_tries: int = 8,
+    connectivity: Optional[int] = None,
+    corner_cutting: bool = False,
+    resolution: float = 1.0,
+    family: str = "",
+    map_name: str = "",
+    pad: PadSpec = None,
+) -> Problems:
+    """``n`` random, solvable start/goal pairs on one map (ROS and HouseExpo maps have none).
+
+    Draws with :func:`pbjax.maps.sampling.sample_start_goal` (start uniform over free cells,
+    goal uniform over the cells reachable from it under the movement model, at least
+    ``min_distance`` cells away) and redraws, with fresh subkeys, the pairs that failed.
+
+    Args:
+      key: PRNG key.
+      occupancy: ``bool[*S]``; True = blocked.
+      n: number of problems.
+      min_distance: minimum Euclidean start-goal distance in cells.
+      max_tries: rounds of redrawing before giving up.
+      connectivity, corner_cutting: the movement model (DESIGN.md section 3).
+      resolution, family, map_name, pad: as in :func:`problems_on_map`.
+
+    Returns:
+      A validated :class:`Problems` of ``n`` problems (``optimal`` NaN).
+
+    Raises:
+      ValueError: some pairs could not be drawn in ``max_tries`` rounds (e.g. no free component
+        spans ``min_distance``).
+    """
+    import jax
+
+    from pbjax.maps.sampling import sample_start_goal
+
+    occ = jnp.asarray(np.asarray(occupancy, dtype=bool))
+    batch = jnp.broadcast_to(occ, (n,) + occ.shape)
+    start = np.zeros((n, occ.ndim), np.int32)
+    goal = np.zeros((n, occ.ndim), np.int32)
+    done = np.zeros(n, bool)
+    for _ in range(max_tries):
+        key, k_draw = jax.random.split(key)
+        s, g, ok = sample_start_goal(k_draw, batch, connectivity=connectivity, corner_cutting=corner_cutting,
+                                     min_distance=min_distance, active=jnp.asarray(~done))
+        new = np.asarray(ok) & ~done
+        start[new], goal[new] = np.asarray(s)[new], np.asarray(g)[new]
+        done |= new
+        if done.all():
+            break
+    if not done.all():
+        raise ValueError(f"sample_problems_on_map: {int((~done).sum())} of {n} start/goal pairs could not be drawn "
+                         f"in {max_tries} tries (min_distance={min_distance}) on map {map_name!r}")
+    return problems_on_map(np.asarray(occ), start, goal, resolution=resolution, family=family, map_name=map_name,
+                           pad=pad)

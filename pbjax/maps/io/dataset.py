@@ -179,7 +179,7 @@ def load_problems(path) -> tuple:
     index = data["occupancy_index"]
     if b and (index.min() < 0 or index.max() >= bits.shape[0]):
         raise MapFormatError(path, None, "occupancy_index points outside occupancy_bits")
-    maps = np.unpackbits(bits, axis=1, count=n_cells).astype(bool).reshape([bits.shape[0]] + shape)
+    maps = np.unpackbits(bits, axis=1, count=n_cells).view(bool).reshape([bits.shape[0]] + shape)
     try:
         problems = make_problems(
             maps[index], data["start"], data["goal"], extent=data["extent"], optimal=data["optimal"],

@@ -11,6 +11,9 @@ through cell centres; cell ``(row, col)`` has its centre at world
 ``x = x0 + (col + 0.5) * r``, ``y = y0 + (H - row - 0.5) * r`` with ``(x0, y0)`` =
 ``meta["origin"]`` (the lower-left corner of the grid). Row 0 is the top (largest y), as in
 the ROS maps.
+
+Plans carry no start/goal: give them explicitly (:func:`load_houseexpo_problems`) or draw them
+with a key (:func:`~pbjax.maps.io.common.sample_problems_on_map`).
 """
 
 from __future__ import annotations

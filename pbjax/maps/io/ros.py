@@ -23,6 +23,9 @@ YAML: a ROS map file is a flat list of ``key: value`` lines, parsed by the small
 ``[a, b, c]`` lists); PyYAML is not used, so results do not depend on whether it is installed.
 Images: PGM (P5 binary, P2 text, 8 or 16 bit) by the reader :func:`read_pgm` here; PNG and
 other formats through Pillow (a matplotlib dependency).
+
+ROS maps carry no start/goal: give them explicitly (:func:`load_ros_problems`) or draw them
+with a key (:func:`~pbjax.maps.io.common.sample_problems_on_map`).
 """
 
 from __future__ import annotations
