@@ -143,10 +143,11 @@ def problems_on_map(
     b = start.shape[0]
     if goal.shape[0] != b:
         raise ValueError(f"goal: expected {b} goals to match the starts, got {goal.shape[0]}")
+    check_cells_free(occ, np.zeros(b, np.int64), start, goal)
     padded = pad_occupancy(occ, bucket_shape(occ.shape, pad))
-    stacked = jnp.broadcast_to(jnp.asarray(padded), (b,) + padded.shape)
-    return make_problems(
-        stacked,
+    # one map copied B times on the device; the free-cell check above ran on the single map
+    out = make_problems(
+        jnp.broadcast_to(jnp.asarray(padded), (b,) + padded.shape),
         start,
         goal,
         extent=np.broadcast_to(np.asarray(occ.shape, np.int32), (b, occ.ndim)),
@@ -156,8 +157,44 @@ def problems_on_map(
         family_id=np.zeros(b, np.int32),
         families=(family,),
         map_names=(map_name,),
-        check_free=True,
+        check_free=False,
     )
+    return out
+
+
+def check_cells_free(maps: np.ndarray, map_index: np.ndarray, start: np.ndarray, goal: np.ndarray) -> None:
+    """Checks that every start/goal lies inside its map and on a free cell (host side).
+
+    Args:
+      maps: ``bool[U, *S]`` or one ``bool[*S]`` map; True = blocked.
+      map_index: ``int[B]`` which map each problem uses.
+      start, goal: ``int[B, nd]``.
+
+    Raises:
+      ValueError naming ``start``/``goal`` and the problem index.
+    """
+    maps = np.asarray(maps)
+    if maps.ndim == start.shape[1]:
+        maps = maps[None]
+    shape = np.asarray(maps.shape[1:])
+    for name, pts in (("start", start), ("goal", goal)):
+        inside = np.all((pts >= 0) & (pts < shape), axis=1)
+        if not inside.all():
+            i = int(np.argmin(inside))
+            raise ValueError(f"{name}: problem {i}: cell {pts[i].tolist()} is outside the map of shape {tuple(shape)}")
+        blocked = maps[(np.asarray(map_index),) + tuple(pts.T)]
+        if blocked.any():
+            i = int(np.argmax(blocked))
+            raise ValueError(f"{name}: problem {i}: cell {pts[i].tolist()} is blocked")
+
+
+def _pad_device(occupancy, shape):
+    """``pad_occupancy`` on the device (no host round trip of ``bool[B, *S]``)."""
+    occ = jnp.asarray(occupancy)
+    cur = occ.shape[1:]
+    if tuple(cur) == tuple(shape):
+        return occ
+    return jnp.pad(occ, [(0, 0)] + [(0, int(t) - int(c)) for t, c in zip(shape, cur)], constant_values=True)
 
 
 def pad_problems(problems: Problems, pad: PadSpec) -> Problems:
@@ -165,8 +202,7 @@ def pad_problems(problems: Problems, pad: PadSpec) -> Problems:
     shape = bucket_shape(problems.shape, pad)
     if shape == problems.shape:
         return problems
-    occ = pad_occupancy(np.asarray(problems.occupancy), shape)
-    return problems.replace_arrays(occupancy=jnp.asarray(occ))
+    return problems.replace_arrays(occupancy=_pad_device(problems.occupancy, shape))
 
 
 def _merge_table(tables: Sequence[tuple], ids: Sequence[np.ndarray], what: str):
@@ -212,14 +248,16 @@ def stack_problems(batches: Sequence[Problems], *, pad: PadSpec = None) -> Probl
         raise ValueError(f"stack_problems: batches mix 2D and 3D maps (ndim {sorted(nds)})")
     shape = tuple(np.max([p.shape for p in batches], axis=0).tolist())
     shape = bucket_shape(shape, pad)
-    occ = np.concatenate([pad_occupancy(np.asarray(p.occupancy), shape) for p in batches], axis=0)
+    if len(batches) == 1:
+        return pad_problems(batches[0], shape)
+    occ = jnp.concatenate([_pad_device(p.occupancy, shape) for p in batches], axis=0)
     families, fam_ids = _merge_table([p.families for p in batches], [np.asarray(p.family_id) for p in batches], "family")
     if all(not p.families for p in batches):
         families, fam_ids = (), [np.asarray(p.family_id, np.int32) for p in batches]
     map_names, map_ids = _merge_table([p.map_names for p in batches], [np.asarray(p.map_id) for p in batches], "map")
     cat = lambda name: np.concatenate([np.asarray(getattr(p, name)) for p in batches], axis=0)  # noqa: E731
     out = Problems(
-        occupancy=jnp.asarray(occ),
+        occupancy=occ,
         start=jnp.asarray(cat("start"), jnp.int32),
         goal=jnp.asarray(cat("goal"), jnp.int32),
         extent=jnp.asarray(cat("extent"), jnp.int32),

@@ -35,9 +35,10 @@ import tempfile
 import zipfile
 from typing import Optional
 
+import jax.numpy as jnp
 import numpy as np
 
-from pbjax.maps.io.common import MapFormatError
+from pbjax.maps.io.common import MapFormatError, check_cells_free
 from pbjax.types import Problems, make_problems
 
 __all__ = ["DATASET_FORMAT", "DATASET_VERSION", "save_problems", "load_problems"]
@@ -181,10 +182,12 @@ def load_problems(path) -> tuple:
         raise MapFormatError(path, None, "occupancy_index points outside occupancy_bits")
     maps = np.unpackbits(bits, axis=1, count=n_cells).view(bool).reshape([bits.shape[0]] + shape)
     try:
+        # start/goal checked on the distinct maps; the per-problem copies are gathered on the device
+        check_cells_free(maps, index, data["start"], data["goal"])
         problems = make_problems(
-            maps[index], data["start"], data["goal"], extent=data["extent"], optimal=data["optimal"],
-            resolution=data["resolution"], map_id=data["map_id"], family_id=data["family_id"],
-            families=families, map_names=map_names, check_free=True,
+            jnp.take(jnp.asarray(maps), jnp.asarray(index), axis=0), data["start"], data["goal"],
+            extent=data["extent"], optimal=data["optimal"], resolution=data["resolution"], map_id=data["map_id"],
+            family_id=data["family_id"], families=families, map_names=map_names, check_free=False,
         )
     except (ValueError, TypeError) as e:
         raise MapFormatError(path, None, f"inconsistent problems: {e}") from None
