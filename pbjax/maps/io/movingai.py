@@ -27,7 +27,6 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from pbjax.maps.io.common import MapFormatError, PadSpec, problems_on_map, read_bytes, stack_problems
-from pbjax.types import Problems
 
 __all__ = [
     "MOVINGAI_PASSABLE",
