@@ -257,3 +257,35 @@ def test_skip_blocked_counts_and_nothing_half_loaded(tmp_path):
     _write(good / "b.map", MAP)
     with pytest.raises(FileNotFoundError, match="b.map.scen"):
         load_movingai(good, skip_blocked=True)
+
+
+def test_iter_movingai_all_street_problems(data):
+    """All 56,270 street problems in fixed-size chunks with consistent id tables."""
+    from pbjax.maps.io import iter_movingai
+
+    street = data / "movingai" / "street"
+    chunks = iter_movingai(street, 1024)
+    assert chunks.num_problems == 56270 and len(chunks) == 55 and chunks.shape == (512, 512)
+    assert len(chunks.map_names) == 30 and chunks.families == ("street",)
+    last = chunks[-1]
+    assert last.batch_size == 56270 - 54 * 1024 and last.map_names == chunks.map_names
+    # the last problem of the last chunk is the last line of the last scenario file
+    sc = read_movingai_scen(street / "Sydney_2_512.map.scen")
+    assert last.map_name_of(last.batch_size - 1) == "Sydney_2_512.map"
+    assert np.asarray(last.start)[-1].tolist() == sc.start[-1].tolist()
+    np.testing.assert_allclose(float(last.optimal[-1]), sc.optimal[-1], rtol=1e-6)
+    # a chunk spanning two maps: each problem's occupancy is its own map
+    small = iter_movingai([street / "Berlin_0_512.map", data / "movingai" / "games" / "dao" / "arena2.map"],
+                          700, max_problems=400)
+    assert small.shape == (512, 512) and len(small) == 2 and small.num_problems == 800
+    c0 = small[0]
+    occ = np.asarray(c0.occupancy)
+    ids = np.asarray(c0.map_id)
+    assert small.map_names == ("Berlin_0_512.map", "arena2.map")  # explicit files keep their order
+    assert (ids[:400] == 0).all() and (ids[400:] == 1).all()
+    np.testing.assert_array_equal(occ[0], read_movingai_map(street / "Berlin_0_512.map"))
+    np.testing.assert_array_equal(occ[699, :209, :281], read_movingai_map(data / "movingai/games/dao/arena2.map"))
+    assert occ[699, 209:].all() and occ[699, :, 281:].all()
+    assert [c.batch_size for c in small] == [700, 100]
+    assert np.asarray(c0.extent)[699].tolist() == [209, 281] and c0.family_of(699) == "dao"
+    assert c0.family_of(0) == "street"

@@ -22,11 +22,21 @@ import os
 import warnings
 from pathlib import Path
 from dataclasses import dataclass, fields
-from typing import Optional, Sequence, Union
+from typing import Iterator, Optional, Sequence, Union
 
+import jax.numpy as jnp
 import numpy as np
 
-from pbjax.maps.io.common import MapFormatError, PadSpec, problems_on_map, read_bytes, stack_problems
+from pbjax.maps.io.common import (
+    MapFormatError,
+    PadSpec,
+    bucket_shape,
+    pad_occupancy,
+    problems_on_map,
+    read_bytes,
+    stack_problems,
+)
+from pbjax.types import Problems, validate_problems
 
 __all__ = [
     "MOVINGAI_PASSABLE",
@@ -36,6 +46,8 @@ __all__ = [
     "read_movingai_scen",
     "check_scenario",
     "load_movingai",
+    "iter_movingai",
+    "MovingAIChunks",
     "movingai_files",
 ]
 
@@ -250,7 +262,11 @@ def check_scenario(scen: Scenario, occupancy: np.ndarray, *, skip_blocked: bool 
 
 
 def movingai_files(paths_or_dir, ext: str = ".map") -> list:
-    """The map files named by a file, a folder (searched recursively) or a list of both, sorted."""
+    """The map files named by a file, a folder or a list of both.
+
+    Folders are searched recursively and their files sorted by path; explicit files keep their
+    order.
+    """
     if isinstance(paths_or_dir, (str, os.PathLike)):
         paths_or_dir = [paths_or_dir]
     out = []
@@ -324,25 +340,121 @@ def load_movingai(
     if not scen:
         raise ValueError("load_movingai: scen=False gives no start/goal; read the map with read_movingai_map "
                          "and build problems with problems_on_map")
-    batches = []
+    entries, info = _collect(map_paths_or_dir, skip_blocked, bucket, max_problems, passable, family, "load_movingai")
+    batches = [problems_on_map(occ, sc.start, sc.goal, optimal=sc.optimal, resolution=1.0, family=fam,
+                               map_name=name, pad=pad) for occ, sc, fam, name in entries]
+    out = stack_problems(batches, pad=pad)
+    return (out, info) if return_info else out
+
+
+def _collect(map_paths_or_dir, skip_blocked, bucket, max_problems, passable, family, caller):
+    """Reads and checks every map and scenario: ``([(occ, scen, family, name)], info)``."""
+    entries = []
     info = {"files": [], "problems": {}, "skipped_blocked": {}}
     for mp in movingai_files(map_paths_or_dir, ".map"):
         occ = read_movingai_map(mp, passable=passable)
         sc_path = Path(str(mp) + ".scen")
         sc, n_skip = check_scenario(read_movingai_scen(sc_path), occ, skip_blocked=skip_blocked)
         if n_skip:
-            warnings.warn(f"{sc_path}: skipped {n_skip} scenario problems with a blocked start or goal", stacklevel=2)
+            warnings.warn(f"{sc_path}: skipped {n_skip} scenario problems with a blocked start or goal", stacklevel=3)
             info["skipped_blocked"][str(sc_path)] = n_skip
         sc = select_problems(sc, bucket, max_problems)
         info["files"].append(str(mp))
         info["problems"][mp.name] = len(sc)
-        if len(sc) == 0:
-            continue
-        batches.append(problems_on_map(
-            occ, sc.start, sc.goal, optimal=sc.optimal, resolution=1.0,
-            family=family if family is not None else mp.parent.name, map_name=mp.name, pad=pad,
-        ))
-    if not batches:
-        raise ValueError(f"load_movingai: no problems selected from {info['files']}")
-    out = stack_problems(batches, pad=pad)
-    return (out, info) if return_info else out
+        if len(sc):
+            entries.append((occ, sc, family if family is not None else mp.parent.name, mp.name))
+    if not entries:
+        raise ValueError(f"{caller}: no problems selected from {info['files']}")
+    return entries, info
+
+
+class MovingAIChunks:
+    """Fixed-size chunks of many MovingAI problems, for benchmarks too large for one batch.
+
+    All files are read and checked when this is made (errors surface then, nothing is half
+    loaded); the maps are kept once on the host, and each chunk's ``Problems`` (one map copy per
+    problem) is built only when iterated. Every chunk has the same spatial ``shape`` and the same
+    ``families``/``map_names`` tables, so ``map_id``/``family_id`` agree across chunks and one
+    compiled kernel serves them all. Chunks hold ``batch_size`` problems except possibly the last.
+
+    Attributes:
+      shape: the common (bucketed) spatial shape.
+      num_problems: total number of selected problems.
+      info: as ``load_movingai(..., return_info=True)``.
+    """
+
+    def __init__(self, entries, info, batch_size: int, pad: PadSpec):
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.batch_size = int(batch_size)
+        self.info = info
+        self._maps = [occ for occ, _, _, _ in entries]
+        shapes = np.asarray([occ.shape for occ in self._maps])
+        self.shape = bucket_shape(tuple(shapes.max(axis=0).tolist()), pad)
+        self.families = tuple(dict.fromkeys(fam for _, _, fam, _ in entries))
+        self.map_names = tuple(name for _, _, _, name in entries)
+        fam_of_map = np.asarray([self.families.index(fam) for _, _, fam, _ in entries], np.int32)
+        self._map_id = np.concatenate([np.full(len(sc), i, np.int32) for i, (_, sc, _, _) in enumerate(entries)])
+        self._family_id = fam_of_map[self._map_id]
+        self._start = np.concatenate([sc.start for _, sc, _, _ in entries]).astype(np.int32)
+        self._goal = np.concatenate([sc.goal for _, sc, _, _ in entries]).astype(np.int32)
+        self._optimal = np.concatenate([sc.optimal for _, sc, _, _ in entries]).astype(np.float32)
+        self._extent = shapes[self._map_id].astype(np.int32)
+        self.num_problems = int(self._map_id.shape[0])
+
+    def __len__(self) -> int:
+        return -(-self.num_problems // self.batch_size)
+
+    def __getitem__(self, k: int) -> Problems:
+        """Chunk ``k`` as a :class:`Problems` batch."""
+        if not -len(self) <= k < len(self):
+            raise IndexError(f"chunk {k} out of range for {len(self)} chunks")
+        k %= len(self)
+        sl = slice(k * self.batch_size, min((k + 1) * self.batch_size, self.num_problems))
+        mids = self._map_id[sl]
+        uniq, inverse = np.unique(mids, return_inverse=True)
+        maps = jnp.asarray(np.stack([pad_occupancy(self._maps[u], self.shape) for u in uniq]))
+        out = Problems(
+            occupancy=jnp.take(maps, jnp.asarray(inverse, jnp.int32), axis=0),
+            start=jnp.asarray(self._start[sl]),
+            goal=jnp.asarray(self._goal[sl]),
+            extent=jnp.asarray(self._extent[sl]),
+            optimal=jnp.asarray(self._optimal[sl]),
+            resolution=jnp.ones(mids.shape, jnp.float32),
+            map_id=jnp.asarray(mids),
+            family_id=jnp.asarray(self._family_id[sl]),
+            families=self.families,
+            map_names=self.map_names,
+        )
+        validate_problems(out)
+        return out
+
+    def __iter__(self) -> Iterator[Problems]:
+        for k in range(len(self)):
+            yield self[k]
+
+
+def iter_movingai(
+    map_paths_or_dir: Union[str, os.PathLike, Sequence],
+    batch_size: int,
+    *,
+    skip_blocked: bool = False,
+    bucket=None,
+    max_problems: Optional[int] = None,
+    passable: str = MOVINGAI_PASSABLE,
+    pad: PadSpec = 64,
+    family: Optional[str] = None,
+) -> MovingAIChunks:
+    """All selected MovingAI problems in chunks of ``batch_size`` (see :class:`MovingAIChunks`).
+
+    The arguments are those of :func:`load_movingai`. Problems come in file order (maps sorted
+    by path, each scenario file in its own order).
+
+    Example::
+
+        chunks = iter_movingai(data_dir() / "movingai" / "street", 512)   # 56,270 problems
+        for problems in chunks:                                             # 110 chunks
+            result = planner.plan(key, problems)
+    """
+    entries, info = _collect(map_paths_or_dir, skip_blocked, bucket, max_problems, passable, family, "iter_movingai")
+    return MovingAIChunks(entries, info, batch_size, pad)
