@@ -52,6 +52,7 @@ _START_TOL = 1e-4  # float32 start check (the reference uses 1e-6 in float64)
 _GOAL_TOL = 0.5  # continuous paths must end within half a cell of the goal
 _EPS = 1e-5  # on-a-cell-boundary tolerance of the supercover rule in float32
 _CLEARANCE_STEP = 0.5  # clearance is sampled every <= 0.5 cell along the path
+_LENGTH_RTOL = 1e-5  # relative float32 tolerance of a path length against the optimum
 
 
 def optimal_lengths(problems: Problems, *, connectivity: Optional[int] = None, corner_cutting: bool = False) -> jax.Array:
@@ -219,7 +220,11 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivi
     ends = left <= _GOAL_TOL + _EPS
     success = (plen > 0) & starts & ends & legal
 
-    deviation = jnp.where(optimal > 0, (length - optimal) / jnp.where(optimal > 0, optimal, 1.0) * 100.0, 0.0)
+    excess = length - optimal
+    # float32 sums of 1 / sqrt2 / sqrt3 steps differ from the optimum in the last bits: an
+    # excess within float32 rounding of the length counts as optimal (deviation exactly 0)
+    excess = jnp.where(jnp.abs(excess) <= _LENGTH_RTOL * jnp.maximum(optimal, 1.0), 0.0, excess)
+    deviation = jnp.where(optimal > 0, excess / jnp.where(optimal > 0, optimal, 1.0) * 100.0, 0.0)
     deviation = jnp.where(success & jnp.isfinite(optimal), deviation, jnp.nan)
     if has_visited:
         free = ~occ
