@@ -122,3 +122,12 @@ def test_voxel_scen_against_map(tmp_path):
     _w(tmp_path / "m.3dmap.3dscen", "version 1\nm.3dmap\n0 0 0 3 1 1 2.4 1\n")
     with pytest.raises(MapFormatError, match="outside"):
         load_voxel(tmp_path / "m.3dmap")
+
+
+def test_crlf_voxel_files(tmp_path):
+    (tmp_path / "c.3dmap").write_bytes(b"voxel 3 2 2\r\n2 1 1\r\n0 0 0\r\n")
+    (tmp_path / "c.3dmap.3dscen").write_bytes(b"version 1\r\nc.3dmap\r\n1 0 0 1 1 1 1.4142 1\r\n")
+    occ = read_voxel_map(tmp_path / "c.3dmap")
+    assert np.argwhere(occ).tolist() == [[0, 0, 0], [1, 1, 2]]  # x y z -> [z, y, x]
+    p = load_voxel(tmp_path / "c.3dmap")
+    assert np.asarray(p.start).tolist() == [[0, 0, 1]] and p.map_names == ("c.3dmap",)
