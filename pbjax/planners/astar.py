@@ -1,0 +1,396 @@
+"""A*: best-first search with the octile heuristic, batched in JAX, 2D and 3D.
+
+A true A* (Hart, Nilsson & Raphael 1968) under the movement model of DESIGN.md §3: open and
+closed sets, decrease-key on a shorter path to an open cell, no reopening (the heuristic is
+consistent), stop when the goal is taken off the open set. ``visited`` is exactly the closed set
+and ``expansions`` its size (the goal counts when it is popped), so the search-space metric
+measures what A* really did.
+
+Heuristic: octile distance (2D, 8-connected), 3D octile (``sqrt 3`` corner diagonals, then
+``sqrt 2`` edge diagonals, then straight moves; 3D, 26- and 18-connected), Manhattan distance
+for 4- and 6-connected moves. Each is the exact cost on an empty grid, so it is admissible and
+consistent.
+
+Priority structure: an exact two-level ("square-root") priority queue. The cells of the
+map (padded with a blocked ring) are cut into ``nb`` blocks of ``bs ~ sqrt(cells)`` consecutive
+flat indices; every block keeps the key of its best open cell. A pop takes the best block (a
+reduction over ``nb``) and the best cell in it (a reduction over ``bs``), then recomputes that
+block's key; a push lowers its block's key with a scatter-min. So each expansion does
+``O(sqrt(cells) + K)`` work in a handful of vector operations and never scans the map.
+
+Tie-breaking (deterministic): lowest ``f = g + h``, then lowest ``h`` (deepest cell first), then
+lowest flat cell index (row-major order). Keys are float32.
+
+Batching: the single-problem step (pop one cell, relax its K neighbours) is ``vmap``-ed and the
+loop over steps is written outside it, with a finished problem's step turned into a no-op by
+dropping its scatters. (A ``vmap`` of a per-problem ``while_loop`` would select the whole
+search state of every problem on every step, which is ``O(cells)`` per expansion.) The loop
+runs while any problem of the batch is still searching.
+
+Costs: ``g`` is accumulated in float32 (relative error ~1e-7 per step). The path itself is a
+shortest path up to that rounding; sum its step lengths in float64 (``pbjax.moves.path_cost``)
+for an exact cost.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from pbjax.moves import check_connectivity, move_costs, moves, sweep_offsets
+from pbjax.planners.registry import register
+from pbjax.types import PlanResult, Problems, validate_problems
+
+__all__ = ["AStar", "astar", "heuristic", "outgoing_move_bits", "default_max_path_len"]
+
+_INF = float("inf")
+
+
+def default_max_path_len(shape) -> int:
+    """Path buffer length: every cell for maps up to 65536 cells, else ``16 * sum(shape)``."""
+    cells = int(np.prod(shape))
+    return cells if cells <= (1 << 16) else int(16 * sum(shape))
+
+
+def heuristic(delta: jax.Array, connectivity: int) -> jax.Array:
+    """Exact empty-grid cost of an offset ``delta`` (``[..., nd]``, any sign) as float32.
+
+    Octile in 2D (8-connected), 3D octile (26- and 18-connected), Manhattan for 4 / 6.
+    """
+    d = jnp.abs(delta).astype(jnp.float32)
+    if connectivity in (4, 6):
+        return jnp.sum(d, axis=-1)
+    if d.shape[-1] == 2:
+        lo, hi = jnp.min(d, -1), jnp.max(d, -1)
+        return (hi - lo) + jnp.float32(math.sqrt(2)) * lo
+    s = jnp.sort(d, axis=-1)
+    d1, d2, d3 = s[..., 0], s[..., 1], s[..., 2]
+    return jnp.float32(math.sqrt(3)) * d1 + jnp.float32(math.sqrt(2)) * (d2 - d1) + (d3 - d2)
+
+
+def outgoing_move_bits(free: jax.Array, mv: np.ndarray, corner_cutting: bool) -> jax.Array:
+    """Bit ``k`` of cell ``c`` is set when the move ``c -> c + mv[k]`` is legal.
+
+    Args:
+      free: ``bool[*S]``; True = free. Outside the array is blocked.
+      mv: ``int[K, nd]`` move offsets, ``K <= 31``.
+      corner_cutting: when False every cell of the move's sub-box must be free.
+
+    Returns:
+      ``int32[*S]`` bit masks (0 on blocked cells).
+    """
+    nd = free.ndim
+    fp = jnp.pad(free, 1, constant_values=False)
+
+    def at(off):  # free[c + off] for every c
+        return fp[tuple(slice(1 + o, 1 + o + n) for o, n in zip(off, free.shape))]
+
+    bits = jnp.zeros(free.shape, jnp.int32)
+    for k, off in enumerate(mv):
+        cells = [off] if corner_cutting else list(sweep_offsets(off))
+        ok = free
+        for c in cells:
+            ok = ok & at(tuple(int(x) for x in c))
+        bits = bits | (ok.astype(jnp.int32) << k)
+    return bits
+
+
+def _lexmin(f: jax.Array, h: jax.Array):
+    """Index, f and h of the lexicographically smallest ``(f, h, index)`` of 1-D arrays."""
+    fm = jnp.min(f)
+    hh = jnp.where(f == fm, h, _INF)
+    hm = jnp.min(hh)
+    idx = jnp.argmax((f == fm) & (hh == hm))
+    return idx, fm, hm
+
+
+class _Layout:
+    """Static geometry of one padded map: strides, blocks, move offsets (host-side numbers)."""
+
+    def __init__(self, shape, connectivity, corner_cutting):
+        self.shape = tuple(int(s) for s in shape)
+        self.nd = len(self.shape)
+        self.conn = check_connectivity(self.nd, connectivity)
+        self.corner_cutting = bool(corner_cutting)
+        self.pshape = tuple(s + 2 for s in self.shape)
+        self.cells = int(np.prod(self.pshape))
+        self.bs = int(math.ceil(math.sqrt(self.cells)))
+        self.nb = int(math.ceil(self.cells / self.bs))
+        self.size = self.nb * self.bs
+        self.strides = np.asarray([int(np.prod(self.pshape[i + 1 :])) for i in range(self.nd)], np.int32)
+        self.mv = moves(self.nd, self.conn)
+        self.cost = move_costs(self.nd, self.conn).astype(np.float32)
+        self.off = (self.mv @ self.strides).astype(np.int32)
+
+    def coords(self, flat):
+        """Padded flat index -> cell coordinates of the unpadded map, ``[..., nd]``."""
+        out = []
+        for st in self.strides:
+            out.append(flat // st)
+            flat = flat % st
+        return jnp.stack(out, -1) - 1
+
+    def flat(self, cell):
+        return jnp.sum((cell + 1) * self.strides, -1)
+
+
+def _lane_lexmin(f: jax.Array, h: jax.Array):
+    """:func:`_lexmin` over the last axis of ``[L, n]`` arrays."""
+    return jax.vmap(_lexmin)(f, h)
+
+
+class _Search(NamedTuple):
+    """The search state of a whole batch (flat arrays over ``B * size`` cells) and its lanes.
+
+    g: ``float32[B*size]`` path cost; ``-1 - g`` once the cell is closed, inf when unseen.
+    key: ``float32[B*size]`` open key ``f = g + h``; inf when the cell is not open.
+    parent: ``int8[B*size]`` index of the move that reached the cell.
+    p: ``int32[L]`` problem each lane works on (``B`` = idle lane).
+    bf, bh: ``float32[L, nb]`` key (f, then h) of the best open cell of every block of the
+      lane's problem (inf when the block has no open cell).
+    nxt: next problem of the queue to hand to a lane.
+    """
+
+    g: jax.Array
+    key: jax.Array
+    parent: jax.Array
+    p: jax.Array
+    bf: jax.Array
+    bh: jax.Array
+    nxt: jax.Array
+
+
+def _start_blocks(lay: _Layout, c, p, lanes: int):
+    """Block keys of lanes that just took problem ``p`` (all inf when its start/goal is blocked)."""
+    ok = c["valid"][p] & (p < c["B"])
+    sb = c["s"][p] // lay.bs
+    hs = c["hs"][p]
+    hot = (jnp.arange(lay.nb)[None, :] == sb[:, None]) & ok[:, None]
+    return jnp.where(hot, hs[:, None], _INF), jnp.where(hot, hs[:, None], _INF)
+
+
+def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
+    """One A* expansion on every lane; lanes that finish take the next queued problem."""
+    size, bs, K = lay.size, lay.bs, len(lay.off)
+    B = c["B"]
+    p = st.p
+    active = p < B
+    ps = jnp.minimum(p, B - 1)
+    base = ps * size
+    drop = B * size  # out-of-range flat index: the scatter entry is dropped
+
+    # pop: best block, then best open cell of that block
+    b, fmin, _ = _lane_lexmin(st.bf, st.bh)
+    empty = fmin == _INF
+    row_k = jax.vmap(lambda o: lax.dynamic_slice(st.key, (o,), (bs,)))(base + b * bs)
+    row_h = jax.vmap(lambda o: lax.dynamic_slice(c["h"], (o,), (bs,)))(base + b * bs)
+    j, _, _ = _lane_lexmin(row_k, row_h)
+    u = b * bs + j
+    expand = active & ~empty
+    at_goal = expand & (u == c["gl"][ps])
+    relax = expand & ~at_goal
+    nbf = jax.vmap(lambda r, rh, jj: _lexmin(r.at[jj].set(_INF), rh)[1:])(row_k, row_h, j)
+    hot = (jnp.arange(lay.nb)[None, :] == b[:, None]) & expand[:, None]
+    bf = jnp.where(hot, nbf[0][:, None], st.bf)
+    bh = jnp.where(hot, nbf[1][:, None], st.bh)
+
+    # relax the K neighbours of u
+    v = u[:, None] + jnp.asarray(lay.off)[None, :]
+    gg = st.g[base[:, None] + jnp.concatenate([u[:, None], v], 1)]
+    gu, gv = gg[:, 0], gg[:, 1:]
+    legal = ((c["bits"][base + u][:, None] >> jnp.arange(K, dtype=jnp.int32)[None, :]) & 1) == 1
+    ng = gu[:, None] + jnp.asarray(lay.cost)[None, :]
+    imp = relax[:, None] & legal & (ng < gv)  # closed cells hold negative g: never improved
+    hv = c["h"][base[:, None] + v]
+    fv = jnp.where(imp, ng + hv, _INF)
+    bv = v // bs
+    lane = jnp.arange(p.shape[0])[:, None]
+    bf_new = bf.at[lane, bv].min(fv)
+    bh = jnp.where(bf_new < bf, _INF, bh)
+    bh = bh.at[lane, bv].min(jnp.where(imp & (fv == bf_new[lane, bv]), hv, _INF))
+    bf = bf_new
+
+    # lanes that finished take the next problems of the queue
+    finish = active & (empty | at_goal)
+    newp = jnp.where(finish, st.nxt + jnp.cumsum(finish) - 1, p)
+    newp = jnp.minimum(newp, B)
+    loaded = finish & (newp < B)
+    nps = jnp.minimum(newp, B - 1)
+    sbf, sbh = _start_blocks(lay, c, newp, p.shape[0])
+    bf = jnp.where(finish[:, None], sbf, bf)
+    bh = jnp.where(finish[:, None], sbh, bh)
+    load = loaded & c["valid"][nps]
+    s_new = nps * size + c["s"][nps]
+
+    # one scatter per array: close u, open / lower the improved v, open the new start
+    gi = jnp.concatenate(
+        [jnp.where(expand, base + u, drop)[:, None], jnp.where(imp, base[:, None] + v, drop), jnp.where(load, s_new, drop)[:, None]], 1
+    )
+    gval = jnp.concatenate([(-1.0 - gu)[:, None], ng, jnp.zeros_like(gu)[:, None]], 1)
+    kval = jnp.concatenate([jnp.full_like(gu, _INF)[:, None], fv, c["hs"][nps][:, None]], 1)
+    g = st.g.at[gi].set(gval, mode="drop")
+    key = st.key.at[gi].set(kval, mode="drop")
+    parent = st.parent.at[gi[:, 1:-1]].set(jnp.broadcast_to(jnp.arange(K, dtype=jnp.int8), imp.shape), mode="drop")
+    return _Search(g, key, parent, newp, bf, bh, st.nxt + jnp.sum(finish).astype(jnp.int32))
+
+
+def _lane_widths(batch: int, lanes: int) -> list:
+    """Lane counts of the successive phases: ``lanes``, then /4 each phase, down to 2.
+
+    (Never 1: with a single lane XLA turns the row read into a plain dynamic slice and then
+    copies the whole key array on every step to keep the following scatter in place.)
+    """
+    w = [max(2, min(batch, lanes))]
+    while w[-1] > 2:
+        w.append(max(2, w[-1] // 4))
+    return w
+
+
+def _search(lay: _Layout, occupancy, start, goal, lanes: int):
+    """Runs A* on every problem of the batch; returns the final flat g and parent arrays.
+
+    Problems are handed to ``lanes`` lanes from a queue; a lane that finishes takes the next
+    problem, so the work is ``sum(expansions) / lanes`` steps instead of ``max(expansions)``.
+    When the queue is empty the unfinished lanes are compacted into 4x fewer lanes, and so
+    on down to one, so the slowest problem's tail costs little.
+    """
+    B = occupancy.shape[0]
+    free = jnp.pad(~occupancy, [(0, 0)] + [(1, 1)] * lay.nd, constant_values=False)
+    bits = jax.vmap(lambda f: outgoing_move_bits(f, lay.mv, lay.corner_cutting))(free).reshape(B, -1)
+    bits = jnp.pad(bits, ((0, 0), (0, lay.size - lay.cells))).reshape(-1)
+    coords = lay.coords(jnp.arange(lay.size, dtype=jnp.int32))
+    h = heuristic(coords[None] - goal[:, None, :], lay.conn)  # [B, size]
+    s, gl = jax.vmap(lay.flat)(start), jax.vmap(lay.flat)(goal)
+    ff = free.reshape(B, -1)
+    rows = jnp.arange(B)
+    valid = ff[rows, s] & ff[rows, gl]
+    c = dict(B=B, bits=bits, h=h.reshape(-1), s=s, gl=gl, hs=h[rows, s], valid=valid)
+    key = jnp.full((B * lay.size,), _INF, jnp.float32)
+    g = jnp.full((B * lay.size,), _INF, jnp.float32)
+    parent = jnp.zeros((B * lay.size,), jnp.int8)
+
+    widths = _lane_widths(B, lanes)
+    L = widths[0]
+    p0 = jnp.arange(L, dtype=jnp.int32)
+    ok0 = valid[jnp.minimum(p0, B - 1)] & (p0 < B)
+    g = g.at[jnp.where(ok0, p0 * lay.size + s[p0], B * lay.size)].set(0.0, mode="drop")
+    key = key.at[jnp.where(ok0, p0 * lay.size + s[p0], B * lay.size)].set(h[p0, s[p0]], mode="drop")
+    bf, bh = _start_blocks(lay, c, p0, L)
+    st = _Search(g, key, parent, p0, bf, bh, jnp.int32(L))
+    step = functools.partial(_lane_step, lay, c)
+    cap = B * (lay.cells + 1)
+    for i, w in enumerate(widths):
+        nxt_w = widths[i + 1] if i + 1 < len(widths) else 0
+
+        def cond(carry, nxt_w=nxt_w):
+            it, s_ = carry
+            n_active = jnp.sum(s_.p < B)
+            return (it < cap) & ((s_.nxt < B) | (n_active > nxt_w)) & (n_active > 0)
+
+        _, st = lax.while_loop(cond, lambda carry: (carry[0] + 1, step(carry[1])), (jnp.int32(0), st))
+        if nxt_w:
+            keep = jnp.argsort(st.p >= B, stable=True)[:nxt_w]  # active lanes first
+            st = st._replace(p=st.p[keep], bf=st.bf[keep], bh=st.bh[keep])
+    return st.g.reshape(B, lay.size), st.parent.reshape(B, lay.size)
+
+
+def _trace_step(lay: _Layout, max_len: int, parent, start, carry):
+    """One step back along the parent pointers of one problem; a no-op once it stops."""
+    cur, n, rev, going = carry
+    rev = rev.at[jnp.where(going, n, max_len)].set(cur, mode="drop")
+    at_start = cur == start
+    prev = cur - jnp.asarray(lay.off)[parent[cur].astype(jnp.int32)]
+    cur = jnp.where(going & ~at_start, prev, cur)
+    return cur, n + going.astype(jnp.int32), rev, going & ~at_start & (n + 1 < max_len)
+
+
+@functools.partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "max_len", "lanes"))
+def _astar_jit(occupancy, start, goal, *, connectivity, corner_cutting, max_len, lanes):
+    lay = _Layout(occupancy.shape[1:], connectivity, corner_cutting)
+    g, parent = _search(lay, occupancy, start, goal, lanes)
+    closed = g < 0
+    rows = jnp.arange(occupancy.shape[0])
+    found = closed[rows, jax.vmap(lay.flat)(goal)]
+    st = dict(parent=parent, found=found, n=jnp.sum(closed, 1).astype(jnp.int32))
+
+    # path by parent pointers, goal -> start (reversed), then flipped
+    s_flat, g_flat = jax.vmap(lay.flat)(start), jax.vmap(lay.flat)(goal)
+    b = occupancy.shape[0]
+    carry = (g_flat, jnp.zeros((b,), jnp.int32), jnp.zeros((b, max_len), jnp.int32), st["found"])
+    tstep = jax.vmap(functools.partial(_trace_step, lay, max_len))
+    carry = lax.while_loop(lambda c: jnp.any(c[3]), lambda c: tstep(st["parent"], s_flat, c), carry)
+    cur, n, rev, _ = carry
+    complete = st["found"] & (cur == s_flat)  # False when the path did not fit in max_len
+    n = jnp.where(complete, n, 0)
+    idx = jnp.arange(max_len, dtype=jnp.int32)
+    src = jnp.clip(n[:, None] - 1 - idx[None, :], 0, max_len - 1)
+    cells = jnp.take_along_axis(rev, src, axis=1)
+    cells = jnp.where((n > 0)[:, None], cells, s_flat[:, None])
+    path = lay.coords(cells).astype(jnp.float32)
+    visited = closed[:, : lay.cells].reshape((-1,) + lay.pshape)
+    visited = visited[(slice(None),) + (slice(1, -1),) * lay.nd]
+    cost = jnp.where(complete, -1.0 - g[rows, g_flat], jnp.inf)
+    return path, n, visited, st["n"], cost, st["found"] & ~complete
+
+
+@dataclasses.dataclass(frozen=True)
+class AStar:
+    """A* planner (see the module docstring). Build with ``pbjax.planners.make("astar", ...)``.
+
+    Attributes:
+      connectivity: 8 (default) or 4 in 2D; 26 (default), 18 or 6 in 3D.
+      corner_cutting: allow diagonal moves past blocked corners (default False).
+      max_path_len: path buffer length ``L`` (default :func:`default_max_path_len`); a path
+        that does not fit is reported as empty with ``extras["truncated"]`` set.
+      lanes: how many problems are searched side by side (a speed knob; results do not
+        depend on it).
+    """
+
+    connectivity: int | None = None
+    corner_cutting: bool = False
+    max_path_len: int | None = None
+    lanes: int = 256
+    name: str = "astar"
+
+    def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
+        """Plans every problem; ``key`` is ignored (A* is deterministic).
+
+        Returns:
+          ``PlanResult`` with ``path: float32[B, L, nd]``, ``path_len`` (0 when unreachable),
+          ``visited`` = closed set, ``expansions`` = its size, and extras ``cost`` (float32 g of
+          the goal, inf when unreachable) and ``truncated``.
+        """
+        del key
+        validate_problems(problems)
+        shape = problems.shape
+        conn = check_connectivity(len(shape), self.connectivity)
+        max_len = int(self.max_path_len or default_max_path_len(shape))
+        if max_len < 1:
+            raise ValueError(f"max_path_len: must be >= 1, got {self.max_path_len}")
+        path, n, visited, exp, cost, trunc = _astar_jit(
+            problems.occupancy,
+            problems.start,
+            problems.goal,
+            connectivity=conn,
+            corner_cutting=bool(self.corner_cutting),
+            max_len=max_len,
+            lanes=int(self.lanes),
+        )
+        return PlanResult(path=path, path_len=n, visited=visited, expansions=exp, extras={"cost": cost, "truncated": trunc})
+
+
+@register("astar", family="graph", backend="jax", dims=(2, 3))
+def astar(
+    connectivity: int | None = None, corner_cutting: bool = False, max_path_len: int | None = None, lanes: int = 256
+) -> AStar:
+    """A* with the octile heuristic, exact two-level priority queue, batched (JAX)."""
+    if int(lanes) < 1:
+        raise ValueError(f"lanes: must be >= 1, got {lanes}")
+    return AStar(connectivity=connectivity, corner_cutting=corner_cutting, max_path_len=max_path_len, lanes=int(lanes))
