@@ -277,9 +277,12 @@ def _house_one(key, shape: tuple, min_room: tuple, max_room: tuple, door: tuple,
     nd = len(shape)
     size = jnp.asarray(shape, jnp.int32)
     n_walls = max(rooms - 1, 1)
-    k_m, k_big, k_loop = jax.random.split(key, 3)
-    m = jax.random.randint(k_m, (), min_room[0], min_room[1] + 1)
-    big = jnp.round(jax.random.uniform(k_big, (), minval=max_room[0], maxval=max_room[1])).astype(jnp.int32)
+    # all randomness in one draw (few PRNG calls keep the compile short): row t feeds step t
+    # (room, split?, coordinate, door width, axis tie-break [nd], door position [nd]); the
+    # last row the room-size draws
+    u = jax.random.uniform(key, (rooms, 4 + 2 * nd))
+    m = min_room[0] + jnp.floor(u[-1, 0] * (min_room[1] - min_room[0] + 1)).astype(jnp.int32)
+    big = jnp.round(max_room[0] + u[-1, 1] * (max_room[1] - max_room[0])).astype(jnp.int32)
     big = jnp.maximum(big, 2 * m + 1)  # any room longer than this can be split
     lo0 = jnp.zeros((rooms, nd), jnp.int32)
     hi0 = jnp.zeros((rooms, nd), jnp.int32).at[0].set(size - 1)
@@ -291,7 +294,7 @@ def _house_one(key, shape: tuple, min_room: tuple, max_room: tuple, door: tuple,
 
     def body(t, state):
         lo, hi, valid, count, walls = state
-        k_room, k_do, k_ax, k_c, k_door, k_w = jax.random.split(jax.random.fold_in(k_loop, t), 6)
+        ut = u[t]
         ext = hi - lo + 1
         c_min, c_max = lo + m, hi - m
         first_even = c_min + (c_min & 1)
@@ -301,17 +304,19 @@ def _house_one(key, shape: tuple, min_room: tuple, max_room: tuple, door: tuple,
         optional = jnp.any(feasible, axis=1)
         any_must = jnp.any(must)
         pool = jnp.where(any_must, must, optional)
-        room = jnp.argmax(jnp.where(pool, jax.random.uniform(k_room, (rooms,)), -1.0))
-        do = (any_must | (jnp.any(optional) & (jax.random.uniform(k_do) < split_prob))) & (count < rooms)
+        rank = jnp.cumsum(pool.astype(jnp.int32))  # room = the j-th room of the pool
+        j = jnp.floor(ut[0] * rank[-1]).astype(jnp.int32)
+        room = jnp.argmax(pool & (rank > j))
+        do = (any_must | (jnp.any(optional) & (ut[1] < split_prob))) & (count < rooms)
         # split the room's longest feasible axis (ties at random) at a random even coordinate
-        axis = jnp.argmax(jnp.where(feasible[room], ext[room] + jax.random.uniform(k_ax, (nd,)), -1.0))
-        c = first_even[room, axis] + 2 * jax.random.randint(k_c, (), 0, jnp.maximum(n_even[room, axis], 1))
+        axis = jnp.argmax(jnp.where(feasible[room], ext[room] + ut[4: 4 + nd], -1.0))
+        c = first_even[room, axis] + 2 * jnp.floor(ut[2] * n_even[room, axis]).astype(jnp.int32)
         rlo, rhi = lo[room], hi[room]
         # door: starts at a random odd coordinate on every other axis
         first_odd = rlo + 1 - (rlo & 1)
         n_odd = jnp.maximum((rhi - first_odd) // 2 + 1, 1)
-        d0 = first_odd + 2 * jnp.floor(jax.random.uniform(k_door, (nd,)) * n_odd).astype(jnp.int32)
-        width = jax.random.randint(k_w, (), door[0], door[1] + 1)
+        d0 = first_odd + 2 * jnp.floor(ut[4 + nd:] * n_odd).astype(jnp.int32)
+        width = door[0] + jnp.floor(ut[3] * (door[1] - door[0] + 1)).astype(jnp.int32)
         on_axis = jnp.arange(nd) == axis
         w_lo, w_hi = jnp.where(on_axis, c, rlo), jnp.where(on_axis, c, rhi)
         d_lo, d_hi = jnp.where(on_axis, c, d0), jnp.where(on_axis, c, jnp.minimum(d0 + width - 1, rhi))
@@ -458,8 +463,8 @@ def map_batch(family: str, key: jax.Array, n: int, *, shape: tuple = DEFAULT_SHA
 
 
 @functools.lru_cache(maxsize=128)
-def _kernel(fam: MapFamily, n: int, shape: tuple, conn: int, corner_cutting: bool, min_distance: float,
-            allow_unsolvable: bool, max_attempts: int, redraw_every: int, options: tuple):
+def _kernel(fam: MapFamily, n: int, shape: tuple, conn: int, corner_cutting: bool, allow_unsolvable: bool,
+            options: tuple):
     """The compiled generator: one ``lax.while_loop`` of attempts over the whole batch.
 
     Attempt ``i`` redraws the start/goal pair of every map still without one; the map itself
@@ -467,6 +472,8 @@ def _kernel(fam: MapFamily, n: int, shape: tuple, conn: int, corner_cutting: boo
     is usually fixed by a new start, a map without any valid pair needs a new map) and
     whenever the family's acceptance test rejected it. The family's map function is traced
     once, under a batch-level ``lax.cond`` that skips it when no map needs redrawing.
+    ``min_distance``, ``max_attempts`` and ``redraw_every`` are traced: changing them does not
+    recompile.
     """
     opts = dict(options)
     nd = len(shape)
@@ -476,7 +483,7 @@ def _kernel(fam: MapFamily, n: int, shape: tuple, conn: int, corner_cutting: boo
             return jnp.ones((n,), jnp.bool_)
         return fam.accept(occ, **opts)
 
-    def kernel(key):
+    def kernel(key, min_distance, max_attempts, redraw_every):
         def cond(c):
             i, *_, ok, _ = c
             return (i < max_attempts) & ~jnp.all(ok)
@@ -560,9 +567,8 @@ def generate(
     if int(redraw_every) < 1:
         raise ValueError(f"redraw_every: expected >= 1, got {redraw_every!r}")
     options = tuple(sorted((k, _hashable(v)) for k, v in family_options.items()))
-    kernel = _kernel(fam, n, shape, conn, bool(corner_cutting), float(min_distance), bool(allow_unsolvable),
-                     int(max_attempts), int(redraw_every), options)
-    occ, start, goal, ok = kernel(key)
+    kernel = _kernel(fam, n, shape, conn, bool(corner_cutting), bool(allow_unsolvable), options)
+    occ, start, goal, ok = kernel(key, jnp.float32(min_distance), jnp.int32(max_attempts), jnp.int32(redraw_every))
     ok = np.asarray(ok)
     if not ok.all():
         bad = np.flatnonzero(~ok)

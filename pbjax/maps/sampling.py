@@ -56,7 +56,7 @@ def sample_start_goal(
     *,
     connectivity: int | None = None,
     corner_cutting: bool = False,
-    min_distance: float = 0.0,
+    min_distance: float | jax.Array = 0.0,
     allow_unsolvable: bool = False,
     active: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -71,7 +71,7 @@ def sample_start_goal(
       key: PRNG key.
       occupancy: ``bool[B, *S]``; True = blocked.
       connectivity, corner_cutting: the movement model (DESIGN.md §3).
-      min_distance: minimum start-goal Euclidean distance in cells.
+      min_distance: minimum start-goal Euclidean distance in cells (may be traced).
       allow_unsolvable: skip the connectivity requirement.
       active: optional ``bool[B]``; inactive maps get no flood fill (their result is unused),
         which lets a retry loop pay only for the maps it redoes.
@@ -97,9 +97,8 @@ def sample_start_goal(
         cand = reachable(occupancy, seeds, connectivity=connectivity, corner_cutting=corner_cutting).reshape(b, n)
     cand = cand & ~is_start
     start = _unravel(s_idx, shape)
-    if min_distance > 0:
-        grid = _unravel(cells, shape).astype(jnp.float32)  # [N, nd]
-        d2 = jnp.sum((grid[None] - start[:, None, :].astype(jnp.float32)) ** 2, axis=-1)
-        cand = cand & (d2 >= jnp.float32(min_distance) ** 2)
+    grid = _unravel(cells, shape).astype(jnp.float32)  # [N, nd]
+    d2 = jnp.sum((grid[None] - start[:, None, :].astype(jnp.float32)) ** 2, axis=-1)
+    cand = cand & (d2 >= jnp.asarray(min_distance, jnp.float32) ** 2)
     g_idx, has_goal = sample_cells(k_goal, cand)
     return start, _unravel(g_idx, shape), has_free & has_goal
