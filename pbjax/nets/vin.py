@@ -31,13 +31,14 @@ class VIN(nnx.Module):
       q_channels: channels of ``q`` (the "actions" of the value iteration).
       kernel: odd side of the ``q`` convolution.
       connectivity: 4 or 8, the number of policy outputs.
+      w_init: standard deviation of the initial ``q`` kernels.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
     Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``
     logits over ``pbjax.moves.moves(2, connectivity)``.
     """
 
-    def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8, rngs: nnx.Rngs):
+    def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8, w_init: float = 0.1, rngs: nnx.Rngs):
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if kernel < 1 or kernel % 2 == 0:
@@ -46,10 +47,11 @@ class VIN(nnx.Module):
         self.n_actions = len(moves(2, connectivity))
         self.h = nnx.Conv(2, h_channels, (3, 3), rngs=rngs)
         self.r = nnx.Conv(h_channels, 1, (1, 1), use_bias=False, rngs=rngs)
-        init = nnx.initializers.normal(0.01)  # small, as in the reference code: v stays bounded over k steps
+        # small recurrence weights (sum of |w_v| well below 1) keep v bounded over k steps
+        init = nnx.initializers.normal(w_init)
         self.w_r = nnx.Param(init(rngs.params(), (kernel, kernel, q_channels)))
         self.w_v = nnx.Param(init(rngs.params(), (kernel, kernel, q_channels)))
-        self.policy = nnx.Linear(q_channels, self.n_actions, kernel_init=init, rngs=rngs)
+        self.policy = nnx.Linear(q_channels, self.n_actions, rngs=rngs)
 
     def values(self, occupancy: jax.Array, goal: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The final ``q: float32[B, H, W, q_channels]`` and ``v: float32[B, H, W]``."""

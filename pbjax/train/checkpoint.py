@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import orbax.checkpoint as ocp
 from flax import nnx
 
@@ -58,9 +59,16 @@ def restore_state(manager: ocp.CheckpointManager, like: dict, step: int | None =
 
 
 def build_model(cfg: TrainConfig, key: jax.Array) -> nnx.Module:
-    """The untrained network that ``cfg`` describes, initialised from ``key``."""
+    """The untrained network that ``cfg`` describes, initialised from ``key``.
+
+    The initialisers draw from an ``rbg`` key derived from ``key``: the same parameters for the
+    same key on one backend, and random-bit kernels that compile several times faster than
+    threefry ones on the CPU (initialisation compile time dominated tiny training runs).
+    """
     from pbjax.nets import GPPN, VIN
 
+    if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) and str(jax.random.key_impl(key)) != "rbg":
+        key = jax.random.wrap_key_data(jnp.tile(jax.random.key_data(key), 2), impl="rbg")
     rngs = nnx.Rngs(params=key)
     if cfg.model == "vin":
         return VIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, kernel=cfg.kernel, connectivity=cfg.connectivity, rngs=rngs)
@@ -94,9 +102,9 @@ def load_model(path) -> tuple[nnx.Module, TrainConfig, dict]:
         raise FileNotFoundError(f"{str(path)!r} holds no saved model (expected config.json and params/)")
     blob = json.loads((path / "config.json").read_text())
     cfg = TrainConfig.from_dict(blob.pop("config"), source=str(path / "config.json"))
-    model = build_model(cfg, jax.random.key(0))
+    model = nnx.eval_shape(lambda: build_model(cfg, jax.random.key(0)))  # shapes only, no compile
     state = nnx.state(model, nnx.Param)
-    like = state.to_pure_dict()
+    like = nnx.to_pure_dict(state)
     with ocp.StandardCheckpointer() as c:
         params = c.restore(path / "params", jax.tree.map(ocp.utils.to_shape_dtype_struct, like))
     nnx.replace_by_pure_dict(state, params)

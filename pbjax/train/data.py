@@ -1,8 +1,8 @@
 """Datasets for learned planners: labelling a batch of problems, augmentation, splits, batches.
 
 A :class:`Dataset` is a dict of numpy arrays with a leading map axis ``N`` plus a small JSON
-``meta`` dict (movement model, label settings). It always holds the problems' arrays
-(``occupancy``, ``start``, ``goal``, ``family_id``, ``map_id``); the label fields are added by
+``meta`` dict (movement model, label settings). It always holds the arrays of its
+:class:`pbjax.Problems` (``occupancy``, ``start``, ``goal``, ...); the label fields are added by
 :func:`augment`, which computes only what is missing, so an existing dataset gains features
 or labels without regenerating its maps.
 
@@ -19,7 +19,8 @@ Fields (added by :func:`augment`, each from the ones before it):
 from __future__ import annotations
 
 import dataclasses
-import json
+import os
+import zipfile
 from pathlib import Path
 from typing import Iterator, Sequence
 
@@ -29,7 +30,7 @@ import numpy as np
 
 from pbjax.moves import check_connectivity
 from pbjax.train import label as L
-from pbjax.types import Problems
+from pbjax.types import Problems, make_problems
 
 __all__ = [
     "Dataset",
@@ -43,7 +44,7 @@ __all__ = [
     "batches",
 ]
 
-PROBLEM_KEYS = ("occupancy", "start", "goal", "family_id", "map_id")
+PROBLEM_KEYS = ("occupancy", "start", "goal", "extent", "optimal", "resolution", "map_id", "family_id")
 FIELDS = ("cost_to_go", "labels", "trajectories", "features")
 _FIELD_KEYS = {
     "cost_to_go": ("cost_to_go",),
@@ -58,8 +59,8 @@ _REQUIRES = {"cost_to_go": (), "labels": ("cost_to_go",), "trajectories": ("labe
 class Dataset:
     """Arrays with a leading map axis ``N`` and JSON-serialisable ``meta``.
 
-    ``meta`` holds ``connectivity``, ``corner_cutting``, ``tol``, ``max_len``, ``view`` and
-    ``families`` (the family names of ``family_id``).
+    ``meta`` holds ``connectivity``, ``corner_cutting``, ``tol``, ``max_len``, ``view``,
+    ``families`` and ``map_names`` (the name tables of ``family_id`` / ``map_id``).
     """
 
     arrays: dict
@@ -89,6 +90,15 @@ class Dataset:
     def fields(self) -> list[str]:
         """Label fields present."""
         return [f for f in FIELDS if all(k in self.arrays for k in _FIELD_KEYS[f])]
+
+    def problems(self) -> Problems:
+        """The dataset's maps, starts and goals as a :class:`pbjax.Problems` batch."""
+        a = self.arrays
+        return make_problems(
+            a["occupancy"], a["start"], a["goal"], extent=a["extent"], optimal=a["optimal"], resolution=a["resolution"],
+            map_id=a["map_id"], family_id=a["family_id"], families=tuple(self.meta.get("families", ())),
+            map_names=tuple(self.meta.get("map_names", ())), check_free=False,
+        )
 
     def take(self, idx) -> "Dataset":
         """The maps at ``idx`` (an int array or slice)."""
@@ -126,6 +136,7 @@ def from_problems(
         "max_len": int(max_len if max_len is not None else 4 * max(problems.shape)),
         "view": int(view),
         "families": list(problems.families),
+        "map_names": list(problems.map_names),
     }
     arrays = {k: np.asarray(getattr(problems, k)) for k in PROBLEM_KEYS}
     return augment(Dataset(arrays, meta), fields, chunk=chunk)
@@ -196,27 +207,49 @@ def augment(ds: Dataset, fields: Sequence[str], *, chunk: int = 256, overwrite: 
 
 
 def save_dataset(path, ds: Dataset) -> Path:
-    """Writes ``ds`` as one compressed ``.npz`` (arrays plus a ``__meta__`` JSON string)."""
+    """Writes ``ds`` in the foundation's dataset file format, with the label arrays added.
+
+    The file is a ``pbjax.problems`` v1 ``.npz`` (:func:`pbjax.maps.io.save_problems`: maps,
+    starts, goals and a JSON header whose metadata holds ``meta`` under ``"pbjax.train"``),
+    plus one extra ``.npy`` member per label array, so ``load_problems`` still reads it.
+    Written to a temporary file and renamed, so a crash never leaves a half-written dataset.
+    """
+    from pbjax.maps.io import save_problems
+
     path = Path(path)
-    if path.suffix != ".npz":
-        path = path.with_suffix(".npz")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez_compressed(tmp, __meta__=np.asarray(json.dumps(ds.meta)), **ds.arrays)
-    tmp.replace(path)
+    extra = {k: v for k, v in ds.arrays.items() if k not in PROBLEM_KEYS}
+    tmp = path.with_name(path.name + ".part")
+    save_problems(tmp, ds.problems(), metadata={"pbjax.train": {**ds.meta, "arrays": sorted(extra)}})
+    with zipfile.ZipFile(tmp, "a", compression=zipfile.ZIP_DEFLATED) as z:
+        for k, v in extra.items():
+            with z.open(f"{k}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(v), allow_pickle=False)
+    os.replace(tmp, path)
     return path
 
 
 def load_dataset(path) -> Dataset:
-    """Reads a dataset written by :func:`save_dataset`."""
+    """Reads a dataset written by :func:`save_dataset` (or a plain ``pbjax.problems`` file,
+    which gives a dataset without labels; add them with :func:`augment`)."""
+    from pbjax.maps.io import load_problems
+
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"dataset {str(path)!r} not found")
+    problems, metadata = load_problems(path)
+    meta = dict(metadata.get("pbjax.train", {}))
+    names = meta.pop("arrays", [])
+    meta.setdefault("connectivity", check_connectivity(problems.ndim, None))
+    meta.setdefault("corner_cutting", False)
+    meta.setdefault("tol", L.DEFAULT_TOL)
+    meta.setdefault("max_len", 4 * max(problems.shape))
+    meta.setdefault("view", 5)
+    meta["families"], meta["map_names"] = list(problems.families), list(problems.map_names)
+    arrays = {k: np.asarray(getattr(problems, k)) for k in PROBLEM_KEYS}
     with np.load(path, allow_pickle=False) as z:
-        if "__meta__" not in z:
-            raise ValueError(f"{path}: not a pbjax training dataset (no __meta__ entry)")
-        meta = json.loads(str(z["__meta__"]))
-        arrays = {k: z[k] for k in z.files if k != "__meta__"}
+        missing = [k for k in names if k not in z.files]
+        if missing:
+            raise ValueError(f"{path}: label arrays {missing} named in the header are missing")
+        arrays.update({k: z[k] for k in names})
     return Dataset(arrays, meta)
 
 

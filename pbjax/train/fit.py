@@ -14,6 +14,7 @@ a function of (seed, epoch) and the checkpoint holds everything else.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import time
@@ -63,9 +64,12 @@ def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
 
 
 def model_fns(cfg: TrainConfig, key: jax.Array) -> tuple[Callable, dict]:
-    """A pure ``apply(params, occupancy, goal) -> logits`` and the initial pure-dict params."""
-    model = ckpt.build_model(cfg, key)
-    return pure_apply(model)
+    """A pure ``apply(params, occupancy, goal) -> logits`` and the initial pure-dict params.
+
+    The initialisation runs as one compiled call (eager initialisers compile one by one).
+    """
+    apply, init, *_ = _functions(_compile_key(cfg))
+    return apply, init(key)
 
 
 def pure_apply(model: nnx.Module) -> tuple[Callable, dict]:
@@ -77,7 +81,7 @@ def pure_apply(model: nnx.Module) -> tuple[Callable, dict]:
         nnx.replace_by_pure_dict(st, params)
         return nnx.merge(graphdef, st)(occupancy, goal)
 
-    return apply, state.to_pure_dict()
+    return apply, nnx.to_pure_dict(state)
 
 
 def loss_and_metrics(logits: jax.Array, labels: jax.Array, legal: jax.Array, weight: jax.Array | None = None) -> dict:
@@ -183,6 +187,27 @@ class FitResult:
     workdir: Path
 
 
+_COMPILE_FIELDS = ("model", "k", "channels", "q_channels", "kernel", "connectivity", "corner_cutting", "optimizer",
+                   "learning_rate", "weight_decay", "momentum", "grad_clip")
+
+
+def _compile_key(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with the fields that do not affect the compiled functions set to defaults."""
+    base = TrainConfig()
+    return base.replace(**{f: getattr(cfg, f) for f in _COMPILE_FIELDS})
+
+
+@functools.lru_cache(maxsize=8)
+def _functions(cfg: TrainConfig):
+    """Compiled ``(apply, init, tx, train_step, eval_step)`` shared by fits of one model setup
+    (so a resumed or repeated run in the same process does not recompile)."""
+    model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))
+    apply, _ = pure_apply(model)
+    init = jax.jit(lambda k: nnx.to_pure_dict(nnx.state(ckpt.build_model(cfg, k))))
+    tx = make_optimizer(cfg)
+    return apply, init, tx, make_train_step(apply, tx, cfg), make_eval_step(apply, cfg)
+
+
 def _better(metric: str, new: float, old: float | None) -> bool:
     if old is None:
         return True
@@ -204,8 +229,8 @@ def fit(
     Args:
       cfg: the training config.
       dataset: a labelled dataset whose movement model matches ``cfg``.
-      workdir: run folder: ``checkpoints/``, ``best/`` (the best model, :func:`load_model`
-        form), ``train.log``, ``curves.png``.
+      workdir: run folder: ``checkpoints/``, ``best/`` (the best model so far, in
+        :func:`pbjax.train.load_model` form, written when the call returns), ``train.log``, ``curves.png``.
       max_steps: stop after this many total steps (simulates an interruption; a later call
         with ``resume=True`` continues).
       resume: continue from the newest checkpoint in ``workdir`` when there is one.
@@ -244,8 +269,8 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     if spe == 0:
         raise ValueError(f"batch_size: {cfg.batch_size} exceeds the {len(train_idx)} training maps")
     total = spe * cfg.epochs
-    apply, params = model_fns(cfg, k_init)
-    tx = make_optimizer(cfg)
+    apply, init_fn, tx, step_fn, eval_fn = _functions(_compile_key(cfg))
+    params = init_fn(k_init)
     state = {"params": params, "opt_state": tx.init(params), "best_params": params, "step": jnp.asarray(0, jnp.int32)}
     meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
     manager = ckpt.checkpoint_manager(workdir / "checkpoints", max_to_keep=cfg.max_to_keep)
@@ -254,8 +279,6 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
         if meta["config"] != cfg.to_dict():
             raise ValueError(f"{workdir}: its checkpoints were made with a different config; use a new workdir or resume=False")
         log.info("resumed at step %d", int(state["step"]))
-    step_fn = make_train_step(apply, tx, cfg)
-    eval_fn = make_eval_step(apply, cfg)
     step = int(state["step"])
     stop = total if max_steps is None else min(total, int(max_steps))
     params, opt_state = state["params"], state["opt_state"]
@@ -304,9 +327,8 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
             running = [0.0, 0.0, 0]
             score = v[cfg.val_metric]
             if _better(cfg.val_metric, score, None if best is None else best["score"]):
-                best = {"score": score, "epoch": epoch + 1}
+                best = {"score": score, "epoch": epoch + 1, "val": v}
                 best_params = params
-                ckpt.save_model(workdir / "best", best_params, cfg, extra={"epoch": epoch + 1, "val": v})
             history.append(rec)
             log.info(
                 "epoch %d step %d train loss %.4f acc %.4f | val loss %.4f acc %.4f | %.1fs",
@@ -322,6 +344,8 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     if manager.latest_step() != step:
         snapshot()
     manager.close()
+    if best is not None:
+        ckpt.save_model(workdir / "best", best_params, cfg, extra={"epoch": best["epoch"], "val": best["val"]})
     return FitResult(params, best_params, history, step, step >= total, (train_idx, val_idx, test_idx), apply, workdir)
 
 

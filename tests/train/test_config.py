@@ -1,0 +1,61 @@
+"""The training config: validation with clear errors, TOML/JSON files."""
+
+import json
+
+import pytest
+
+from pbjax.train.config import TrainConfig, load_config
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        (dict(model="vinn"), "'model'.*'vinn'.*one of"),
+        (dict(optimizer="adagrad"), "'optimizer'"),
+        (dict(k=0), "'k'.*>= 1"),
+        (dict(kernel=4), "'kernel'.*odd"),
+        (dict(connectivity=6), "'connectivity'"),
+        (dict(learning_rate=0.0), "'learning_rate'"),
+        (dict(weight_decay=0.1), "'weight_decay'.*adamw"),
+        (dict(split=(0.5, 0.5, 0.5)), "'split'"),
+        (dict(split=(0.8, 0.0, 0.2)), "'split'.*validation"),
+        (dict(batch_size=2.5), "'batch_size'.*type int"),
+        (dict(epochs=True), "'epochs'.*type int"),
+        (dict(shape=(64,)), "'shape'"),
+        (dict(val_metric="f1"), "'val_metric'"),
+        (dict(families=()), "'families'"),
+    ],
+)
+def test_bad_values_name_the_field(kw, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**kw)
+
+
+def test_frozen_and_replace():
+    c = TrainConfig()
+    with pytest.raises(Exception):
+        c.k = 3
+    assert c.replace(k=3).k == 3
+    with pytest.raises(ValueError, match="'k'"):
+        c.replace(k=-1)
+
+
+def test_files_round_trip_and_errors(tmp_path):
+    t = tmp_path / "c.toml"
+    t.write_text('model = "gppn"\nk = 12\nshape = [28, 28]\nlearning_rate = 0.003\n')
+    c = load_config(t, epochs=3)
+    assert (c.model, c.k, c.shape, c.epochs) == ("gppn", 12, (28, 28), 3)
+    j = tmp_path / "c.json"
+    j.write_text(json.dumps(c.to_dict()))
+    assert load_config(j) == c
+    (tmp_path / "u.json").write_text('{"model": "vin", "channel": 3}')
+    with pytest.raises(ValueError, match=r"u.json.*unknown config field\(s\) \['channel'\]"):
+        load_config(tmp_path / "u.json")
+    (tmp_path / "b.toml").write_text("model = \n")
+    with pytest.raises(ValueError, match="b.toml: cannot parse"):
+        load_config(tmp_path / "b.toml")
+    (tmp_path / "v.toml").write_text('k = "ten"\n')
+    with pytest.raises(ValueError, match="v.toml.*'k'"):
+        load_config(tmp_path / "v.toml")
+    with pytest.raises(FileNotFoundError, match="nope.toml"):
+        load_config(tmp_path / "nope.toml")

@@ -1,0 +1,70 @@
+"""Datasets: labelling, augmentation of a saved file, the foundation's file format, splits."""
+
+import jax
+import numpy as np
+import pytest
+from train_oracle import dijkstra, random_maps
+
+from pbjax import make_problems
+from pbjax.maps.io import load_problems, save_problems
+from pbjax.train import data as D
+
+
+@pytest.fixture(scope="module")
+def problems():
+    occ, start, goal = random_maps(5, 6, (10, 10), fill=0.2)
+    return make_problems(occ, start, goal, families=("uniform",))
+
+
+def test_labels_then_augment_a_saved_file(problems, tmp_path):
+    ds = D.from_problems(problems, fields=("labels",))
+    assert ds.fields() == ["cost_to_go", "labels"]
+    for i in range(len(ds)):
+        ref = dijkstra(ds["occupancy"][i], ds["goal"][i], 8)
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(ds["cost_to_go"][i][fin], ref[fin], atol=1e-4)
+    path = D.save_dataset(tmp_path / "ds.npz", ds)
+    p2, meta = load_problems(path)  # still a plain pbjax.problems file
+    np.testing.assert_array_equal(np.asarray(p2.occupancy), np.asarray(problems.occupancy))
+    assert meta["pbjax.train"]["connectivity"] == 8
+    ds2 = D.augment_file(path, ["features"], view=3)
+    assert ds2.fields() == list(D.FIELDS)
+    back = D.load_dataset(path)
+    assert back.fields() == list(D.FIELDS) and back.meta["view"] == 3
+    np.testing.assert_array_equal(back["labels"], ds["labels"])  # kept, not recomputed
+    assert back["feat_local_view"].shape == (6, 40, 3, 3)
+    for k in back.arrays:
+        np.testing.assert_array_equal(back[k], ds2[k])
+
+
+def test_plain_problems_file_loads_as_unlabelled_dataset(problems, tmp_path):
+    save_problems(tmp_path / "p.npz", problems)
+    ds = D.load_dataset(tmp_path / "p.npz")
+    assert ds.fields() == [] and len(ds) == 6 and ds.meta["families"] == ["uniform"]
+    ds = D.augment(ds, ["labels"])
+    assert ds["labels"].shape == (6, 10, 10, 8)
+
+
+def test_augment_rejects_unknown_fields_and_settings(problems):
+    ds = D.from_problems(problems, fields=())
+    with pytest.raises(ValueError, match="fields: unknown field 'label'"):
+        D.augment(ds, ["label"])
+    with pytest.raises(ValueError, match="connectivity: not a label setting"):
+        D.augment(ds, ["labels"], connectivity=4)
+
+
+def test_split_is_seeded_disjoint_and_60_20_20():
+    tr, va, te = D.split_indices(jax.random.key(0), 100)
+    assert (len(tr), len(va), len(te)) == (60, 20, 20)
+    assert sorted(np.concatenate([tr, va, te]).tolist()) == list(range(100))
+    again = D.split_indices(jax.random.key(0), 100)
+    assert all(np.array_equal(a, b) for a, b in zip((tr, va, te), again))
+    assert not np.array_equal(tr, D.split_indices(jax.random.key(1), 100)[0])
+    with pytest.raises(ValueError, match="fractions"):
+        D.split_indices(jax.random.key(0), 10, (0.5, 0.2, 0.2))
+
+
+def test_batches_cover_each_item_once():
+    got = np.concatenate(list(D.batches(jax.random.key(3), 10, 3, drop_last=False)))
+    assert sorted(got.tolist()) == list(range(10))
+    assert [len(b) for b in D.batches(jax.random.key(3), 10, 3)] == [3, 3, 3]

@@ -1,0 +1,80 @@
+"""The training loop: loss falls, checkpoints round-trip, a resumed run equals an uninterrupted one."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from train_oracle import random_maps
+
+from pbjax import make_problems
+from pbjax.train import TrainConfig, fit, from_problems, load_model, save_model
+from pbjax.train.fit import loss_and_metrics, model_fns
+
+TINY = dict(k=4, channels=8, batch_size=3, learning_rate=1e-2)
+
+
+@pytest.fixture(scope="module")
+def ds():
+    occ, s, g = random_maps(0, 20, (16, 16), 0.2)
+    return from_problems(make_problems(occ, s, g))
+
+
+def _eq(a, b):
+    return all(jax.tree.leaves(jax.tree.map(lambda x, y: bool(np.array_equal(np.asarray(x), np.asarray(y))), a, b)))
+
+
+def test_set_loss_by_hand():
+    logits = jnp.log(jnp.asarray([[0.5, 0.3, 0.2, 0.0]]) + 1e-30)[None]  # one map, one cell
+    labels = jnp.asarray([[[False, True, True, False]]])
+    legal = jnp.asarray([[[True, True, True, False]]])
+    t = loss_and_metrics(logits, labels, legal)
+    assert float(t["loss_sum"]) == pytest.approx(-np.log(0.5), rel=1e-5)  # P(optimal set) = 0.3 + 0.2
+    assert float(t["correct"]) == 0 and float(t["count"]) == 1  # arg-max 0 is not optimal
+    t = loss_and_metrics(logits, labels, jnp.asarray([[[False, True, True, False]]]))
+    assert float(t["loss_sum"]) == pytest.approx(0.0, abs=1e-6) and float(t["correct"]) == 1  # illegal masked
+
+
+@pytest.mark.parametrize("model,kw", [("vin", {}), ("gppn", {"kernel": 3})])
+def test_tiny_model_loss_falls(ds, tmp_path, model, kw):
+    cfg = TrainConfig(model=model, epochs=4, **{**TINY, **kw})  # 12 train maps / batch 3 = 4 steps per epoch
+    r = fit(cfg, ds, tmp_path, progress=False)
+    loss = [h["train_loss"] for h in r.history]
+    assert len(loss) == 4 and r.finished and r.step == 16
+    assert loss[-1] < 0.97 * loss[0], loss
+    assert (tmp_path / "train.log").read_text().count("epoch ") == 4
+    assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "best" / "config.json").is_file()
+
+
+def test_checkpoint_round_trip(tmp_path):
+    cfg = TrainConfig(model="vin", **TINY)
+    apply, params = model_fns(cfg, jax.random.key(7))
+    params = jax.tree.map(lambda x: x + 0.5, params)  # not the initialisation load_model starts from
+    save_model(tmp_path / "m", params, cfg, extra={"note": 1})
+    model, cfg2, extra = load_model(tmp_path / "m")
+    assert cfg2 == cfg and extra == {"note": 1}
+    occ, _, g = random_maps(1, 2, (9, 11))
+    np.testing.assert_array_equal(np.asarray(model(jnp.asarray(occ), jnp.asarray(g))), np.asarray(apply(params, occ, g)))
+    with pytest.raises(FileNotFoundError, match="no saved model"):
+        load_model(tmp_path / "missing")
+
+
+def test_resume_equals_uninterrupted(ds, tmp_path):
+    cfg = TrainConfig(model="vin", epochs=2, **TINY)  # 4 steps per epoch
+    full = fit(cfg, ds, tmp_path / "a", max_steps=6, progress=False, plot=False)  # into epoch 2
+    part = fit(cfg, ds, tmp_path / "b", max_steps=2, progress=False, plot=False)  # stops mid epoch 1
+    assert part.step == 2 and not part.finished and part.history == []
+    rest = fit(cfg, ds, tmp_path / "b", max_steps=6, progress=False, plot=False)
+    assert rest.step == 6 and len(rest.history) == 1
+    assert _eq(rest.params, full.params) and _eq(rest.best_params, full.best_params)
+    strip = lambda h: [{k: v for k, v in e.items() if k != "seconds"} for e in h]  # noqa: E731
+    assert strip(rest.history) == strip(full.history)
+    assert not _eq(rest.params, part.params)
+    with pytest.raises(ValueError, match="different config"):
+        fit(cfg.replace(learning_rate=0.5), ds, tmp_path / "b", progress=False)
+
+
+def test_fit_checks_dataset(ds, tmp_path):
+    with pytest.raises(ValueError, match="connectivity=8.*connectivity=4"):
+        fit(TrainConfig(connectivity=4, **TINY), ds, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="batch_size"):
+        fit(TrainConfig(**{**TINY, "batch_size": 64}), ds, tmp_path, progress=False)
