@@ -1,0 +1,120 @@
+"""Learned planners: rollout stopping rules on hand-made policies, the registry contract, loading."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import nnx
+
+import pbjax.planners as P
+from pbjax import make_problems
+from pbjax.moves import moves, path_is_legal
+from pbjax.planners import learned
+from pbjax.train import TrainConfig, build_model, save_model
+from pbjax.train.label import legal_moves
+from pbjax.types import validate_result
+
+MV = [tuple(m) for m in moves(2)]
+TINY = {"vin": dict(k=4, channels=6), "gppn": dict(k=3, channels=6, kernel=3)}
+
+
+def _corridor(n=4):
+    occ = np.ones((n, 3, 10), bool)
+    occ[:, 1, :] = False
+    return occ
+
+
+def _prefer(shape, *moves_by_rank):
+    """Logits preferring the given moves in order, at every cell."""
+    lg = np.zeros(shape + (8,), np.float32)
+    for r, m in enumerate(moves_by_rank):
+        lg[..., MV.index(m)] = 10.0 - r
+    return lg
+
+
+def _roll(occ, logits, start, goal, cap):
+    legal = legal_moves(jnp.asarray(occ))
+    out = learned.rollout(jnp.asarray(logits), legal, jnp.asarray(start), jnp.asarray(goal), max_steps=cap, connectivity=8)
+    return [np.asarray(o) for o in out]
+
+
+def test_rollout_stops_at_goal_loop_cap_and_when_stuck():
+    occ = _corridor(4)
+    occ[3, 1, 1] = True  # problem 3: the start (1, 0) is walled in
+    lg = _prefer((4, 3, 10), (-1, 0), (0, 1))  # "up" is always illegal here: masked, so "right"
+    lg[2, :, 5:] = _prefer((3, 5), (0, -1))  # problem 2: right until column 5, then left
+    start = np.array([[1, 0]] * 4)
+    goal = np.array([[1, 9]] * 4)
+    cap = np.array([20, 3, 20, 20])
+    res = {}
+    for i in range(4):  # one call per cap; the kernel itself is batched
+        path, n, vis, steps, stop = _roll(occ[i : i + 1], lg[i : i + 1], start[i : i + 1], goal[i : i + 1], int(cap[i]))
+        res[i] = (path[0], int(n[0]), vis[0], int(steps[0]), int(stop[0]))
+    path, n, vis, steps, stop = res[0]
+    assert stop == learned.STOP_GOAL and n == 10 and steps == 9
+    assert path_is_legal(occ[0], path, n, start=start[0], goal=goal[0])
+    assert vis.sum() == 10 and path.shape == (21, 2) and (path[n:] == goal[0]).all()
+    path, n, _, steps, stop = res[1]
+    assert stop == learned.STOP_CAP and n == 4 and steps == 3
+    np.testing.assert_array_equal(path[:4], [[1, 0], [1, 1], [1, 2], [1, 3]])
+    path, n, _, _, stop = res[2]
+    assert stop == learned.STOP_LOOP and n == 6 and tuple(path[n - 1]) == (1, 5)
+    path, n, _, steps, stop = res[3]
+    assert stop == learned.STOP_STUCK and n == 1 and steps == 0 and (path == [1, 0]).all()
+
+
+def test_rollouts_are_batched_and_converge_together():
+    occ = _corridor(300)
+    lg = _prefer((300, 3, 10), (0, 1))
+    start = np.stack([np.ones(300, int), np.arange(300) % 9], 1)
+    goal = np.array([[1, 9]] * 300)
+    path, n, _, steps, stop = _roll(occ, lg, start, goal, 12)
+    assert (stop == learned.STOP_GOAL).all()
+    np.testing.assert_array_equal(steps, 9 - start[:, 1])
+
+
+def _problems(n=3, shape=(12, 12)):
+    rng = np.random.default_rng(0)
+    occ = rng.random((n,) + shape) < 0.2
+    occ[:, 0, 0] = occ[:, -1, -1] = False
+    return make_problems(occ, np.zeros((n, 2), int), np.full((n, 2), shape[0] - 1))
+
+
+@pytest.mark.parametrize("name", ["vin", "gppn"])
+def test_registered_planner_contract(name, tmp_path):
+    assert name in P.names(family="learned")
+    cfg = TrainConfig(model=name, **TINY[name])
+    probs = _problems()
+    planner = P.make(name, config=cfg, init_seed=3)
+    res = planner.plan(jax.random.key(0), probs)
+    validate_result(res, probs)
+    cap = int(np.ceil(cfg.max_steps_factor * 24))
+    assert res.path.shape == (3, cap + 1, 2) and res.path.dtype == jnp.float32
+    for i in range(3):
+        n = int(res.path_len[i])
+        assert 1 <= n <= cap + 1 and int(res.expansions[i]) == n - 1
+        assert path_is_legal(np.asarray(probs.occupancy[i]), np.asarray(res.path[i]), n, start=np.asarray(probs.start[i]))
+    assert set(np.asarray(res.extras["stop"]).tolist()) <= {1, 2, 3, 4}
+    # the same weights through a saved checkpoint give the same rollouts
+    model = build_model(cfg, jax.random.key(3))
+    save_model(tmp_path / "m", nnx.to_pure_dict(nnx.state(model)), cfg)
+    again = P.make(name, checkpoint=tmp_path / "m", max_steps=5).plan(jax.random.key(1), probs)
+    assert again.path.shape == (3, 6, 2)
+    np.testing.assert_array_equal(np.asarray(again.path[:, :6]), np.asarray(res.path[:, :6]))
+
+
+def test_loading_errors(tmp_path, monkeypatch):
+    monkeypatch.setattr(learned, "_WEIGHTS", tmp_path / "none")
+    with pytest.raises(FileNotFoundError, match="no pretrained weights are shipped"):
+        P.make("vin")
+    cfg = TrainConfig(model="vin", **TINY["vin"])
+    model = build_model(cfg, jax.random.key(0))
+    save_model(tmp_path / "v", nnx.to_pure_dict(nnx.state(model)), cfg)
+    with pytest.raises(ValueError, match="holds a 'vin' model, not 'gppn'"):
+        P.make("gppn", checkpoint=tmp_path / "v")
+    with pytest.raises(ValueError, match="max_steps"):
+        P.make("vin", checkpoint=tmp_path / "v", max_steps=0)
+    occ3 = np.zeros((1, 3, 3, 3), bool)
+    p3 = make_problems(occ3, np.zeros((1, 3), int), np.ones((1, 3), int))
+    with pytest.raises(ValueError, match="2D maps only"):
+        P.make("vin", checkpoint=tmp_path / "v").plan(jax.random.key(0), p3)
