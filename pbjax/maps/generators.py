@@ -95,11 +95,6 @@ def _count_range(name: str, fill, n_cells: int) -> tuple[int, int]:
     return kmin, kmax
 
 
-def _target_counts(key, n: int, fill: tuple, n_cells: int, kmin: int, kmax: int) -> jax.Array:
-    rate = jax.random.uniform(key, (n,), minval=fill[0], maxval=fill[1])
-    return jnp.clip(jnp.round(rate * n_cells), kmin, kmax).astype(jnp.int32)
-
-
 # ---------------------------------------------------------------------------- uniform
 
 
@@ -135,9 +130,11 @@ def uniform_maps(key: jax.Array, n: int, shape: tuple = DEFAULT_SHAPE, *, fill: 
     shape = _check_shape(shape)
     n_cells = int(np.prod(shape))
     kmin, kmax = _count_range("fill", fill, n_cells)
-    k_rate, k_cells = jax.random.split(key)
-    count = _target_counts(k_rate, n, fill, n_cells, kmin, kmax)
-    bits = jax.random.bits(k_cells, (n, n_cells), jnp.uint32)
+    fill = _check_range("fill", fill, lo=0.0, hi=1.0)
+    bits = jax.random.bits(key, (n, n_cells + 1), jnp.uint32)  # one PRNG call: cells + rate
+    rate = fill[0] + (bits[:, -1] >> 8).astype(jnp.float32) * (2.0**-24) * (fill[1] - fill[0])
+    count = jnp.clip(jnp.round(rate * n_cells), kmin, kmax).astype(jnp.int32)
+    bits = bits[:, :-1]
     idx_bits = max(1, (n_cells - 1).bit_length())
     if idx_bits <= 16:  # unique keys: random high bits, cell index low bits
         keys = (bits << jnp.uint32(idx_bits)) | jnp.arange(n_cells, dtype=jnp.uint32)
@@ -169,24 +166,27 @@ def _block_one(key, shape: tuple, blocks: tuple, fill: tuple, kmin: int, kmax: i
     nd = len(shape)
     n_cells = int(np.prod(shape))
     size = jnp.asarray(shape, jnp.int32)
-    k_nb, k_fill, k_loop = jax.random.split(key, 3)
-    nb = jax.random.randint(k_nb, (), blocks[0], blocks[1] + 1)
-    target = _target_counts(k_fill, 1, fill, n_cells, kmin, kmax)[0]
+    # all randomness in one draw (few PRNG calls keep the compile short)
+    u = jax.random.uniform(key, (blocks[1] * 2 * candidates * nd + 2,))
+    u_blocks = u[2:].reshape(blocks[1], 2, candidates, nd)
+    nb = blocks[0] + jnp.floor(u[0] * (blocks[1] - blocks[0] + 1)).astype(jnp.int32)
+    rate = fill[0] + u[1] * (fill[1] - fill[0])
+    target = jnp.clip(jnp.round(rate * n_cells), kmin, kmax).astype(jnp.int32)
     spec = ",".join([_LETTERS[:nd]] + [f"k{c}" for c in _LETTERS[:nd]]) + "->k"
 
     def body(i, occ):
-        k_side, k_pos = jax.random.split(jax.random.fold_in(k_loop, i))
+        u_side, u_pos = u_blocks[i, 0], u_blocks[i, 1]
         count = jnp.sum(occ, dtype=jnp.int32)
         left = jnp.maximum(nb - i, 1)
         area = jnp.maximum((target - count).astype(jnp.float32) / left, 1.0)
         # K candidate boxes of about `area` cells: random aspect, last side set to hit the area
-        logr = jax.random.uniform(k_side, (candidates, nd), minval=-np.log(2.0), maxval=np.log(2.0))
+        logr = (2.0 * u_side - 1.0) * np.log(2.0)
         logr = logr - jnp.mean(logr, axis=1, keepdims=True)
         sides = jnp.clip(jnp.round(area ** (1.0 / nd) * jnp.exp(logr)), 1, size).astype(jnp.int32)
         rest = jnp.prod(sides[:, :-1], axis=1).astype(jnp.float32)
         last = jnp.clip(jnp.round(area / rest), 1, size[-1]).astype(jnp.int32)
         sides = sides.at[:, -1].set(last)
-        pos = jnp.floor(jax.random.uniform(k_pos, (candidates, nd)) * (size - sides + 1)).astype(jnp.int32)
+        pos = jnp.floor(u_pos * (size - sides + 1)).astype(jnp.int32)
         masks = _axis_masks(pos, pos + sides - 1, shape)  # each [K, S_a]
         overlap = jnp.einsum(spec, occ.astype(jnp.float32), *[m.astype(jnp.float32) for m in masks])
         result = count + jnp.prod(sides, axis=1) - jnp.round(overlap).astype(jnp.int32)

@@ -28,9 +28,15 @@ def sample_cells(key: jax.Array, mask: jax.Array, *, tries: int = 32) -> tuple[j
       ``(index int32[B], found bool[B])``; ``found`` is False where the mask is empty (the index
       is then 0 and meaningless).
     """
-    b, n = mask.shape
     k_try, k_exact = jax.random.split(key)
-    draws = jax.random.randint(k_try, (b, tries), 0, n, dtype=jnp.int32)
+    return _sample_cells(jax.random.uniform(k_try, (mask.shape[0], tries)), k_exact, mask)
+
+
+def _sample_cells(u_try: jax.Array, k_exact: jax.Array, mask: jax.Array):
+    """:func:`sample_cells` given the rejection draws ``u_try: float32[B, tries]`` in [0, 1)."""
+    b, n = mask.shape
+    # floor(uniform * n) rather than randint: fewer PRNG calls (each one costs compile time)
+    draws = jnp.minimum(jnp.floor(u_try * n), n - 1).astype(jnp.int32)
     hits = jnp.take_along_axis(mask, draws, axis=1)
     first = jnp.argmax(hits, axis=1)
     pick = jnp.take_along_axis(draws, first[:, None], axis=1)[:, 0]
@@ -83,9 +89,10 @@ def sample_start_goal(
     b = occupancy.shape[0]
     shape = occupancy.shape[1:]
     n = int(np.prod(shape))
-    k_start, k_goal = jax.random.split(key)
+    k_try, k_s_exact, k_g_exact = jax.random.split(key, 3)
+    u_try = jax.random.uniform(k_try, (2, b, 32))
     free = ~occupancy.reshape(b, n)
-    s_idx, has_free = sample_cells(k_start, free)
+    s_idx, has_free = _sample_cells(u_try[0], k_s_exact, free)
     if active is not None:
         has_free = has_free & active
     cells = jnp.arange(n, dtype=jnp.int32)
@@ -100,5 +107,5 @@ def sample_start_goal(
     grid = _unravel(cells, shape).astype(jnp.float32)  # [N, nd]
     d2 = jnp.sum((grid[None] - start[:, None, :].astype(jnp.float32)) ** 2, axis=-1)
     cand = cand & (d2 >= jnp.asarray(min_distance, jnp.float32) ** 2)
-    g_idx, has_goal = sample_cells(k_goal, cand)
+    g_idx, has_goal = _sample_cells(u_try[1], k_g_exact, cand)
     return start, _unravel(g_idx, shape), has_free & has_goal
