@@ -2,8 +2,18 @@
 
 from pbjax.train.checkpoint import build_model, load_model, save_model
 from pbjax.train.config import TrainConfig, load_config
-from pbjax.train.data import Dataset, augment, augment_file, batches, from_problems, load_dataset, save_dataset, split_indices
-from pbjax.train.fit import FitResult, evaluate, fit, make_optimizer, make_train_step
+from pbjax.train.data import (
+    Dataset,
+    augment,
+    augment_file,
+    batches,
+    from_problems,
+    generate_dataset,
+    load_dataset,
+    save_dataset,
+    split_indices,
+)
+from pbjax.train.fit import FitResult, evaluate, fit, make_optimizer, make_train_step, rollout_metrics, train_and_evaluate
 from pbjax.train.label import cost_to_go, dense_labels, legal_moves, optimal_trajectories, step_features
 
 __all__ = [
@@ -11,6 +21,7 @@ __all__ = [
     "load_config",
     "Dataset",
     "from_problems",
+    "generate_dataset",
     "augment",
     "augment_file",
     "save_dataset",
@@ -22,6 +33,8 @@ __all__ = [
     "evaluate",
     "make_optimizer",
     "make_train_step",
+    "rollout_metrics",
+    "train_and_evaluate",
     "build_model",
     "save_model",
     "load_model",

@@ -42,6 +42,7 @@ __all__ = [
     "augment_file",
     "split_indices",
     "batches",
+    "generate_dataset",
 ]
 
 PROBLEM_KEYS = ("occupancy", "start", "goal", "extent", "optimal", "resolution", "map_id", "family_id")
@@ -289,3 +290,27 @@ def batches(key: jax.Array | None, n: int, batch_size: int, *, drop_last: bool =
     stop = (n // batch_size) * batch_size if drop_last else n
     for lo in range(0, stop, batch_size):
         yield order[lo : lo + batch_size]
+
+
+def generate_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, shape, connectivity: int = 8,
+                     corner_cutting: bool = False, fields: Sequence[str] = ("labels",), **family_options) -> Dataset:
+    """Generates ``n_maps`` maps per family with ``pbjax.maps.generate`` and labels them.
+
+    Args:
+      key: PRNG key; family ``i`` uses ``fold_in(key, i)``.
+      families: generator family names (``pbjax.maps.generator_names()``).
+      n_maps: maps per family.
+      shape: map shape ``(H, W)``.
+      connectivity, corner_cutting: movement model of the start/goal sampling and the labels.
+      fields: label fields to compute.
+      **family_options: passed to every ``generate`` call.
+    """
+    from pbjax import maps
+
+    batches = [
+        maps.generate(f, jax.random.fold_in(key, i), int(n_maps), shape=tuple(shape), connectivity=connectivity,
+                      corner_cutting=corner_cutting, **family_options)
+        for i, f in enumerate(families)
+    ]
+    problems = batches[0] if len(batches) == 1 else maps.stack_problems(batches)
+    return from_problems(problems, fields=fields, connectivity=connectivity, corner_cutting=corner_cutting)

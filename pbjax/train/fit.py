@@ -42,6 +42,8 @@ __all__ = [
     "fit",
     "FitResult",
     "plot_history",
+    "rollout_metrics",
+    "train_and_evaluate",
 ]
 
 log = logging.getLogger("pbjax.train")
@@ -368,3 +370,115 @@ def plot_history(history: list, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3) -> dict:
+    """Success and optimality of a planner's rollouts on dataset maps (needs ``cost_to_go``).
+
+    Success: the path ends at the goal with every step legal under the dataset's movement
+    model (checked with the numpy reference :func:`pbjax.moves.path_is_legal`). Optimal: a
+    success whose Euclidean length (float64) is within ``tol`` (relative) of the exact cost.
+
+    Returns:
+      dict with ``n``, ``success``, ``optimal`` (rates in [0, 1]), ``deviation`` (mean % excess
+      length over successes), ``solvable`` (rate of maps with a finite optimum), ``seconds``.
+    """
+    from pbjax.moves import path_cost, path_is_legal
+
+    idx = np.arange(len(ds)) if idx is None else np.asarray(idx)
+    sub = ds.take(idx)
+    problems = sub.problems()
+    t0 = time.perf_counter()
+    res = planner.plan(jax.random.key(0), problems)
+    jax.block_until_ready(res.path)
+    seconds = time.perf_counter() - t0
+    path, n = np.asarray(res.path), np.asarray(res.path_len)
+    occ, start, goal = sub["occupancy"], sub["start"], sub["goal"]
+    opt = sub["cost_to_go"][np.arange(len(idx)), start[:, 0], start[:, 1]].astype(np.float64)
+    conn, cc = ds.meta["connectivity"], ds.meta["corner_cutting"]
+    succ = np.zeros(len(idx), bool)
+    dev = np.full(len(idx), np.nan)
+    for i in range(len(idx)):
+        succ[i] = bool(path_is_legal(occ[i], path[i], int(n[i]), start=start[i], goal=goal[i], connectivity=conn, corner_cutting=cc))
+        if succ[i]:
+            dev[i] = (path_cost(path[i], int(n[i])) - opt[i]) / max(opt[i], 1e-9) * 100.0
+    solvable = np.isfinite(opt)
+    return {
+        "n": int(len(idx)),
+        "success": float(succ.mean()) if len(idx) else float("nan"),
+        "optimal": float((succ & (dev <= tol * 100.0)).mean()) if len(idx) else float("nan"),
+        "deviation": float(np.nanmean(dev)) if succ.any() else float("nan"),
+        "solvable": float(solvable.mean()) if len(idx) else float("nan"),
+        "seconds": seconds,
+    }
+
+
+def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = None, max_steps: int | None = None,
+                       resume: bool = True, progress: bool = True, key: jax.Array | None = None) -> dict:
+    """Dataset (load, or generate and save), :func:`fit`, then test-split results.
+
+    Args:
+      cfg: the config; ``cfg.dataset`` names a saved dataset, else ``cfg.n_maps`` maps of each
+        of ``cfg.families`` at ``cfg.shape`` are generated (and saved as
+        ``workdir/dataset.npz``, reused by a resumed run).
+      workdir: the run folder (see :func:`fit`); ``results.json`` is written there.
+      dataset: use this dataset instead.
+      key: generation key; default ``fold_in(key(cfg.seed), 1)``.
+
+    Returns:
+      dict with ``config``, ``train_seconds``, ``history``, ``test`` (per-cell loss/accuracy of
+      the best model), ``rollout`` (per family: success, optimal, deviation, n) and
+      ``best_epoch``.
+    """
+    import json
+
+    from pbjax.planners.learned import LearnedPlanner
+    from pbjax.train.data import augment, generate_dataset, load_dataset, save_dataset
+
+    workdir = Path(workdir).resolve()
+    workdir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if dataset is None:
+        saved = Path(cfg.dataset) if cfg.dataset else workdir / "dataset.npz"
+        if saved.is_file():
+            dataset = load_dataset(saved)
+        elif cfg.dataset:
+            raise FileNotFoundError(f"config field 'dataset': {cfg.dataset!r} not found")
+        else:
+            gkey = jax.random.fold_in(jax.random.key(cfg.seed), 1) if key is None else key
+            dataset = generate_dataset(gkey, families=cfg.families, n_maps=cfg.n_maps, shape=cfg.shape,
+                                       connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, fields=("labels",))
+            save_dataset(saved, dataset)
+    if "labels" not in dataset:
+        dataset = augment(dataset, ["labels"])
+    t_data = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    r = fit(cfg, dataset, workdir, max_steps=max_steps, resume=resume, progress=progress)
+    t_train = time.perf_counter() - t1
+    _, _, test_idx = r.split
+    _, _, _, _, eval_fn = _functions(_compile_key(cfg))
+    test = evaluate(eval_fn, r.best_params, dataset, test_idx, cfg.batch_size) if len(test_idx) else {}
+    model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))
+    state = nnx.state(model, nnx.Param)
+    nnx.replace_by_pure_dict(state, r.best_params)
+    nnx.update(model, state)
+    planner = LearnedPlanner(cfg.model, model, cfg, batch_size=cfg.batch_size)
+    fams = dataset.meta.get("families") or ["all"]
+    rollout = {}
+    for f, name in enumerate(fams):
+        idx = test_idx[dataset["family_id"][test_idx] == f] if dataset.meta.get("families") else test_idx
+        if len(idx):
+            rollout[name] = rollout_metrics(planner, dataset, idx)
+    out = {
+        "config": cfg.to_dict(),
+        "data_seconds": t_data,
+        "train_seconds": t_train,
+        "steps": r.step,
+        "finished": r.finished,
+        "history": r.history,
+        "best_epoch": max(r.history, key=lambda h: h["val_" + cfg.val_metric] * (1 if cfg.val_metric == "accuracy" else -1))["epoch"] if r.history else None,
+        "test": test,
+        "rollout": rollout,
+    }
+    (workdir / "results.json").write_text(json.dumps(out, indent=1))
+    return out

@@ -1,0 +1,77 @@
+"""``pbjax train MODEL --config FILE``: train a learned planner, then report test results."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import logging
+import sys
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+
+def _setting(text: str):
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set: expected FIELD=VALUE, got {text!r}")
+    k, v = text.split("=", 1)
+    try:
+        val = ast.literal_eval(v)
+    except (ValueError, SyntaxError):
+        val = v  # a bare word is a string
+    return k.strip(), list(val) if isinstance(val, tuple) else val
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Adds the ``train`` sub-command to an ``argparse`` sub-parser set."""
+    from pbjax.train.config import MODELS
+
+    p = subparsers.add_parser(
+        "train",
+        help="train a learned planner (vin, gppn) and report test-set results",
+        description="Generates or loads a labelled dataset, trains MODEL with the config's optimiser, keeps the best "
+        "validation model in WORKDIR/best (load it with pbjax.planners.make(MODEL, checkpoint=WORKDIR)), and prints "
+        "the test results. An interrupted run resumes from WORKDIR/checkpoints.",
+    )
+    p.add_argument("model", choices=MODELS, help="network to train")
+    p.add_argument("--config", default=None, help="TOML or JSON config file (fields of pbjax.train.TrainConfig)")
+    p.add_argument("--set", dest="sets", action="append", type=_setting, default=[], metavar="FIELD=VALUE",
+                   help="override one config field (repeatable), e.g. --set epochs=3 --set shape=[28,28]")
+    p.add_argument("--workdir", default=None, help="run folder (default runs/MODEL)")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (resume later)")
+    p.add_argument("--no-resume", action="store_true", help="ignore existing checkpoints in WORKDIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    """Runs ``pbjax train`` with parsed ``args``; returns the exit status."""
+    from pbjax.train.config import TrainConfig, load_config
+    from pbjax.train.fit import train_and_evaluate
+
+    overrides = dict(args.sets)
+    overrides["model"] = args.model
+    try:
+        cfg = load_config(args.config, **overrides) if args.config else TrainConfig.from_dict(overrides, source="--set")
+    except (ValueError, TypeError, FileNotFoundError) as e:
+        print(f"pbjax train: {e}", file=sys.stderr)
+        return 2
+    workdir = Path(args.workdir or Path("runs") / args.model)
+    console = logging.StreamHandler(sys.stderr)
+    console.setFormatter(logging.Formatter("%(message)s"))
+    log = logging.getLogger("pbjax.train")
+    log.addHandler(console)
+    try:
+        out = train_and_evaluate(cfg, workdir, max_steps=args.max_steps, resume=not args.no_resume, progress=not args.no_progress)
+    finally:
+        log.removeHandler(console)
+    print(f"trained {cfg.model} for {out['steps']} steps in {out['train_seconds']:.1f} s "
+          f"(data {out['data_seconds']:.1f} s); best epoch {out['best_epoch']}")
+    if out["test"]:
+        print(f"test per-cell: loss {out['test']['loss']:.4f}, accuracy {out['test']['accuracy']:.4f}")
+    print(f"{'family':<10} {'n':>6} {'success':>8} {'optimal':>8} {'dev %':>7}")
+    for fam, m in out["rollout"].items():
+        print(f"{fam:<10} {m['n']:>6} {m['success']:>8.3f} {m['optimal']:>8.3f} {m['deviation']:>7.2f}")
+    print(f"results: {workdir / 'results.json'}; model: {workdir / 'best'}")
+    return 0
