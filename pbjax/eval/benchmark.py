@@ -25,6 +25,7 @@ import math
 import re
 import sys
 import time
+import weakref
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Optional, Sequence, Union
 
@@ -185,13 +186,34 @@ def _layout_key(tree) -> tuple:
     return (treedef, tuple((tuple(x.shape), str(x.dtype), str(getattr(x, "sharding", ""))) for x in leaves))
 
 
+# Compiled executables per planner object and input layout, so that calling ``benchmark``
+# again with the same planner objects does not recompile. Keyed by id with a weak reference
+# (planners may be unhashable frozen dataclasses); an entry goes when its planner is collected.
+_COMPILED: dict = {}
+
+
+def _cache_for(planner) -> dict:
+    pid = id(planner)
+    entry = _COMPILED.get(pid)
+    if entry is not None and entry[0]() is planner:
+        return entry[1]
+    try:
+        ref = weakref.ref(planner)
+    except TypeError:  # not weak-referenceable: cache for this call only
+        return {}
+    cache: dict = {}
+    _COMPILED[pid] = (ref, cache)
+    weakref.finalize(planner, _COMPILED.pop, pid, None)
+    return cache
+
+
 class _Runner:
     """Runs one planner: AOT-compiled for JAX planners (cached per layout), eager otherwise."""
 
     def __init__(self, label: str, planner):
         self.label, self.planner = label, planner
         self.jax = _is_jax_planner(label, planner)
-        self._cache: dict = {}
+        self._cache = _cache_for(planner)
 
     def __call__(self, key, problems) -> tuple:
         """Returns ``(result, seconds, compile_seconds, memory_mb_per_batch)``."""

@@ -320,9 +320,15 @@ def metrics(
     if clearance.shape != problems.occupancy.shape:
         raise ValueError(f"clearance: expected float{list(problems.occupancy.shape)}, got {tuple(clearance.shape)}")
     path = jnp.asarray(result.path, jnp.float32)
+    plen = jnp.asarray(result.path_len, jnp.int32)
+    # planners pad paths to a worst-case cap (often H * W); only the longest valid path of the
+    # batch matters, so cut the padding (bucketed to a power of two: few distinct shapes)
+    longest = int(jax.device_get(jnp.max(plen, initial=0)))
+    keep = min(path.shape[1], _bucket(max(longest, 2)))
+    plen = jnp.minimum(plen, path.shape[1])
+    path = path[:, :keep]
     if path.shape[1] < 2:  # a one-waypoint buffer: pad so every kernel has a segment axis
         path = jnp.concatenate([path, path[:, -1:]], axis=1)
-    plen = jnp.asarray(result.path_len, jnp.int32)
     any_cont, max_abs, max_len = (np.asarray(x) for x in jax.device_get(_scan_paths(path, plen)))
     cap = 0
     if bool(any_cont):

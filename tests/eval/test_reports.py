@@ -139,10 +139,15 @@ def test_random_pairs_connected_and_dataset_analysis():
 
 
 def test_simple_and_complex_analysis():
+    # the same families / size as the CLI test, so the generator compiles once per session
     df = ev.simple_analysis(["dijkstra"], key=0, families=("uniform", "house"), n=3, shape=(12, 12))
     assert len(df) == 6 and list(dict.fromkeys(df.family)) == ["uniform", "house"] and df.success.all()
-    cx = ev.complex_analysis(["dijkstra"], ("uniform",), key=1, k=3, n=2, shape=(12, 12))
-    assert len(cx) == 6 and df.success.all() and cx.map_id.nunique() == 2
+    occ = np.zeros((2, 12, 12), bool)
+    occ[1, 3:9, 6] = True
+    maps = make_problems(occ, np.zeros((2, 2), int), np.zeros((2, 2), int), map_names=("open", "wall"))
+    cx = ev.complex_analysis(["dijkstra"], maps, key=1, k=3)
+    assert len(cx) == 6 and cx.success.all() and list(cx.map_name) == ["open"] * 3 + ["wall"] * 3
+    assert (cx.path_deviation.abs() < 1e-9).all()  # Dijkstra is optimal on every random pair
 
 
 def _bench(argv):

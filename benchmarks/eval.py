@@ -1,0 +1,97 @@
+"""Evaluation speed: metric time for N maps x 3 planners, and the runner's overhead.
+
+    python benchmarks/eval.py                      # the issue's sizes: 3000 maps, astar/dijkstra/wavefront
+    python benchmarks/eval.py --n 600 --repeats 3  # a lighter run on a shared CPU
+
+Prints (medians over --repeats, after compilation; compile times apart):
+- metric time: the nine-metric kernel for every planner's results (target < 1 s for
+  3000 maps x 3 planners), plus the shared optimum (Dijkstra distance field) and distance
+  transform that the runner computes once per chunk for all planners;
+- runner overhead: ``pbjax.eval.benchmark`` wall time (compiled planners reused) against the
+  sum of bare ``planner.plan`` calls on the same batch, measured in the same run (target < 10%).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import jax
+
+
+def _median_time(fn, repeats: int) -> float:
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=3000, help="maps (split over the families; default 3000)")
+    ap.add_argument("--shape", default="64x64", help="map shape (default 64x64)")
+    ap.add_argument("--families", default="uniform,block,house")
+    ap.add_argument("--planners", default="astar,dijkstra,wavefront")
+    ap.add_argument("--repeats", type=int, default=3, help="timed repeats per figure (median)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    from pbjax import eval as ev
+    from pbjax import planners as registry
+    from pbjax.eval.metrics import clearance_field, metrics, optimal_lengths
+
+    shape = tuple(int(x) for x in args.shape.split("x"))
+    families = args.families.split(",")
+    per = max(1, args.n // len(families))
+    key = jax.random.key(args.seed)
+    map_key, plan_key = jax.random.split(key)
+    t0 = time.perf_counter()
+    problems, _, _ = ev.generate_families(families, map_key, per, shape=shape)
+    print(f"device: {jax.devices()[0].device_kind} x{jax.device_count()}; {problems.batch_size} maps {shape} "
+          f"({', '.join(families)}) generated in {time.perf_counter() - t0:.1f} s")
+    planners = {name: registry.make(name) for name in args.planners.split(",")}
+
+    # bare planner calls (warm-up = compile, then timed)
+    results, bare = {}, {}
+    for name, p in planners.items():
+        t0 = time.perf_counter()
+        results[name] = jax.block_until_ready(p.plan(plan_key, problems))
+        first = time.perf_counter() - t0
+        bare[name] = _median_time(lambda p=p: p.plan(plan_key, problems), args.repeats)
+        print(f"  bare {name:<10} {bare[name]:8.3f} s/batch  (first call incl. compile {first:.1f} s)")
+
+    # metrics: shared fields once, the kernel per planner
+    t0 = time.perf_counter()
+    opt = jax.block_until_ready(optimal_lengths(problems))
+    edt = jax.block_until_ready(clearance_field(problems))
+    fields_first = time.perf_counter() - t0
+    t_fields = _median_time(lambda: (optimal_lengths(problems), clearance_field(problems)), args.repeats)
+
+    def all_metrics():
+        return [metrics(problems, r, optimal=opt, clearance=edt) for r in results.values()]
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(all_metrics())
+    metrics_first = time.perf_counter() - t0
+    t_metrics = _median_time(all_metrics, args.repeats)
+    n, m = problems.batch_size, len(planners)
+    print(f"metric kernel, {n} maps x {m} planners: {t_metrics:.3f} s (median of {args.repeats}; "
+          f"first call incl. compile {metrics_first:.1f} s)  target < 1 s -> {'OK' if t_metrics < 1 else 'MISSED'}")
+    print(f"shared optimum + distance transform (once per batch): {t_fields:.3f} s (first call {fields_first:.1f} s)")
+    print(f"all metric work: {t_metrics + t_fields:.3f} s")
+
+    # runner overhead: first run compiles (cached per planner object), then timed runs
+    ev.benchmark(planners, problems, key=plan_key, progress=False)
+    t_runner = _median_time(lambda: ev.benchmark(planners, problems, key=plan_key, progress=False), args.repeats)
+    t_bare = sum(bare.values())
+    over = (t_runner - t_bare) / t_bare * 100
+    print(f"runner: {t_runner:.3f} s vs bare planner calls {t_bare:.3f} s -> overhead {over:+.1f}% "
+          f"(target < 10% -> {'OK' if over < 10 else 'MISSED'}); of which metric work {t_metrics + t_fields:.3f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
