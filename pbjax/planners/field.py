@@ -329,6 +329,7 @@ def descend(
     unit_cost: bool = False,
     prefer_straight: bool = False,
     max_len: int | None = None,
+    return_truncated: bool = False,
 ):
     """Extracts paths by steepest descent on a distance field.
 
@@ -352,12 +353,14 @@ def descend(
       unit_cost: score neighbours by ``field[n] + 1`` (breadth-first step-count fields).
       prefer_straight: break ties in favour of shorter moves (see above).
       max_len: path buffer length ``L`` (default :func:`default_max_len`).
+      return_truncated: also return the ``truncated`` flags.
 
     Returns:
-      ``(path, path_len, truncated)``: ``int32[B, L, nd]`` cells from ``start`` to the end,
-      padded by repeating the last cell; ``int32[B]`` number of valid cells (0 when the start is
-      blocked or unreachable, the walk got stuck, or it did not fit); ``bool[B]`` True where
-      the path needed more than ``L`` cells (then ``path_len`` is 0: never silently cut).
+      ``(path, path_len)``, or ``(path, path_len, truncated)`` with ``return_truncated``:
+      ``int32[B, L, nd]`` cells from ``start`` to the end, padded by repeating the last cell;
+      ``int32[B]`` number of valid cells (0 when the start is blocked, outside or unreachable,
+      the walk got stuck, or it did not fit); ``bool[B]`` True where the path needed more than
+      ``L`` cells (then ``path_len`` is 0: a path is never silently cut).
     """
     occ = _check_occupancy(occupancy)
     field = jnp.asarray(field)
@@ -374,7 +377,7 @@ def descend(
         raise ValueError(f"max_len: must be >= 1, got {max_len}")
     # clamp out-of-range starts onto the padding ring (value inf there: an empty path)
     st = jnp.clip(st, -1, jnp.asarray(occ.shape[1:], jnp.int32))
-    return _descend_jit(
+    path, n, truncated = _descend_jit(
         field.astype(jnp.float32),
         occ,
         st,
@@ -386,3 +389,4 @@ def descend(
         use_goal=use_goal,
         prefer_straight=bool(prefer_straight),
     )
+    return (path, n, truncated) if return_truncated else (path, n)

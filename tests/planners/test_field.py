@@ -118,7 +118,7 @@ def test_descend_is_a_legal_shortest_path():
     rng = np.random.default_rng(0)
     tgt = np.stack([np.argwhere(~m)[rng.integers(0, (~m).sum())] for m in occ]).astype(np.int32)
     d = F.distance_field(occ, src)
-    path, n, trunc = F.descend(d, tgt, src, occupancy=occ)
+    path, n, trunc = F.descend(d, tgt, src, occupancy=occ, return_truncated=True)
     assert not np.asarray(trunc).any()
     for i in range(len(occ)):
         ref = scipy_field(occ[i], src[i], 8)[tuple(tgt[i])]
@@ -137,20 +137,20 @@ def test_descend_tie_breaking_rule():
     occ = np.zeros((1, 3, 3), bool)
     d = F.distance_field(occ, np.array([[2, 0]], np.int32), unit_cost=True)
     start = np.array([[0, 1]], np.int32)
-    path, n, _ = F.descend(d, start, occupancy=occ, unit_cost=True)
+    path, n = F.descend(d, start, occupancy=occ, unit_cost=True)
     assert np.asarray(path[0, : int(n[0])]).tolist() == [[0, 1], [1, 0], [2, 0]]  # first in order
-    path, n, _ = F.descend(d, start, occupancy=occ, unit_cost=True, prefer_straight=True)
+    path, n = F.descend(d, start, occupancy=occ, unit_cost=True, prefer_straight=True)
     assert np.asarray(path[0, : int(n[0])]).tolist() == [[0, 1], [1, 1], [2, 0]]  # straight first
     # with Euclidean scores on the Euclidean field from (2, 2), (0, 0) -> (1, 1) is the unique best
     de = F.distance_field(occ, np.array([[2, 2]], np.int32))
-    path, n, _ = F.descend(de, np.array([[0, 0]], np.int32), occupancy=occ)
+    path, n = F.descend(de, np.array([[0, 0]], np.int32), occupancy=occ)
     assert np.asarray(path[0, : int(n[0])]).tolist() == [[0, 0], [1, 1], [2, 2]]
 
 
 def test_descend_never_truncates_silently():
     occ = np.zeros((1, 1, 12), bool)
     d = F.distance_field(occ, np.array([[0, 11]], np.int32))
-    path, n, trunc = F.descend(d, np.array([[0, 0]], np.int32), occupancy=occ, max_len=5)
+    path, n, trunc = F.descend(d, np.array([[0, 0]], np.int32), occupancy=occ, max_len=5, return_truncated=True)
     assert int(n[0]) == 0 and bool(trunc[0])
-    path, n, trunc = F.descend(d, np.array([[0, 0]], np.int32), occupancy=occ, max_len=12)
+    path, n, trunc = F.descend(d, np.array([[0, 0]], np.int32), occupancy=occ, max_len=12, return_truncated=True)
     assert int(n[0]) == 12 and not bool(trunc[0])
