@@ -216,7 +216,13 @@ class _Runner:
         self._cache = _cache_for(planner)
 
     def __call__(self, key, problems) -> tuple:
-        """Returns ``(result, seconds, compile_seconds, memory_mb_per_batch)``."""
+        """Returns ``(result, seconds, compile_s, memory_mb_per_batch, time_s[B], memory_mb[B])``.
+
+        JAX planners: time = batch time / B and memory = the executable's memory / B. Host-side
+        planners (OMPL) may report ``extras["time"]`` and ``extras["rss_growth_mb"]`` (peak
+        resident growth of the worker) per problem; those are used instead, and the batch
+        memory is their maximum.
+        """
         compile_s, mem = 0.0, float("nan")
         call = None
         if self.jax:
@@ -234,11 +240,19 @@ class _Runner:
         result = call(key, problems) if call is not None else self.planner.plan(key, problems)
         result = jax.block_until_ready(result)
         seconds = time.perf_counter() - t0
-        if not self.jax:
-            peak = result.extras.get("peak_memory_mb") if isinstance(result.extras, dict) else None
-            if peak is not None:
-                mem = float(np.nansum(np.asarray(peak)))
-        return result, seconds, compile_s, mem
+        b = result.batch_size
+        per_time = np.full(b, seconds / b)
+        per_mem = np.full(b, mem / b)
+        extras = result.extras if isinstance(result.extras, dict) else {}
+        if not self.jax:  # the Python side path reports its own per-problem figures
+            for name in ("rss_growth_mb", "peak_memory_mb"):
+                if name in extras:
+                    per_mem = np.asarray(extras[name], np.float64).reshape(b)
+                    mem = float(np.nanmax(per_mem)) if b else float("nan")
+                    break
+            if "time" in extras:
+                per_time = np.asarray(extras["time"], np.float64).reshape(b)
+        return result, seconds, compile_s, mem, per_time, per_mem
 
 
 def time_planner(planner, key, problems, *, repeats: int = 3) -> float:
@@ -416,7 +430,7 @@ def benchmark(
             bar.update(len(runners) * int(trials) - len(todo), f"chunk {c + 1}/{n_chunks} (partly done before)")
         for r, t in todo:
             k = jax.random.fold_in(jax.random.fold_in(key, t), c)
-            result, seconds, compile_s, mem = r(k, chunk)
+            result, seconds, compile_s, mem, per_time, per_mem = r(k, chunk)
             validate_result(result, chunk)
             m = metrics(
                 chunk,
@@ -425,8 +439,8 @@ def benchmark(
                 corner_cutting=corner_cutting,
                 optimal=optimal,
                 clearance=clear,
-                time_s=seconds / size,
-                memory_mb=mem / size,
+                time_s=per_time,
+                memory_mb=per_mem,
             )
             df = _rows(r.label, t, seed, c, lo, hi - lo, chunk, result, m, seconds, compile_s, load_s, mem)
             if out is not None:

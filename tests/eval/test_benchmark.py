@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 import pbjax
+import pbjax.planners
 from pbjax import PlanResult, make_problems
 from pbjax import moves as mv
 from pbjax.eval import RESULT_COLUMNS, benchmark
@@ -187,3 +188,22 @@ def test_sharded_two_devices_equals_one(tmp_path):
             "obstacle_clearance", "smoothness", "optimal", "expansions", "path_waypoints"]
     pd.testing.assert_frame_equal(sharded[cols].reset_index(drop=True), single[cols].reset_index(drop=True),
                                   check_dtype=False, rtol=1e-6)
+
+
+def test_ompl_side_path_continuous_metrics():
+    """A real OMPL planner through the runner: continuous paths judged by the supercover rule."""
+    p = _problems(n=4)
+    rrt = pbjax.planners.make("rrt_connect", time_limit=0.5, max_iterations=5000, workers=1)
+    df = benchmark({"rrt_connect": rrt}, p, key=2)
+    r = rrt.plan(jax.random.key(0), p)  # a fresh run: judge it with the numpy reference
+    from pbjax.eval import metrics
+
+    m = metrics(p, r)
+    occ, start, goal = np.asarray(p.occupancy), np.asarray(p.start), np.asarray(p.goal)
+    for i in range(4):
+        want = mv.continuous_path_is_legal(occ[i], np.asarray(r.path[i]), int(r.path_len[i]), start=start[i], goal=goal[i])
+        assert bool(m["success"][i]) == want
+    assert df.success.sum() >= 1
+    # per-problem solve times from the adapter, not batch time / B
+    assert df.time.nunique() > 1 and (df.time <= df.batch_time_s).all()
+    assert (df.compile_s == 0).all() and np.isfinite(df.max_memory).all()
