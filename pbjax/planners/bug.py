@@ -265,7 +265,7 @@ class Bug:
 
     Attributes:
       variant: 1 or 2.
-      max_steps: step cap (default ``prod(S)``); the path buffer holds ``max_steps + 1`` cells.
+      max_steps: step cap (default ``2 * prod(S)``); the path buffer holds ``max_steps + 1`` cells.
     """
 
     variant: int
@@ -286,7 +286,7 @@ class Bug:
             raise ValueError(f"{self.name}: only 2D maps are supported (boundary following is planar), got a {problems.ndim}D map")
         validate_problems(problems)
         H, W = problems.shape
-        max_steps = int(self.max_steps if self.max_steps is not None else H * W)
+        max_steps = int(self.max_steps if self.max_steps is not None else 2 * H * W)
         path, n, visited, exp, extras = _bug_jit(
             problems.occupancy, problems.start, problems.goal, variant=self.variant, max_steps=max_steps
         )
