@@ -1,0 +1,239 @@
+"""Exact grid geometry for the sampling planners of the OMPL side path.
+
+A continuous point or segment is valid when every cell it touches is free (DESIGN.md §3:
+the supercover of :func:`pbjax.moves.segment_cells`; outside the array counts as blocked).
+:class:`ExactGrid` answers both questions without sampling: a point touches at most ``2**nd``
+cells (O(1) lookup) and a segment is walked slab by slab, one contiguous run of cells per
+slab, so nothing between samples can be missed.
+
+The tests are conservative by ``MARGIN`` cells: a point that comes within ``MARGIN`` of a
+blocked cell counts as touching it. Paths leave the planner as ``float32``, whose rounding
+(about 4e-6 cells at coordinate 64) must never turn a legal segment into one that grazes a
+corner under the reference checker's 1e-9 tolerance; 1e-3 cells covers maps up to ~10^4 cells
+a side and costs nothing measurable in path quality.
+"""
+
+from __future__ import annotations
+
+from math import ceil, floor
+
+import numpy as np
+
+__all__ = ["MARGIN", "ExactGrid", "segment_cells_many"]
+
+MARGIN = 1e-3
+
+
+class ExactGrid:
+    """Free/blocked queries on one occupancy grid, in continuous cell coordinates.
+
+    Cell ``i`` covers ``[i - 0.5, i + 0.5]`` on each axis (so cell centres are integers).
+
+    Args:
+      occupancy: ``bool[*S]`` with ``S = (H, W)`` or ``(D, H, W)``; True = blocked.
+      margin: tolerance in cells (see module docstring).
+    """
+
+    def __init__(self, occupancy: np.ndarray, margin: float = MARGIN):
+        occ = np.ascontiguousarray(np.asarray(occupancy, dtype=bool))
+        if occ.ndim not in (2, 3):
+            raise ValueError(f"occupancy: expected bool[H, W] or bool[D, H, W], got shape {occ.shape}")
+        self.occupancy = occ
+        self.shape = tuple(int(s) for s in occ.shape)
+        self.ndim = occ.ndim
+        self.margin = float(margin)
+        # One C-ordered byte copy per choice of "run" axis (the last one): a segment is walked
+        # with its longest axis last, so the inner test is a single bytes.find over a run.
+        self._views = {}
+        for last in range(occ.ndim):
+            perm = tuple(k for k in range(occ.ndim) if k != last) + (last,)
+            self._views[last] = (perm, tuple(occ.shape[k] for k in perm), np.ascontiguousarray(occ.transpose(perm)).view(np.uint8).tobytes())
+
+    # ------------------------------------------------------------------ points
+    def point_free(self, p) -> bool:
+        """Whether the point ``p`` (``[nd]``) touches only free cells."""
+        return self.segment_free(p, p)
+
+    def state_valid(self, state) -> bool:
+        """OMPL state validity callback: the O(1) cell lookup for the point ``state[0..nd-1]``."""
+        if self.ndim == 2:
+            x0 = state[0]
+            x1 = state[1]
+            return self._free2(x0, x1, x0, x1, self._views[1])
+        x0 = state[0]
+        x1 = state[1]
+        x2 = state[2]
+        return self._free3((x0, x1, x2), (x0, x1, x2), self._views[2])
+
+    # ---------------------------------------------------------------- segments
+    def segment_free(self, a, b) -> bool:
+        """Whether the closed segment ``a -> b`` (``[nd]`` each) touches only free cells."""
+        if self.ndim == 2:
+            return self.segment_free2(float(a[0]), float(a[1]), float(b[0]), float(b[1]))
+        return self.segment_free3(float(a[0]), float(a[1]), float(a[2]), float(b[0]), float(b[1]), float(b[2]))
+
+    def segment_free2(self, a0: float, a1: float, b0: float, b1: float) -> bool:
+        """2D :meth:`segment_free` on scalars (the motion-validator hot path)."""
+        if abs(b1 - a1) >= abs(b0 - a0):
+            return self._free2(a0, a1, b0, b1, self._views[1])
+        return self._free2(a1, a0, b1, b0, self._views[0])
+
+    def segment_free3(self, a0, a1, a2, b0, b1, b2) -> bool:
+        """3D :meth:`segment_free` on scalars; the longest axis is walked as contiguous runs."""
+        a = (a0, a1, a2)
+        b = (b0, b1, b2)
+        last = max(range(3), key=lambda k: abs(b[k] - a[k]))
+        view = self._views[last]
+        perm = view[0]
+        return self._free3(tuple(a[k] for k in perm), tuple(b[k] for k in perm), view)
+
+    def _free2(self, a0, a1, b0, b1, view) -> bool:
+        _, (n0, n1), blk = view
+        m = self.margin
+        d0 = b0 - a0
+        d1 = b1 - a1
+        lo, hi = (a0, b0) if a0 <= b0 else (b0, a0)
+        r_first = ceil(lo - 0.5 - m)
+        r_last = floor(hi + 0.5 + m)
+        if r_first < 0 or r_last >= n0:
+            return False
+        for r in range(r_first, r_last + 1):
+            if d0 != 0.0:
+                ta = (r - 0.5 - m - a0) / d0
+                tb = (r + 0.5 + m - a0) / d0
+                if ta > tb:
+                    ta, tb = tb, ta
+                t0 = ta if ta > 0.0 else 0.0
+                t1 = tb if tb < 1.0 else 1.0
+                if t0 > t1:
+                    continue
+                c0 = a1 + t0 * d1
+                c1 = a1 + t1 * d1
+            else:
+                c0, c1 = a1, b1
+            if c0 > c1:
+                c0, c1 = c1, c0
+            c_first = ceil(c0 - 0.5 - m)
+            c_last = floor(c1 + 0.5 + m)
+            if c_first < 0 or c_last >= n1:
+                return False
+            base = r * n1
+            if blk.find(1, base + c_first, base + c_last + 1) != -1:
+                return False
+        return True
+
+    def _free3(self, a, b, view) -> bool:
+        _, (n0, n1, n2), blk = view
+        m = self.margin
+        a0, a1, a2 = a
+        b0, b1, b2 = b
+        d0 = b0 - a0
+        d1 = b1 - a1
+        d2 = b2 - a2
+        lo, hi = (a0, b0) if a0 <= b0 else (b0, a0)
+        z_first = ceil(lo - 0.5 - m)
+        z_last = floor(hi + 0.5 + m)
+        if z_first < 0 or z_last >= n0:
+            return False
+        for z in range(z_first, z_last + 1):
+            if d0 != 0.0:
+                ta = (z - 0.5 - m - a0) / d0
+                tb = (z + 0.5 + m - a0) / d0
+                if ta > tb:
+                    ta, tb = tb, ta
+                s0 = ta if ta > 0.0 else 0.0
+                s1 = tb if tb < 1.0 else 1.0
+                if s0 > s1:
+                    continue
+            else:
+                s0, s1 = 0.0, 1.0
+            y0 = a1 + s0 * d1
+            y1 = a1 + s1 * d1
+            if y0 > y1:
+                y0, y1 = y1, y0
+            r_first = ceil(y0 - 0.5 - m)
+            r_last = floor(y1 + 0.5 + m)
+            if r_first < 0 or r_last >= n1:
+                return False
+            for r in range(r_first, r_last + 1):
+                if d1 != 0.0:
+                    ta = (r - 0.5 - m - a1) / d1
+                    tb = (r + 0.5 + m - a1) / d1
+                    if ta > tb:
+                        ta, tb = tb, ta
+                    t0 = ta if ta > s0 else s0
+                    t1 = tb if tb < s1 else s1
+                    if t0 > t1:
+                        continue
+                else:
+                    t0, t1 = s0, s1
+                c0 = a2 + t0 * d2
+                c1 = a2 + t1 * d2
+                if c0 > c1:
+                    c0, c1 = c1, c0
+                c_first = ceil(c0 - 0.5 - m)
+                c_last = floor(c1 + 0.5 + m)
+                if c_first < 0 or c_last >= n2:
+                    return False
+                base = (z * n1 + r) * n2
+                if blk.find(1, base + c_first, base + c_last + 1) != -1:
+                    return False
+        return True
+
+    def path_free(self, points: np.ndarray) -> bool:
+        """Whether every point and segment of ``points`` (``[L, nd]``) is free; False if empty."""
+        if len(points) == 0:
+            return False
+        if not self.point_free(points[0]):
+            return False
+        return all(self.segment_free(p, q) for p, q in zip(points[:-1], points[1:]))
+
+
+def segment_cells_many(a: np.ndarray, b: np.ndarray, shape) -> np.ndarray:
+    """Flat indices of the cells crossed by many segments at once (for the search-space metric).
+
+    Vectorised over a ragged list of crossings: each segment is cut at every cell boundary it
+    crosses and the cell of every piece's midpoint is taken, plus both endpoints' cells. This
+    is the supercover except for cells a segment only touches at a corner or along an edge
+    (measure zero; irrelevant for a visited-cells count). Cells outside ``shape`` are dropped.
+
+    Args:
+      a, b: ``float[E, nd]`` segment endpoints in cell coordinates.
+      shape: spatial shape ``S``.
+
+    Returns:
+      ``int64[M]`` flat (C-order) indices into ``S``, possibly with repeats.
+    """
+    nd = len(shape)
+    a = np.asarray(a, np.float64).reshape(-1, nd)
+    b = np.asarray(b, np.float64).reshape(-1, nd)
+    e = a.shape[0]
+    if e == 0:
+        return np.zeros((0,), np.int64)
+    d = b - a
+    eids = [np.arange(e), np.arange(e)]
+    ts = [np.zeros(e), np.ones(e)]
+    for k in range(nd):
+        lo = np.minimum(a[:, k], b[:, k])
+        hi = np.maximum(a[:, k], b[:, k])
+        first = np.ceil(lo - 0.5)  # boundaries are h + 0.5 for integer h in [first, last]
+        count = np.maximum(0, np.floor(hi - 0.5) - first + 1).astype(np.int64)
+        count[d[:, k] == 0] = 0
+        if count.sum() == 0:
+            continue
+        eid = np.repeat(np.arange(e), count)
+        offs = np.arange(eid.size) - np.repeat(np.cumsum(count) - count, count)
+        x = first[eid] + offs + 0.5
+        eids.append(eid)
+        ts.append(np.clip((x - a[eid, k]) / d[eid, k], 0.0, 1.0))
+    eid = np.concatenate(eids)
+    t = np.concatenate(ts)
+    order = np.lexsort((t, eid))
+    eid, t = eid[order], t[order]
+    same = eid[1:] == eid[:-1]
+    mid_e = np.concatenate([eid, eid[1:][same]])
+    mid_t = np.concatenate([t, ((t[1:] + t[:-1]) / 2)[same]])
+    pts = a[mid_e] + mid_t[:, None] * d[mid_e]
+    cells = np.floor(pts + 0.5).astype(np.int64)
+    inside = np.all((cells >= 0) & (cells < np.asarray(shape, np.int64)), axis=1)
+    return np.ravel_multi_index(tuple(cells[inside].T), tuple(shape))
