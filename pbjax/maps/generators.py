@@ -4,8 +4,8 @@ Every family is a pure JAX function ``(key, n, shape, **options) -> bool[n, *sha
 (True = blocked) registered in a small table; :func:`generate` turns one into a batch of
 :class:`pbjax.Problems` in a single compiled call per (family, batch size, shape, options):
 
-- ``uniform``: each cell blocked independently of position, with exactly
-  ``round(rate * N)`` blocked cells, the rate uniform in ``fill`` per map.
+- ``uniform``: a uniformly random set of exactly ``round(rate * N)`` blocked cells, the rate
+  uniform in ``fill`` per map.
 - ``block``: a random number of axis-aligned blocks (boxes in 3D) whose union reaches a
   fill rate in ``fill``.
 - ``house``: a recursive (guillotine) partition into rooms by one-cell walls with door gaps.
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import math
 import string
 from typing import Any, Callable, Optional
@@ -184,7 +185,11 @@ def _block_one(key, shape: tuple, blocks: tuple, fill: tuple, kmin: int, kmax: i
         logr = logr - jnp.mean(logr, axis=1, keepdims=True)
         sides = jnp.clip(jnp.round(area ** (1.0 / nd) * jnp.exp(logr)), 1, size).astype(jnp.int32)
         rest = jnp.prod(sides[:, :-1], axis=1).astype(jnp.float32)
-        last = jnp.clip(jnp.round(area / rest), 1, size[-1]).astype(jnp.int32)
+        # even candidates round the last side down, odd ones up: near either end of the fill
+        # range one of them stays inside it
+        ratio = area / rest
+        rounded = jnp.where(jnp.arange(candidates) % 2 == 0, jnp.floor(ratio), jnp.ceil(ratio))
+        last = jnp.clip(rounded, 1, size[-1]).astype(jnp.int32)
         sides = sides.at[:, -1].set(last)
         pos = jnp.floor(u_pos * (size - sides + 1)).astype(jnp.int32)
         masks = _axis_masks(pos, pos + sides - 1, shape)  # each [K, S_a]
@@ -209,7 +214,7 @@ def block_maps(
     *,
     blocks: tuple = (1, 6),
     fill: tuple = (0.1, 0.3),
-    candidates: int = 4,
+    candidates: int = 8,
 ) -> jax.Array:
     """Block maps: a random number of axis-aligned boxes reaching a fill rate in a range.
 
@@ -450,6 +455,20 @@ register_family("block", block_maps, accept=_fill_accept, doc="random axis-align
 register_family("house", house_maps, doc="recursive room partition with doors")
 
 
+def _check_options(fam: MapFamily, options: dict) -> None:
+    """Unknown option names raise listing the family's options (when its signature tells)."""
+    try:
+        params = inspect.signature(fam.maps).parameters
+    except (TypeError, ValueError):
+        return
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    valid = [k for k in params if k not in ("key", "n", "shape")]
+    for k in options:
+        if k not in valid:
+            raise ValueError(f"{k}: not an option of map family {fam.name!r}; valid: {', '.join(valid) or 'none'}")
+
+
 def _hashable(v):
     if isinstance(v, (list, tuple)):
         return tuple(_hashable(x) for x in v)
@@ -459,6 +478,7 @@ def _hashable(v):
 def map_batch(family: str, key: jax.Array, n: int, *, shape: tuple = DEFAULT_SHAPE, **options) -> jax.Array:
     """Maps only (no start/goal): ``bool[n, *shape]`` from the registered ``family``."""
     fam = get_family(family)
+    _check_options(fam, options)
     return fam.maps(key, int(n), _check_shape(shape), **{k: _hashable(v) for k, v in options.items()})
 
 
@@ -566,6 +586,7 @@ def generate(
         raise ValueError(f"max_attempts: expected >= 1, got {max_attempts!r}")
     if int(redraw_every) < 1:
         raise ValueError(f"redraw_every: expected >= 1, got {redraw_every!r}")
+    _check_options(fam, family_options)
     options = tuple(sorted((k, _hashable(v)) for k, v in family_options.items()))
     kernel = _kernel(fam, n, shape, conn, bool(corner_cutting), bool(allow_unsolvable), options)
     occ, start, goal, ok = kernel(key, jnp.float32(min_distance), jnp.int32(max_attempts), jnp.int32(redraw_every))

@@ -36,6 +36,8 @@ def test_registry_names_and_errors():
         maps.generate("uniform", jax.random.key(0), 2, connectivity=26)
     with pytest.raises(ValueError, match="fill"):
         maps.generate("uniform", jax.random.key(0), 2, fill=(0.5, 0.2))
+    with pytest.raises(ValueError, match="fil: not an option of map family 'block'; valid: blocks, fill"):
+        maps.generate("block", jax.random.key(0), 2, fil=(0.1, 0.2))
 
 
 @pytest.mark.parametrize("fam,shape", list(itertools.product(FAMILIES, SHAPES)))
