@@ -222,9 +222,11 @@ def distance_field(
 
 
 def default_chunk(shape, batch: int) -> int:
-    """Maps per chunk: about 2^18 cells (1 MiB of float32 field) per chunk, at most ``batch``."""
+    """Maps per chunk, at most ``batch``: about 2^18 cells (1 MiB of float32 field) per chunk
+    for small maps; 4 maps for maps of 2^16 cells or more (one map alone is too narrow a
+    vector, loop overhead dominates; more no longer fit the caches)."""
     cells = int(np.prod(shape))
-    c = max(1, (1 << 18) // cells)
+    c = 4 if cells >= (1 << 16) else max(1, (1 << 18) // cells)
     c = 1 << int(math.floor(math.log2(c)))  # power of two
     return int(max(1, min(c, batch)))
 

@@ -49,7 +49,7 @@ def _check(p, r, conn=None, cc=False):
 
 @pytest.mark.parametrize("fam", ["uniform", "block", "house"])
 def test_generated_maps_match_scipy(fam):
-    p = maps.generate(fam, jax.random.key(11), 8, shape=(40, 40))
+    p = maps.generate(fam, jax.random.key(11), 10, shape=(64, 64))
     r = planners.make("dijkstra").plan(jax.random.key(0), p)
     _check(p, r)
 

@@ -78,7 +78,7 @@ def test_matches_scipy_3d(conn, cc):
 def test_generated_families_match_scipy():
     import pbjax.maps as maps
     for fam in ("uniform", "block", "house"):
-        p = maps.generate(fam, jax.random.key(3), 6, shape=(32, 32))
+        p = maps.generate(fam, jax.random.key(3), 10, shape=(64, 64))
         d = F.distance_field(p.occupancy, p.start)
         occ, src = np.asarray(p.occupancy), np.asarray(p.start)
         for i in range(len(occ)):
