@@ -91,22 +91,51 @@ def _corner_masks(nd: int) -> jax.Array:
     return jnp.asarray(list(itertools.product((0, 1), repeat=nd)), jnp.int32)
 
 
-def _grid_legal(occ, path, seg_valid, *, connectivity: int, corner_cutting: bool):
-    """Move-rule check of a grid path (integer waypoints, unit steps)."""
-    nd = occ.ndim
+def _grid_eval(packed, path, plen, seg_valid, seglen, *, connectivity: int, corner_cutting: bool, k: int):
+    """Move-rule legality and clearance of a grid path (integer waypoints, unit steps).
+
+    ``packed`` is the distance transform with blocked cells set to -1, so one gather of a
+    move's sub-box corners gives both the legality (no corner cutting: every corner free) and
+    the clearance samples, which all lie inside that box: multilinear interpolation there
+    needs only its corners.
+
+    Returns:
+      ``(legal, clearance)``.
+    """
+    nd = packed.ndim
+    shape = jnp.asarray(packed.shape, jnp.int32)
     cells = jnp.round(path).astype(jnp.int32)  # [L, nd]
     a, b = cells[:-1], cells[1:]
     d = b - a  # [L-1, nd]
+    masks = _corner_masks(nd)  # [M, nd], row 0 = a, row M-1 = a + d
+    corners = a[:, None, :] + masks[None] * d[:, None, :]  # the sub-box, [L-1, M, nd]
+
+    def gather(c):
+        """(blocked, clearance) at cells ``c``; outside is blocked, its clearance clamped in."""
+        inside = jnp.all((c >= 0) & (c < shape), axis=-1)
+        v = packed[tuple(jnp.clip(c[..., j], 0, packed.shape[j] - 1) for j in range(nd))]
+        return ~inside | (v < 0), jnp.maximum(v, 0.0)
+
+    blocked, vals = gather(corners)  # [L-1, M]
     moving = jnp.any(d != 0, axis=-1)
     unit = jnp.all(jnp.abs(d) <= 1, axis=-1) & (jnp.sum(jnp.abs(d), axis=-1) <= _MAX_NONZERO[connectivity])
-    if corner_cutting:
-        swept = jnp.stack([a, b], axis=1)  # [L-1, 2, nd]
-    else:
-        masks = _corner_masks(nd)  # [M, nd]
-        swept = a[:, None, :] + masks[None] * d[:, None, :]  # the sub-box, [L-1, M, nd]
-    free = ~jnp.any(_blocked(occ, swept), axis=-1)
-    step_ok = ~moving | (unit & free)
-    return ~_blocked(occ, cells[0]) & jnp.all(step_ok | ~seg_valid)
+    swept = (blocked[:, 0] | blocked[:, -1]) if corner_cutting else jnp.any(blocked, axis=-1)
+    step_ok = ~moving | (unit & ~swept)
+    legal = ~gather(cells[0])[0] & jnp.all(step_ok | ~seg_valid)
+
+    # clearance: n = ceil(len / 0.5) samples at t = j / n on every non-zero step, plus the end
+    n = jnp.where(seg_valid & (seglen > 0), jnp.ceil(seglen / _CLEARANCE_STEP - 1e-6), 0.0)
+    n = jnp.minimum(n, float(k))
+    j = jnp.arange(k, dtype=jnp.float32)
+    use = j[None, :] < n[:, None]  # [L-1, k]
+    t = j[None, :] / jnp.maximum(n[:, None], 1.0)
+    w = t[..., None] * jnp.abs(d).astype(jnp.float32)[:, None, :]  # [L-1, k, nd]
+    weight = jnp.prod(jnp.where(masks[None, None] == 1, w[:, :, None, :], 1.0 - w[:, :, None, :]), axis=-1)  # [L-1, k, M]
+    samples = jnp.sum(weight * vals[:, None, :], axis=-1)
+    end = gather(cells[jnp.maximum(plen - 1, 0)])[1]
+    total = jnp.sum(jnp.where(use, samples, 0.0)) + end
+    clearance = jnp.where(plen > 0, total / (jnp.sum(use) + 1), jnp.nan)
+    return legal, clearance
 
 
 def _supercover_blocked(occ, a, b, *, cap: int):
@@ -212,9 +241,13 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivi
     integer = jnp.all((path == jnp.round(path)) | ~wp_valid[:, None])
     unit = jnp.all((jnp.max(jnp.abs(d), axis=-1) <= 1.0) | ~seg_valid)
     is_grid = integer & unit
-    legal = _grid_legal(occ, path, seg_valid, connectivity=connectivity, corner_cutting=corner_cutting)
-    if cap > 0:
+    packed = jnp.where(occ, -1.0, edt)
+    legal, clearance = _grid_eval(
+        packed, path, plen, seg_valid, seglen, connectivity=connectivity, corner_cutting=corner_cutting, k=k
+    )
+    if cap > 0:  # some path of the batch is continuous: the general rules for those
         legal = jnp.where(is_grid, legal, _continuous_legal(occ, path, seg_valid, cap=cap))
+        clearance = jnp.where(is_grid, clearance, _clearance(edt, path, plen, seg_valid, seglen, k=k))
     starts = jnp.linalg.norm(path[0] - start_f) <= _START_TOL
     left = jnp.linalg.norm(last - goal_f)
     ends = left <= _GOAL_TOL + _EPS
@@ -237,7 +270,7 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivi
         distance_left=jnp.where(success, 0.0, left * res),
         path_deviation=deviation,
         search_space=jnp.asarray(search, jnp.float32),
-        obstacle_clearance=_clearance(edt, path, plen, seg_valid, seglen, k=k) * res,
+        obstacle_clearance=clearance * res,
         smoothness=_smoothness(path, seg_valid, seglen),
         optimal=optimal * res,
         grid_path=is_grid,
