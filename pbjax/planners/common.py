@@ -10,8 +10,11 @@ only writes its kernel::
         ...  # jit-compiled; shapes depend only on occupancy.shape and max_len
         return KernelOutput(path=..., path_len=..., visited=..., expansions=..., extras={})
 
+    @register("mine")
     def make_my_planner(connectivity=None, corner_cutting=False, max_path_len=None):
-        return GridPlanner("mine", functools.partial(my_kernel, ...), max_path_len=max_path_len)
+        return make_grid_planner("mine", my_kernel, connectivity, corner_cutting, max_path_len)
+
+(``my_kernel`` then also takes the static ``connectivity`` and ``corner_cutting``.)
 
 Helpers for kernels: :func:`reverse_paths` (a descent from the goal, reversed to run from the
 start) and :func:`gather_cells` (field values at one cell per map).
@@ -25,10 +28,11 @@ from typing import Callable, NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 
+from pbjax.moves import check_connectivity
 from pbjax.planners.field import default_max_len
 from pbjax.types import PlanResult, Problems, validate_problems
 
-__all__ = ["KernelOutput", "GridPlanner", "reverse_paths", "gather_cells", "resolve_max_len"]
+__all__ = ["KernelOutput", "GridPlanner", "make_grid_planner", "reverse_paths", "gather_cells", "resolve_max_len"]
 
 
 class KernelOutput(NamedTuple):
@@ -127,3 +131,37 @@ class GridPlanner:
     def __repr__(self) -> str:
         opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())
         return f"{type(self).__name__}({self.name!r}, {opts}, max_path_len={self.max_path_len!r})"
+
+
+def make_grid_planner(
+    name: str,
+    kernel: Callable[..., KernelOutput],
+    connectivity: Optional[int] = None,
+    corner_cutting: bool = False,
+    max_path_len: Optional[int] = None,
+) -> GridPlanner:
+    """A :class:`GridPlanner` for a kernel that takes the movement model as static options.
+
+    Args:
+      name: registry name.
+      kernel: ``kernel(occupancy, start, goal, *, connectivity, corner_cutting, max_len)``.
+      connectivity: 4/8 (2D) or 6/18/26 (3D); None = the dimension's default (8 / 26),
+        resolved per batch, so one planner object serves 2D and 3D problems.
+      corner_cutting: allow diagonal moves past blocked cells.
+      max_path_len: path buffer length ``L`` (None = :func:`resolve_max_len`'s default).
+
+    Raises:
+      ValueError: an impossible connectivity (at once), or one that does not fit the
+        problems' dimension (at plan time), naming ``connectivity``.
+    """
+    if connectivity is not None and connectivity not in (4, 8, 6, 18, 26):
+        raise ValueError(f"connectivity: must be 4 or 8 (2D) or 6, 18 or 26 (3D), got {connectivity!r}")
+    if max_path_len is not None:
+        resolve_max_len(max_path_len, (1,))  # validates
+
+    def run(occupancy, start, goal, *, max_len):
+        conn = check_connectivity(occupancy.ndim - 1, connectivity)
+        return kernel(occupancy, start, goal, connectivity=conn, corner_cutting=bool(corner_cutting), max_len=max_len)
+
+    opts = dict(connectivity=connectivity, corner_cutting=bool(corner_cutting))
+    return GridPlanner(name, run, max_path_len=max_path_len, options=opts)

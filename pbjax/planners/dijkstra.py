@@ -19,8 +19,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from pbjax.moves import check_connectivity
-from pbjax.planners.common import GridPlanner, KernelOutput, gather_cells, reverse_paths
+from pbjax.planners.common import GridPlanner, KernelOutput, gather_cells, make_grid_planner, reverse_paths
 from pbjax.planners.field import _descend_jit, _distance_field_jit, default_chunk
 from pbjax.planners.registry import register
 
@@ -69,17 +68,4 @@ def dijkstra(connectivity: int | None = None, corner_cutting: bool = False, max_
       max_path_len: path buffer length ``L``; None = ``prod(S)`` for maps up to 65536 cells,
         else ``16 * sum(S)``. Longer paths come back empty with ``extras["truncated"]``.
     """
-    return _make_field_planner("dijkstra", dijkstra_kernel, connectivity, corner_cutting, max_path_len)
-
-
-def _make_field_planner(name, kernel, connectivity, corner_cutting, max_path_len) -> GridPlanner:
-    """Binds the static options; the connectivity default is resolved per map dimension."""
-    if connectivity is not None and connectivity not in (4, 8, 6, 18, 26):
-        raise ValueError(f"connectivity: must be 4 or 8 (2D) or 6, 18 or 26 (3D), got {connectivity!r}")
-
-    def run(occupancy, start, goal, *, max_len):
-        conn = check_connectivity(occupancy.ndim - 1, connectivity)
-        return kernel(occupancy, start, goal, connectivity=conn, corner_cutting=bool(corner_cutting), max_len=max_len)
-
-    opts = dict(connectivity=connectivity, corner_cutting=bool(corner_cutting))
-    return GridPlanner(name, run, max_path_len=max_path_len, options=opts)
+    return make_grid_planner("dijkstra", dijkstra_kernel, connectivity, corner_cutting, max_path_len)

@@ -20,8 +20,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from pbjax.planners.common import GridPlanner, KernelOutput, gather_cells
-from pbjax.planners.dijkstra import _make_field_planner
+from pbjax.planners.common import GridPlanner, KernelOutput, gather_cells, make_grid_planner
 from pbjax.planners.field import _descend_jit, _distance_field_jit, default_chunk
 from pbjax.planners.registry import register
 
@@ -67,4 +66,4 @@ def wavefront(connectivity: int | None = None, corner_cutting: bool = False, max
       corner_cutting: allow diagonal moves past blocked cells.
       max_path_len: path buffer length ``L`` (default as for ``dijkstra``).
     """
-    return _make_field_planner("wavefront", wavefront_kernel, connectivity, corner_cutting, max_path_len)
+    return make_grid_planner("wavefront", wavefront_kernel, connectivity, corner_cutting, max_path_len)

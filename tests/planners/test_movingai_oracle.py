@@ -96,12 +96,10 @@ def test_street_and_game_maps_sample(data):
 def test_every_problem_of_15_maps(data):
     root = data / "movingai"
     total, worst = 0, 0.0
-    for name in STREET:
-        n, e = check_2d(root / "street", name)
+    for sub, name in [("street", m) for m in STREET] + [("games", m) for m in GAMES]:
+        n, e = check_2d(root / sub, name)
         total, worst = total + n, max(worst, e)
-    for name in GAMES:
-        n, e = check_2d(root / "games", name)
-        total, worst = total + n, max(worst, e)
+        print(f"  {name}: {n} problems, max relative error {e:.3g}", flush=True)
     print(f"MovingAI: {total} problems on 15 maps, max relative error {worst:.3g}")
     assert total > 20000
 
