@@ -75,6 +75,17 @@ def _check_shape(shape) -> tuple:
     return s
 
 
+def _check_key(key) -> None:
+    """Accepts one typed key (``jax.random.key``) or one legacy ``uint32[2]`` key."""
+    dtype = getattr(key, "dtype", None)
+    if dtype is not None and jnp.issubdtype(dtype, jax.dtypes.prng_key):
+        if key.ndim == 0:
+            return
+    elif dtype is not None and key.shape == (2,) and np.dtype(dtype) == np.uint32:
+        return
+    raise TypeError(f"key: expected one PRNG key such as jax.random.key(0), got {type(key).__name__} {getattr(key, 'shape', '')}")
+
+
 def _check_range(name: str, value, *, lo: float | None = None, hi: float | None = None, integer=False) -> tuple:
     try:
         a, b = value
@@ -575,6 +586,7 @@ def generate(
         pair after ``max_attempts`` draws.
     """
     fam = get_family(family)
+    _check_key(key)
     n = int(n)
     if n < 1:
         raise ValueError(f"n: expected a positive batch size, got {n}")

@@ -69,7 +69,8 @@ def test_sample_cells_uniform_and_empty():
     mask[:2000, :] = False
     mask[:2000, 7] = True  # a single candidate: the exact fallback path
     mask[0, :] = False  # empty
-    idx, found = sample_cells(jax.random.key(0), jnp.asarray(mask))
+    sample = jax.jit(sample_cells)
+    idx, found = sample(jax.random.key(0), jnp.asarray(mask))
     idx, found = np.asarray(idx), np.asarray(found)
     assert not found[0] and found[1:].all()
     assert (idx[1:2000] == 7).all()
@@ -78,7 +79,7 @@ def test_sample_cells_uniform_and_empty():
     assert np.all(np.abs(counts[[3, 17, 18, 49]] - 500) < 5 * np.sqrt(500 * 0.75))
     sparse = np.zeros((1000, 4096), bool)
     sparse[:, [5, 4000]] = True  # 2 of 4096: rejection misses, fallback must be uniform too
-    idx2, _ = sample_cells(jax.random.key(1), jnp.asarray(sparse))
+    idx2, _ = sample(jax.random.key(1), jnp.asarray(sparse))
     c = np.bincount(np.asarray(idx2), minlength=4096)
     assert c[5] + c[4000] == 1000 and abs(c[5] - 500) < 5 * np.sqrt(250)
 

@@ -30,6 +30,8 @@ def test_registry_names_and_errors():
     assert {"uniform", "block", "house"} <= set(maps.generator_names())
     with pytest.raises(ValueError, match="unknown map family 'maze'; valid: .*block.*house.*uniform"):
         maps.generate("maze", jax.random.key(0), 2)
+    with pytest.raises(TypeError, match="key: expected one PRNG key"):
+        maps.generate("uniform", 0, 2)
     with pytest.raises(ValueError, match="shape"):
         maps.generate("uniform", jax.random.key(0), 2, shape=(64,))
     with pytest.raises(ValueError, match="connectivity"):
@@ -186,10 +188,11 @@ def test_allow_unsolvable_and_failure():
 
 
 def test_paper_3d_size():
-    p = maps.generate("house", jax.random.key(0), 2, shape=(28, 28, 28))
-    occ = np.asarray(p.occupancy)
-    assert occ.shape == (2, 28, 28, 28)
+    """28x28x28 house maps (the paper's 3D size): walls scaled down, still one component."""
+    occ = np.asarray(maps.house_maps(jax.random.key(0), 4, (28, 28, 28)))
+    assert occ.shape == (4, 28, 28, 28)
     for m in occ:
+        assert 0 < m.mean() < 0.5
         assert ndimage.label(~m, structure=ndimage.generate_binary_structure(3, 1))[1] == 1
 
 
