@@ -595,20 +595,26 @@ def _planner_data(ob, si, ss, nd: int):
     pd = ob.PlannerData(si)
     ss.getPlannerData(pd)
     nv = pd.numVertices()
-    verts = np.empty((nv, nd))
-    ea, eb = [], []
+    coords = []
+    src = []
+    dst = []
+    get_vertex = pd.getVertex
+    get_edges = pd.getEdges
     for i in range(nv):
-        st = pd.getVertex(i).getState()
-        for k in range(nd):
-            verts[i, k] = st[k]
-        for j in pd.getEdges(i):
-            ea.append(i)
-            eb.append(j)
+        st = get_vertex(i).getState()
+        coords.append((st[0], st[1]) if nd == 2 else (st[0], st[1], st[2]))
+        out = get_edges(i)
+        if out:
+            src.extend([i] * len(out))
+            dst.extend(out)
     del pd
-    if not ea:
+    verts = np.asarray(coords, np.float64).reshape(nv, nd)
+    if not src:
         return verts, np.zeros((0,), np.int64), np.zeros((0,), np.int64)
-    pairs = np.unique(np.sort(np.stack([np.asarray(ea, np.int64), np.asarray(eb, np.int64)], axis=1), axis=1), axis=0)
-    return verts, pairs[:, 0], pairs[:, 1]  # roadmaps store each undirected edge twice
+    src = np.asarray(src, np.int64)
+    dst = np.asarray(dst, np.int64)
+    keys = np.unique(np.minimum(src, dst) * nv + np.maximum(src, dst))  # roadmaps store each edge twice
+    return verts, keys // nv, keys % nv
 
 
 def _solve_python(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) -> dict:
