@@ -6,8 +6,9 @@ channel; ``q``: ``kernel`` x ``kernel`` (3x3) conv of ``[r, v]`` to ``q_channels
 moves of the movement model, so one forward pass gives the policy at every cell (the
 original attends to the agent's cell only; dense labels train every cell at once).
 
-The recurrence ``q = W_r * r + W_v * v`` is computed as a 1x1-channel convolution by shifted
-adds (:func:`pbjax.nets.common.shift_conv`), with ``W_r * r`` computed once outside the loop.
+The recurrence ``q = W_r * r + W_v * v`` has ``W_r * r`` computed once outside the loop and
+runs in channels-first (NCHW) layout: on the CPU this is about 2x faster for fwd+bwd than the
+textbook NHWC ``Conv([r, v])`` per iteration (``benchmarks/train_step.py``).
 """
 
 from __future__ import annotations
@@ -17,9 +18,14 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pbjax.moves import moves
-from pbjax.nets.common import grid_inputs, shift_conv
+from pbjax.nets.common import grid_inputs
 
 __all__ = ["VIN"]
+
+
+def _conv_nchw(x: jax.Array, w: jax.Array) -> jax.Array:
+    """SAME cross-correlation, ``x: [B, 1, H, W]``, ``w: [C, 1, F, F]`` -> ``[B, C, H, W]``."""
+    return jax.lax.conv_general_dilated(x, w, (1, 1), "SAME", dimension_numbers=("NCHW", "OIHW", "NCHW"))
 
 
 class VIN(nnx.Module):
@@ -56,16 +62,17 @@ class VIN(nnx.Module):
     def values(self, occupancy: jax.Array, goal: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The final ``q: float32[B, H, W, q_channels]`` and ``v: float32[B, H, W]``."""
         x = grid_inputs(occupancy, goal)
-        r = self.r(self.h(x))[..., 0]
-        qr = shift_conv(r, self.w_r[...])
-        w_v = self.w_v[...]
+        r = self.r(self.h(x))[:, None, :, :, 0]  # [B, 1, H, W]
+        w_r = jnp.transpose(self.w_r[...], (2, 0, 1))[:, None]  # OIHW [C, 1, F, F]
+        w_v = jnp.transpose(self.w_v[...], (2, 0, 1))[:, None]
+        qr = _conv_nchw(r, w_r)  # [B, C, H, W]
 
         def step(v, _):
-            return jnp.max(qr + shift_conv(v, w_v), -1), None
+            return jnp.max(qr + _conv_nchw(v, w_v), 1, keepdims=True), None
 
-        v0 = jnp.max(qr, -1)
+        v0 = jnp.max(qr, 1, keepdims=True)
         v, _ = jax.lax.scan(step, v0, None, length=self.k - 1)
-        q = qr + shift_conv(v, w_v)
+        q = jnp.transpose(qr + _conv_nchw(v, w_v), (0, 2, 3, 1))
         return q, jnp.max(q, -1)
 
     def __call__(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:

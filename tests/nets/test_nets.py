@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from flax import nnx
 
-from pbjax.nets import GPPN, VIN, grid_inputs, shift_conv
+from pbjax.nets import GPPN, VIN, grid_inputs
 
 
 def rngs(seed=0):
@@ -18,13 +18,33 @@ def forward(model, occ, goal):  # one compile per model instead of one per eager
     return model(occ, goal)
 
 
-@pytest.mark.parametrize("f", [1, 3, 5])
-def test_shift_conv_equals_lax_conv(f):
-    kx, kw = jax.random.split(jax.random.key(0))
-    x = jax.random.normal(kx, (2, 7, 9))
-    w = jax.random.normal(kw, (f, f, 4))
-    ref = jax.lax.conv_general_dilated(x[..., None], w[:, :, None, :], (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))
-    np.testing.assert_allclose(np.asarray(shift_conv(x, w)), np.asarray(ref), atol=1e-5)
+def _np_corr(x, w):
+    """Plain numpy SAME cross-correlation: x [H, W], w [F, F, C] -> [H, W, C]."""
+    f = w.shape[0]
+    p = f // 2
+    xp = np.pad(x, p)
+    out = np.zeros(x.shape + (w.shape[2],))
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            out[i, j] = np.einsum("ab,abc->c", xp[i : i + f, j : j + f], w)
+    return out
+
+
+@pytest.mark.parametrize("kernel", [3, 5])
+def test_vin_recurrence_matches_numpy_value_iteration(kernel):
+    m = VIN(k=4, h_channels=5, q_channels=3, kernel=kernel, w_init=0.5, rngs=rngs(2))
+    occ = jnp.asarray(np.random.default_rng(0).random((1, 7, 8)) < 0.3)
+    goal = jnp.asarray([[3, 4]])
+    q, v = nnx.jit(lambda m, o, g: m.values(o, g))(m, occ, goal)
+    r = np.asarray(m.r(m.h(grid_inputs(occ, goal))))[0, ..., 0].astype(np.float64)
+    w_r, w_v = np.asarray(m.w_r[...], np.float64), np.asarray(m.w_v[...], np.float64)
+    qr = _np_corr(r, w_r)
+    vv = qr.max(-1)
+    for _ in range(3):
+        vv = (qr + _np_corr(vv, w_v)).max(-1)
+    qq = qr + _np_corr(vv, w_v)
+    np.testing.assert_allclose(np.asarray(q[0]), qq, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(v[0]), qq.max(-1), rtol=1e-4, atol=1e-5)
 
 
 def test_grid_inputs():
