@@ -192,10 +192,9 @@ class ExactGrid:
 def segment_cells_many(a: np.ndarray, b: np.ndarray, shape) -> np.ndarray:
     """Flat indices of the cells crossed by many segments at once (for the search-space metric).
 
-    Vectorised over a ragged list of crossings: each segment is cut at every cell boundary it
-    crosses and the cell of every piece's midpoint is taken, plus both endpoints' cells. This
-    is the supercover except for cells a segment only touches at a corner or along an edge
-    (measure zero; irrelevant for a visited-cells count). Cells outside ``shape`` are dropped.
+    Vectorised over a ragged list of boundary crossings. This is the supercover except for
+    cells a segment only touches at a corner or along an edge (measure zero; irrelevant for a
+    visited-cells count). Cells outside ``shape`` are dropped.
 
     Args:
       a, b: ``float[E, nd]`` segment endpoints in cell coordinates.
@@ -211,29 +210,27 @@ def segment_cells_many(a: np.ndarray, b: np.ndarray, shape) -> np.ndarray:
     if e == 0:
         return np.zeros((0,), np.int64)
     d = b - a
-    eids = [np.arange(e), np.arange(e)]
-    ts = [np.zeros(e), np.ones(e)]
+    # Each piece of a segment between consecutive boundary crossings lies in one cell, which
+    # is the start cell or one of the two cells on either side of the crossing that begins it:
+    # so the endpoint cells plus both sides of every crossing are the crossed cells, no sort.
+    parts = [np.floor(a + 0.5), np.floor(b + 0.5)]
     for k in range(nd):
         lo = np.minimum(a[:, k], b[:, k])
         hi = np.maximum(a[:, k], b[:, k])
         first = np.ceil(lo - 0.5)  # boundaries are h + 0.5 for integer h in [first, last]
         count = np.maximum(0, np.floor(hi - 0.5) - first + 1).astype(np.int64)
         count[d[:, k] == 0] = 0
-        if count.sum() == 0:
+        total = int(count.sum())
+        if total == 0:
             continue
         eid = np.repeat(np.arange(e), count)
-        offs = np.arange(eid.size) - np.repeat(np.cumsum(count) - count, count)
-        x = first[eid] + offs + 0.5
-        eids.append(eid)
-        ts.append(np.clip((x - a[eid, k]) / d[eid, k], 0.0, 1.0))
-    eid = np.concatenate(eids)
-    t = np.concatenate(ts)
-    order = np.lexsort((t, eid))
-    eid, t = eid[order], t[order]
-    same = eid[1:] == eid[:-1]
-    mid_e = np.concatenate([eid, eid[1:][same]])
-    mid_t = np.concatenate([t, ((t[1:] + t[:-1]) / 2)[same]])
-    pts = a[mid_e] + mid_t[:, None] * d[mid_e]
-    cells = np.floor(pts + 0.5).astype(np.int64)
+        h = first[eid] + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
+        t = np.clip((h + 0.5 - a[eid, k]) / d[eid, k], 0.0, 1.0)
+        side = np.floor(a[eid] + t[:, None] * d[eid] + 0.5)
+        side[:, k] = h
+        parts.append(side.copy())
+        side[:, k] = h + 1
+        parts.append(side)
+    cells = np.concatenate(parts).astype(np.int64)
     inside = np.all((cells >= 0) & (cells < np.asarray(shape, np.int64)), axis=1)
     return np.ravel_multi_index(tuple(cells[inside].T), tuple(shape))
