@@ -66,8 +66,16 @@ def _judge(problems, result):
     return ok, length
 
 
+def _import_worker():
+    import pbjax.planners.ompl  # noqa: F401  (jax, pbjax and ompl imported once per worker)
+
+
 def _pool(n):
-    return cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+    """A spawn pool whose n workers are all started and have imported the adapter."""
+    pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"), initializer=_import_worker)
+    for f in [pool.submit(time.sleep, 1.0) for _ in range(n)]:
+        f.result()
+    return pool
 
 
 def _timed_plan(planner, key, problems, executor):
