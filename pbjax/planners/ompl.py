@@ -56,6 +56,18 @@ at exit (or by :func:`shutdown_pools`). Any executor works: for a cluster pass e
 ``distributed`` ``Client(...).get_executor()``; the worker function and its arguments are
 plain picklable values.
 
+The default pool starts its workers with ``spawn`` (the parent runs JAX's threads, which
+``fork`` would copy mid-flight), so a script that plans with it needs the usual
+``if __name__ == "__main__":`` guard; its first call pays the workers' start and imports.
+
+Planner ids: the OMPL class name in snake case (``rrt``, ``rrt_star``, ``rrt_connect``,
+``prm``, ``prm_star``, ``bit_star``, ``fmt``, ``bfmt``, ``kpiece1``, ``bkpiece1``,
+``lbkpiece1``, ``informed_rrt_star``, ``sorrt_star``, ``aorrtc`` on OMPL 2.0.1; see
+:data:`OMPL_IDS` and :func:`available_planners`), plus the paper's ``sprm`` and ``rt``
+(:mod:`pbjax.planners.sampling`, which OMPL lacks). Planner parameters are the scalar
+setters of the OMPL class in snake case (``range``, ``goal_bias``, ``max_nearest_neighbors``,
+...; :func:`planner_parameters` lists them) and are checked by name and type at ``make``.
+
 Quiet: OMPL's console log is set to ``log_level`` (default ``"none"``) while solving and
 restored afterwards; OMPL objects are released in a fixed order so nanobind reports no leaks
 at interpreter exit.
