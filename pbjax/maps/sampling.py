@@ -5,51 +5,46 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from pbjax.maps.connectivity import reachable
 
 __all__ = ["sample_cells", "sample_start_goal"]
 
 
-def sample_cells(key: jax.Array, mask: jax.Array, *, tries: int = 32) -> tuple[jax.Array, jax.Array]:
-    """Draws one cell uniformly from each map's candidate set.
+def sample_cells(key: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Draws one cell uniformly from each map's candidate set (exact, fixed cost).
 
-    Rejection sampling with ``tries`` uniform draws per map (cheap when candidates are common);
-    maps where every draw missed fall back, in one batch-level ``lax.cond``, to an exact draw
-    (argmax of uniform noise over the candidates). Both branches are uniform, so the result is.
+    Two-level inverse-CDF sampling: the cells are cut into groups of ``G ~ sqrt(N)``; one
+    uniform number picks the ``r``-th candidate, found by a cumulative sum over the group
+    counts and then over the chosen group. Costs one reduction over ``[B, N]`` and no
+    data-dependent branch.
 
     Args:
       key: PRNG key.
       mask: ``bool[B, N]`` candidate cells (flattened maps).
-      tries: rejection draws per map before the fallback.
 
     Returns:
       ``(index int32[B], found bool[B])``; ``found`` is False where the mask is empty (the index
-      is then 0 and meaningless).
+      is then meaningless).
     """
-    k_try, k_exact = jax.random.split(key)
-    return _sample_cells(jax.random.uniform(k_try, (mask.shape[0], tries)), k_exact, mask)
+    return _sample_cells(jax.random.uniform(key, (mask.shape[0],)), mask)
 
 
-def _sample_cells(u_try: jax.Array, k_exact: jax.Array, mask: jax.Array):
-    """:func:`sample_cells` given the rejection draws ``u_try: float32[B, tries]`` in [0, 1)."""
+def _sample_cells(u: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """:func:`sample_cells` given one uniform draw per map, ``u: float32[B]`` in [0, 1)."""
     b, n = mask.shape
-    # floor(uniform * n) rather than randint: fewer PRNG calls (each one costs compile time)
-    draws = jnp.minimum(jnp.floor(u_try * n), n - 1).astype(jnp.int32)
-    hits = jnp.take_along_axis(mask, draws, axis=1)
-    first = jnp.argmax(hits, axis=1)
-    pick = jnp.take_along_axis(draws, first[:, None], axis=1)[:, 0]
-    hit = jnp.any(hits, axis=1)
-    found = jnp.any(mask, axis=1)
-    need = found & ~hit
-
-    def exact(_):
-        noise = jax.random.uniform(k_exact, (b, n))
-        return jnp.argmax(jnp.where(mask, noise, -1.0), axis=1).astype(jnp.int32)
-
-    fallback = lax.cond(jnp.any(need), exact, lambda _: pick, None)
-    return jnp.where(need, fallback, pick), found
+    g = 1 << (((max(n, 2) - 1).bit_length() + 1) // 2)  # group size ~ sqrt(N), a power of 2
+    n_groups = -(-n // g)
+    m = jnp.pad(mask, ((0, 0), (0, n_groups * g - n))).reshape(b, n_groups, g)
+    counts = jnp.sum(m, axis=2, dtype=jnp.int32)  # [B, n_groups]
+    csum = jnp.cumsum(counts, axis=1)
+    total = csum[:, -1]
+    r = jnp.minimum(jnp.floor(u * total.astype(jnp.float32)).astype(jnp.int32), jnp.maximum(total - 1, 0))
+    grp = jnp.argmax(csum > r[:, None], axis=1)  # group holding the r-th candidate
+    before = jnp.take_along_axis(csum - counts, grp[:, None], axis=1)[:, 0]
+    row = jnp.take_along_axis(m, grp[:, None, None], axis=1)[:, 0, :]  # [B, G]
+    within = jnp.argmax(jnp.cumsum(row, axis=1, dtype=jnp.int32) > (r - before)[:, None], axis=1)
+    return (grp * g + within).astype(jnp.int32), total > 0
 
 
 def _unravel(idx: jax.Array, shape) -> jax.Array:
@@ -89,10 +84,9 @@ def sample_start_goal(
     b = occupancy.shape[0]
     shape = occupancy.shape[1:]
     n = int(np.prod(shape))
-    k_try, k_s_exact, k_g_exact = jax.random.split(key, 3)
-    u_try = jax.random.uniform(k_try, (2, b, 32))
+    u = jax.random.uniform(key, (2, b))
     free = ~occupancy.reshape(b, n)
-    s_idx, has_free = _sample_cells(u_try[0], k_s_exact, free)
+    s_idx, has_free = _sample_cells(u[0], free)
     if active is not None:
         has_free = has_free & active
     cells = jnp.arange(n, dtype=jnp.int32)
@@ -107,5 +101,5 @@ def sample_start_goal(
     grid = _unravel(cells, shape).astype(jnp.float32)  # [N, nd]
     d2 = jnp.sum((grid[None] - start[:, None, :].astype(jnp.float32)) ** 2, axis=-1)
     cand = cand & (d2 >= jnp.asarray(min_distance, jnp.float32) ** 2)
-    g_idx, has_goal = _sample_cells(u_try[1], k_g_exact, cand)
+    g_idx, has_goal = _sample_cells(u[1], cand)
     return start, _unravel(g_idx, shape), has_free & has_goal

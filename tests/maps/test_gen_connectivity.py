@@ -63,25 +63,27 @@ def test_no_corner_cutting_is_not_plain_8_labelling():
     assert not bool(connected(jnp.asarray(occ), a, jnp.array([[9, 9]]))[0])  # outside the map
 
 
-def test_sample_cells_uniform_and_empty():
-    mask = np.zeros((4000, 50), bool)
-    mask[:, [3, 17, 18, 49]] = True  # 4 of 50 cells: mostly rejection hits
-    mask[:2000, :] = False
-    mask[:2000, 7] = True  # a single candidate: the exact fallback path
+@pytest.mark.parametrize("n", [50, 4096, 4100])
+def test_sample_cells_uniform_and_empty(n):
+    """Exact uniform draws over each row's candidates, including sparse and single ones."""
+    rng = np.random.default_rng(n)
+    mask = np.zeros((6000, n), bool)
+    cells = rng.choice(n, 5, replace=False)
+    mask[:3000, cells] = True  # 5 candidates
+    mask[3000:, cells[0]] = True  # a single candidate
+    mask[5999, :] = True  # all cells
     mask[0, :] = False  # empty
-    sample = jax.jit(sample_cells)
-    idx, found = sample(jax.random.key(0), jnp.asarray(mask))
+    idx, found = jax.jit(sample_cells)(jax.random.key(0), jnp.asarray(mask))
     idx, found = np.asarray(idx), np.asarray(found)
     assert not found[0] and found[1:].all()
-    assert (idx[1:2000] == 7).all()
-    counts = np.bincount(idx[2000:], minlength=50)
-    assert counts.sum() == 2000 and set(np.flatnonzero(counts)) == {3, 17, 18, 49}
-    assert np.all(np.abs(counts[[3, 17, 18, 49]] - 500) < 5 * np.sqrt(500 * 0.75))
-    sparse = np.zeros((1000, 4096), bool)
-    sparse[:, [5, 4000]] = True  # 2 of 4096: rejection misses, fallback must be uniform too
-    idx2, _ = sample(jax.random.key(1), jnp.asarray(sparse))
-    c = np.bincount(np.asarray(idx2), minlength=4096)
-    assert c[5] + c[4000] == 1000 and abs(c[5] - 500) < 5 * np.sqrt(250)
+    assert (idx[3000:5999] == cells[0]).all() and 0 <= idx[5999] < n
+    counts = np.bincount(idx[1:3000], minlength=n)
+    assert counts.sum() == 2999 and set(np.flatnonzero(counts)) == set(cells)
+    assert np.all(np.abs(counts[cells] - 2999 / 5) < 5 * np.sqrt(2999 * 0.2 * 0.8))
+    full = np.asarray(jax.jit(sample_cells)(jax.random.key(1), jnp.ones((20000, n), bool))[0])
+    assert full.min() >= 0 and full.max() < n
+    hist = np.bincount(full * 10 // n, minlength=10)  # deciles of the index range
+    assert np.all(np.abs(hist - 2000) < 5 * np.sqrt(2000))
 
 
 @pytest.mark.parametrize("shape", [(16, 20), (5, 6, 7)])
