@@ -21,11 +21,15 @@ block's key; a push lowers its block's key with a scatter-min. So each expansion
 Tie-breaking (deterministic): lowest ``f = g + h``, then lowest ``h`` (deepest cell first), then
 lowest flat cell index (row-major order). Keys are float32.
 
-Batching: the single-problem step (pop one cell, relax its K neighbours) is ``vmap``-ed and the
-loop over steps is written outside it, with a finished problem's step turned into a no-op by
-dropping its scatters. (A ``vmap`` of a per-problem ``while_loop`` would select the whole
-search state of every problem on every step, which is ``O(cells)`` per expansion.) The loop
-runs while any problem of the batch is still searching.
+Batching: the search state of every problem lives in flat batch arrays; ``lanes`` problems
+are searched side by side, one expansion per lane per step (pop one cell, relax its K
+neighbours, all lanes in one set of vector operations). A lane whose problem is finished takes
+the next problem from a queue, so the batch costs about ``sum(expansions) / lanes`` steps
+instead of ``max(expansions)`` (what a ``vmap`` of a per-problem ``while_loop`` would take, and
+that would also select the whole search state of every problem on every step). Once the
+queue is empty the unfinished lanes are compacted into 4x fewer lanes, repeatedly, so the
+slowest problem's tail runs on narrow vectors. Finished lanes only ever drop their scatters;
+results do not depend on ``lanes``. One compile per (shape, options, batch size).
 
 Costs: ``g`` is accumulated in float32 (relative error ~1e-7 per step). The path itself is a
 shortest path up to that rounding; sum its step lengths in float64 (``pbjax.moves.path_cost``)
@@ -167,7 +171,7 @@ class _Search(NamedTuple):
     nxt: jax.Array
 
 
-def _start_blocks(lay: _Layout, c, p, lanes: int):
+def _start_blocks(lay: _Layout, c, p):
     """Block keys of lanes that just took problem ``p`` (all inf when its start/goal is blocked)."""
     ok = c["valid"][p] & (p < c["B"])
     sb = c["s"][p] // lay.bs
@@ -223,7 +227,7 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     newp = jnp.minimum(newp, B)
     loaded = finish & (newp < B)
     nps = jnp.minimum(newp, B - 1)
-    sbf, sbh = _start_blocks(lay, c, newp, p.shape[0])
+    sbf, sbh = _start_blocks(lay, c, newp)
     bf = jnp.where(finish[:, None], sbf, bf)
     bh = jnp.where(finish[:, None], sbh, bh)
     load = loaded & c["valid"][nps]
@@ -282,7 +286,7 @@ def _search(lay: _Layout, occupancy, start, goal, lanes: int):
     ok0 = valid[jnp.minimum(p0, B - 1)] & (p0 < B)
     g = g.at[jnp.where(ok0, p0 * lay.size + s[p0], B * lay.size)].set(0.0, mode="drop")
     key = key.at[jnp.where(ok0, p0 * lay.size + s[p0], B * lay.size)].set(h[p0, s[p0]], mode="drop")
-    bf, bh = _start_blocks(lay, c, p0, L)
+    bf, bh = _start_blocks(lay, c, p0)
     st = _Search(g, key, parent, p0, bf, bh, jnp.int32(L))
     step = functools.partial(_lane_step, lay, c)
     cap = B * (lay.cells + 1)

@@ -219,3 +219,26 @@ def test_one_trace_per_shape():
     n = astar_mod._astar_jit._cache_size()
     p.plan(None, random_problems(rng, 6, (13, 14), 0.3))
     assert astar_mod._astar_jit._cache_size() == n
+
+
+@pytest.mark.slow
+def test_voxel_3dscen_optimal_costs(data):
+    # Warframe voxel maps: 26-connected, no corner cutting; 3D octile heuristic
+    folder = data / "voxel3d"
+    lines = (folder / "Simple.3dmap").read_text().split("\n")
+    x, y, z = (int(v) for v in lines[0].split()[1:4])
+    occ = np.zeros((x, y, z), bool)
+    vox = np.array([[int(v) for v in ln.split()] for ln in lines[1:] if ln.strip()])
+    occ[tuple(vox.T)] = True
+    rows = [ln.split() for ln in (folder / "Simple.3dmap.3dscen").read_text().splitlines()[2:] if ln.strip()]
+    rows = [rows[i] for i in spread(8)(len(rows))]
+    start = np.array([[int(v) for v in r[0:3]] for r in rows])
+    goal = np.array([[int(v) for v in r[3:6]] for r in rows])
+    opt = np.array([float(r[6]) for r in rows])
+    problems = make_problems(np.broadcast_to(occ, (len(opt),) + occ.shape), start, goal)
+    result = planners.make("astar", lanes=8).plan(None, problems)
+    for i in range(len(opt)):
+        n = int(result.path_len[i])
+        assert path_is_legal(occ, result.path[i], n, start=start[i], goal=goal[i])
+        cost = path_cost(result.path[i], n)
+        assert abs(cost - opt[i]) <= 1e-5 * opt[i], f"row {i}: {cost} vs {opt[i]}"
