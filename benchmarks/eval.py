@@ -88,8 +88,12 @@ def main(argv=None) -> int:
     t_runner = _median_time(lambda: ev.benchmark(planners, problems, key=plan_key, progress=False), args.repeats)
     t_bare = sum(bare.values())
     over = (t_runner - t_bare) / t_bare * 100
+    work = t_metrics + t_fields
+    book = (t_runner - t_bare - work) / t_bare * 100
     print(f"runner: {t_runner:.3f} s vs bare planner calls {t_bare:.3f} s -> overhead {over:+.1f}% "
-          f"(target < 10% -> {'OK' if over < 10 else 'MISSED'}); of which metric work {t_metrics + t_fields:.3f} s")
+          f"(target < 10% -> {'OK' if over < 10 else 'MISSED'})")
+    print(f"  of which metric work (kernel + optimum + distance transform) {work:.3f} s = {work / t_bare * 100:.1f}%; "
+          f"the runner's own bookkeeping (placement, timing, rows) {book:+.1f}%")
     return 0
 
 

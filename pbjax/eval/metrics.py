@@ -284,6 +284,102 @@ def _metrics_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *,
     return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, vis_axis, 0, 0, 0))(occ, start, goal, path, plen, visited, edt, res, optimal)
 
 
+@partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "total", "k", "has_visited"))
+def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivity, corner_cutting, total, k, has_visited):
+    """All metrics for a batch of grid paths, with the segments of all paths laid end to end.
+
+    Paths are padded to the batch's longest one; laying the ``total`` valid segments out flat
+    (``prob[f]`` = the problem of flat segment ``f``) and reducing per problem with
+    ``segment_sum`` does work proportional to the real path lengths, not to ``B x L``.
+    Same definitions as the per-problem kernel (:func:`_one`), which the tests check against
+    the numpy reference too.
+    """
+    b, L, nd = path.shape
+    path = path.astype(jnp.float32)
+    shape = jnp.asarray(occ.shape[1:], jnp.int32)
+    nseg = jnp.maximum(plen - 1, 0)
+    csum = jnp.cumsum(nseg)
+    f = jnp.arange(total)
+    prob = jnp.minimum(jnp.searchsorted(csum, f, side="right"), b - 1)
+    valid = f < csum[-1]
+    i = jnp.clip(f - (csum - nseg)[prob], 0, L - 2)
+    pa, pb = path[prob, i], path[prob, i + 1]  # [T, nd]
+    d = pb - pa
+    seglen = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    ca = jnp.round(pa).astype(jnp.int32)
+    di = jnp.round(pb).astype(jnp.int32) - ca
+    masks = _corner_masks(nd)
+    corners = ca[:, None, :] + masks[None] * di[:, None, :]  # [T, M, nd]
+    packed = jnp.where(occ, -1.0, edt)
+
+    def gather(pid, c):
+        inside = jnp.all((c >= 0) & (c < shape), axis=-1)
+        v = packed[(pid,) + tuple(jnp.clip(c[..., j], 0, occ.shape[j + 1] - 1) for j in range(nd))]
+        return ~inside | (v < 0), jnp.maximum(v, 0.0)
+
+    blocked, vals = gather(prob[:, None], corners)  # [T, M]
+    moving = jnp.any(di != 0, axis=-1)
+    unit = jnp.all(jnp.abs(di) <= 1, axis=-1) & (jnp.sum(jnp.abs(di), axis=-1) <= _MAX_NONZERO[connectivity])
+    swept = (blocked[:, 0] | blocked[:, -1]) if corner_cutting else jnp.any(blocked, axis=-1)
+    bad = valid & moving & (~unit | swept)
+    seg = partial(jax.ops.segment_sum, segment_ids=prob, num_segments=b)
+    pid = jnp.arange(b)
+    first = jnp.round(path[:, 0]).astype(jnp.int32)
+    last_i = jnp.maximum(plen - 1, 0)
+    last_cell = jnp.round(path[pid, last_i]).astype(jnp.int32)
+    legal = ~gather(pid, first)[0] & (seg(bad.astype(jnp.int32)) == 0)
+
+    length = seg(jnp.where(valid, seglen, 0.0))
+    # clearance samples (as in _grid_eval)
+    n = jnp.where(valid & (seglen > 0), jnp.minimum(jnp.ceil(seglen / _CLEARANCE_STEP - 1e-6), float(k)), 0.0)
+    j = jnp.arange(k, dtype=jnp.float32)
+    use = j[None, :] < n[:, None]
+    t = j[None, :] / jnp.maximum(n[:, None], 1.0)
+    w = t[..., None] * jnp.abs(di).astype(jnp.float32)[:, None, :]
+    weight = jnp.prod(jnp.where(masks[None, None] == 1, w[:, :, None, :], 1.0 - w[:, :, None, :]), axis=-1)
+    samples = jnp.sum(weight * vals[:, None, :], axis=-1)
+    ctotal = seg(jnp.sum(jnp.where(use, samples, 0.0), axis=1)) + gather(pid, last_cell)[1]
+    ccount = seg(jnp.sum(use, axis=1)) + 1
+    clearance = jnp.where(plen > 0, ctotal / ccount, jnp.nan)
+    # smoothness: turning angle to the previous non-zero segment of the same path
+    nz = valid & (seglen > 1e-6)
+    u = d / jnp.where(nz, seglen, 1.0)[:, None]
+    last_nz = jax.lax.cummax(jnp.where(nz, f, -1))
+    prev = jnp.concatenate([jnp.full((1,), -1, last_nz.dtype), last_nz[:-1]])
+    has_prev = nz & (prev >= 0) & (prob[jnp.maximum(prev, 0)] == prob)
+    v = u[jnp.maximum(prev, 0)]
+    ang = jnp.degrees(2.0 * jnp.arctan2(jnp.linalg.norm(u - v, axis=-1), jnp.linalg.norm(u + v, axis=-1)))
+    turns = seg(has_prev.astype(jnp.int32))
+    smooth = jnp.where(turns > 0, seg(jnp.where(has_prev, ang, 0.0)) / jnp.maximum(turns, 1), 0.0)
+
+    start_f, goal_f = start.astype(jnp.float32), goal.astype(jnp.float32)
+    last = jnp.where((plen > 0)[:, None], path[pid, last_i], start_f)
+    starts = jnp.linalg.norm(path[:, 0] - start_f, axis=-1) <= _START_TOL
+    left = jnp.linalg.norm(last - goal_f, axis=-1)
+    success = (plen > 0) & starts & (left <= _GOAL_TOL + _EPS) & legal
+    excess = length - optimal
+    excess = jnp.where(jnp.abs(excess) <= _LENGTH_RTOL * jnp.maximum(optimal, 1.0), 0.0, excess)
+    deviation = jnp.where(optimal > 0, excess / jnp.where(optimal > 0, optimal, 1.0) * 100.0, 0.0)
+    deviation = jnp.where(success & jnp.isfinite(optimal), deviation, jnp.nan)
+    if has_visited:
+        axes = tuple(range(1, occ.ndim))
+        free = ~occ
+        search = jnp.sum(visited & free, axis=axes) / jnp.maximum(jnp.sum(free, axis=axes), 1) * 100.0
+    else:
+        search = jnp.full((b,), jnp.nan)
+    return dict(
+        success=success,
+        path_length=length * res,
+        distance_left=jnp.where(success, 0.0, left * res),
+        path_deviation=deviation,
+        search_space=search.astype(jnp.float32),
+        obstacle_clearance=clearance * res,
+        smoothness=smooth,
+        optimal=optimal * res,
+        grid_path=jnp.ones((b,), bool),
+    )
+
+
 @jax.jit
 def _scan_paths(path, plen):
     """Host-side sizing: (any continuous path, longest |d_k| and longest segment length)."""
@@ -369,7 +465,11 @@ def metrics(
     k = _bucket(int(math.ceil(float(max_len) / _CLEARANCE_STEP)) + 1)
     has_visited = result.visited is not None
     visited = result.visited if has_visited else jnp.zeros((), bool)
-    out = _metrics_kernel(
+    kernel = partial(_metrics_kernel, cap=int(cap))
+    if cap == 0:  # every path is a grid path: the flat kernel, work ~ the real path lengths
+        n_seg = int(jax.device_get(jnp.sum(jnp.maximum(plen - 1, 0))))
+        kernel = partial(_flat_grid_kernel, total=_bucket(max(n_seg, 1)))
+    out = kernel(
         problems.occupancy,
         problems.start,
         problems.goal,
@@ -381,7 +481,6 @@ def metrics(
         optimal,
         connectivity=conn,
         corner_cutting=bool(corner_cutting),
-        cap=int(cap),
         k=int(k),
         has_visited=has_visited,
     )

@@ -48,7 +48,7 @@ def save_figure(fig: Figure, stem, formats: Sequence[str] = ("png", "pdf"), *, d
     paths = []
     for fmt in formats:
         p = stem.with_suffix(f".{fmt}")
-        fig.savefig(p, dpi=dpi, bbox_inches="tight")
+        fig.savefig(p, dpi=dpi)  # tight_layout is applied when the figure is built
         paths.append(p)
     return paths
 

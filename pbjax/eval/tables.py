@@ -63,7 +63,10 @@ def bootstrap_mean(values, key, *, n_boot: int = 1000, ci: float = 0.95) -> tupl
         return (math.nan, math.nan, math.nan)
     if v.size == 1 or np.all(v == v[0]):
         return (float(v[0]), float(v[0]), float(v[0]))
-    idx = np.asarray(jax.random.randint(key, (int(n_boot), v.size), 0, v.size))
+    # draw for a power-of-two width and keep the first v.size columns: one compiled sampler
+    # serves many group sizes (each entry is still uniform over the v.size values)
+    width = 1 << max(0, math.ceil(math.log2(v.size)))
+    idx = np.asarray(jax.random.randint(key, (int(n_boot), width), 0, v.size))[:, : v.size]
     means = v[idx].mean(axis=1)
     a = (1.0 - ci) / 2.0
     lo, hi = np.quantile(means, [a, 1.0 - a])

@@ -312,16 +312,17 @@ def _random_paths(rng, occ, n_paths, kind):
     return paths
 
 
-@pytest.mark.parametrize("nd,kind", [(2, "grid"), (2, "cont"), (3, "grid"), (3, "cont")])
+@pytest.mark.parametrize("nd,kind", [(2, "grid"), (2, "cont"), (2, "mixed"), (3, "grid"), (3, "cont")])
 def test_random_paths_match_reference(nd, kind):
-    rng = np.random.default_rng(10 + nd + (kind == "cont"))
+    """All-grid batches take the flat segment kernel, others the per-problem one: both checked."""
+    rng = np.random.default_rng(10 + nd + (kind == "cont") + 2 * (kind == "mixed"))
     shape = (12, 12) if nd == 2 else (6, 6, 6)
     n = 24
     occ = rng.random((n,) + shape) < 0.2
     paths, starts, goals = [], [], []
     for i in range(n):
         occ[i][tuple(np.argwhere(~occ[i])[0])] = False
-        (path,) = _random_paths(rng, occ[i], 1, kind)
+        (path,) = _random_paths(rng, occ[i], 1, kind if kind != "mixed" else ("grid", "cont")[i % 3 == 0])
         s = np.asarray(np.round(path[0]), int)
         occ[i][tuple(s)] = False
         end = np.clip(np.round(path[-1]).astype(int), 0, np.asarray(shape) - 1)
