@@ -1,8 +1,10 @@
 """Time to generate a batch of maps with connected start/goal pairs, per family.
 
 Prints, per family: compile time (first call minus a warm call), the median and min of the
-warm ``generate`` time over repeats (end to end: kernel, host checks, ``Problems``), the
-map-only time (``map_batch``) as the same-run baseline, and maps per second.
+warm ``generate`` wall time over repeats (end to end: kernel, host checks, ``Problems``), its
+median process CPU time (all threads; less sensitive than wall time to other load on a shared
+machine), the map-only time (``map_batch``, no start/goal) as the same-run baseline, and maps
+per second.
 
     python benchmarks/generate.py                      # 3000 maps of 64x64, 5 repeats
     python benchmarks/generate.py --n 200 --shape 28 28 28 --repeats 3
@@ -22,13 +24,15 @@ import pbjax
 import pbjax.maps as maps
 
 
-def _timed(fn, repeats: int) -> list[float]:
-    out = []
+def _timed(fn, repeats: int) -> tuple[list[float], list[float]]:
+    """Wall and process-CPU seconds of ``fn(r)`` for ``r < repeats``."""
+    wall, cpu = [], []
     for r in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         jax.block_until_ready(fn(r))
-        out.append(time.perf_counter() - t0)
-    return out
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
 
 
 def main(argv=None) -> None:
@@ -44,7 +48,9 @@ def main(argv=None) -> None:
     print(f"pbjax {pbjax.__version__}, jax {jax.__version__}, device {jax.devices()[0].device_kind}, "
           f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}")
     print(f"n={args.n} shape={shape} repeats={args.repeats} min_distance={args.min_distance}")
-    print(f"{'family':10s} {'compile_s':>9s} {'gen_median_s':>12s} {'gen_min_s':>9s} {'maps_only_s':>11s} {'maps/s':>9s}")
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    print(f"{'family':10s} {'compile_s':>9s} {'gen_median_s':>12s} {'gen_min_s':>9s} {'gen_cpu_s':>9s} "
+          f"{'maps_only_s':>11s} {'maps/s':>9s}")
     for fam in families:
         key = jax.random.key(0)
 
@@ -59,11 +65,12 @@ def main(argv=None) -> None:
         jax.block_until_ready(gen(1000))
         first = time.perf_counter() - t0
         jax.block_until_ready(only(1000))
-        times = _timed(gen, args.repeats)
-        base = _timed(only, args.repeats)
+        times, cpu = _timed(gen, args.repeats)
+        base, _ = _timed(only, args.repeats)
         med = statistics.median(times)
-        print(f"{fam:10s} {first - med:9.2f} {med:12.3f} {min(times):9.3f} {statistics.median(base):11.3f} "
-              f"{args.n / med:9.0f}")
+        print(f"{fam:10s} {first - med:9.2f} {med:12.3f} {min(times):9.3f} {statistics.median(cpu):9.3f} "
+              f"{statistics.median(base):11.3f} {args.n / med:9.0f}")
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":
