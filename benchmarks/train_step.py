@@ -21,8 +21,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
-import optax
 from flax import nnx
 
 from pbjax.moves import moves

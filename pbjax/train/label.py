@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pbjax.moves import check_connectivity, move_costs, moves, sweep_offsets
+from pbjax.planners.field import distance_field
 
 __all__ = [
     "shift",
@@ -91,40 +92,11 @@ def legal_moves(occupancy, *, connectivity: int | None = None, corner_cutting: b
     return jnp.stack(out, axis=-1)
 
 
-@partial(jax.jit, static_argnames=("connectivity", "corner_cutting"))
-def _bellman_ford(occupancy, goal, connectivity, corner_cutting):
-    """Exact distance field from ``goal`` by synchronous relaxation (converges as a batch)."""
-    nd = occupancy.ndim - 1
-    mv = moves(nd, connectivity)
-    cost = move_costs(nd, connectivity).astype(np.float32)
-    legal = legal_moves(occupancy, connectivity=connectivity, corner_cutting=corner_cutting)
-    b = occupancy.shape[0]
-    onehot = jnp.zeros(occupancy.shape, bool).at[(jnp.arange(b),) + tuple(goal.T)].set(True)
-    d0 = jnp.where(onehot & ~occupancy, 0.0, jnp.inf).astype(jnp.float32)
-    cap = int(np.prod(occupancy.shape[1:]))
-
-    def relax(d):
-        cand = [jnp.where(legal[..., k], cost[k] + shift(d, m, jnp.inf), jnp.inf) for k, m in enumerate(mv)]
-        return jnp.minimum(d, jnp.min(jnp.stack(cand, -1), -1))
-
-    def cond(s):
-        i, _, changed = s
-        return changed & (i < cap)
-
-    def body(s):
-        i, d, _ = s
-        nxt = relax(d)
-        return i + 1, nxt, jnp.any(nxt != d)
-
-    _, d, _ = jax.lax.while_loop(cond, body, (0, d0, True))
-    return d
-
-
 def cost_to_go(occupancy, goal, *, connectivity: int | None = None, corner_cutting: bool = False) -> jax.Array:
     """Exact shortest-path cost from every cell to ``goal`` under the movement model.
 
-    Uses ``pbjax.planners.field.distance_field`` (the shared exact field) when it is
-    available, else an equivalent batched Bellman-Ford relaxation.
+    The distance field from the goal (``pbjax.planners.field.distance_field``): moves are
+    symmetric, so the field from the goal is the cost-to-go to it.
 
     Args:
       occupancy: ``bool[B, *S]``; True = blocked.
@@ -139,10 +111,6 @@ def cost_to_go(occupancy, goal, *, connectivity: int | None = None, corner_cutti
     if goal.shape != (occ.shape[0], nd):
         raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
     conn = check_connectivity(nd, connectivity)
-    try:
-        from pbjax.planners.field import distance_field
-    except ImportError:  # the shared field is not in this checkout: same result, plainer kernel
-        return _bellman_ford(occ, goal, conn, bool(corner_cutting))
     d = distance_field(occ, goal, connectivity=conn, corner_cutting=bool(corner_cutting))
     return jnp.where(occ, jnp.inf, jnp.asarray(d, jnp.float32))
 
