@@ -49,6 +49,7 @@ import numpy as np
 from jax import lax
 
 from pbjax.moves import check_connectivity, move_costs, moves, sweep_offsets
+from pbjax.planners.field import default_max_len
 from pbjax.planners.registry import register
 from pbjax.types import PlanResult, Problems, validate_problems
 
@@ -58,9 +59,9 @@ _INF = float("inf")
 
 
 def default_max_path_len(shape) -> int:
-    """Path buffer length: every cell for maps up to 65536 cells, else ``16 * sum(shape)``."""
-    cells = int(np.prod(shape))
-    return cells if cells <= (1 << 16) else int(16 * sum(shape))
+    """Path buffer length, as for the other grid planners (:func:`pbjax.planners.field.default_max_len`):
+    every cell for maps up to 65536 cells, else ``16 * sum(shape)``."""
+    return default_max_len(shape)
 
 
 def heuristic(delta: jax.Array, connectivity: int) -> jax.Array:
@@ -200,10 +201,12 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     expand = active & ~empty
     at_goal = expand & (u == c["gl"][ps])
     relax = expand & ~at_goal
-    nbf = jax.vmap(lambda r, rh, jj: _lexmin(r.at[jj].set(_INF), rh)[1:])(row_k, row_h, j)
-    hot = (jnp.arange(lay.nb)[None, :] == b[:, None]) & expand[:, None]
-    bf = jnp.where(hot, nbf[0][:, None], st.bf)
-    bh = jnp.where(hot, nbf[1][:, None], st.bh)
+    rest = jnp.where(jnp.arange(bs)[None, :] == j[:, None], _INF, row_k)  # the row without u
+    _, nbf, nbh = _lane_lexmin(rest, row_h)
+    lane1 = jnp.arange(p.shape[0])
+    bi = jnp.where(expand, b, lay.nb)  # out of range: dropped
+    bf = st.bf.at[lane1, bi].set(nbf, mode="drop")
+    bh = st.bh.at[lane1, bi].set(nbh, mode="drop")
 
     # relax the K neighbours of u
     v = u[:, None] + jnp.asarray(lay.off)[None, :]
@@ -227,10 +230,10 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     newp = jnp.minimum(newp, B)
     loaded = finish & (newp < B)
     nps = jnp.minimum(newp, B - 1)
-    sbf, sbh = _start_blocks(lay, c, newp)
-    bf = jnp.where(finish[:, None], sbf, bf)
-    bh = jnp.where(finish[:, None], sbh, bh)
     load = loaded & c["valid"][nps]
+    sb = jnp.where(load, c["s"][nps] // bs, lay.nb)  # the new problem's start block
+    bf = jnp.where(finish[:, None], _INF, bf).at[lane1, sb].set(c["hs"][nps], mode="drop")
+    bh = jnp.where(finish[:, None], _INF, bh).at[lane1, sb].set(c["hs"][nps], mode="drop")
     s_new = nps * size + c["s"][nps]
 
     # one scatter per array: close u, open / lower the improved v, open the new start
