@@ -34,7 +34,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="benchmark planners: table, results, plots",
         description=(
             "Run every planner on every map (batched, compiled once per planner and shape), evaluate the nine "
-            "metrics, print the paper's summary table with 95%% bootstrap intervals, and write results.csv "
+            "metrics, print the paper's summary table with 95% bootstrap intervals, and write results.csv "
             "(with provenance), table.md/.tex, bar and violin plots (PNG+PDF), a picture of one run and an "
             "OMPL benchmark log. Started again with the same arguments, an interrupted run resumes."
         ),
@@ -113,17 +113,20 @@ def run(args) -> int:
     load_s = time.perf_counter() - t0
     print(f"{problems.batch_size} problems of shape {problems.shape} ready in {load_s:.1f} s; planners: {args.planners}")
     t1 = time.perf_counter()
-    df = ev.benchmark(
-        args.planners,
-        problems,
-        key=plan_key,
-        trials=args.trials,
-        out=out,
-        chunk_size=args.chunk_size,
-        progress=not args.quiet,
-        generator=settings,
-        load_time=load_s,
-    )
+    try:
+        df = ev.benchmark(
+            args.planners,
+            problems,
+            key=plan_key,
+            trials=args.trials,
+            out=out,
+            chunk_size=args.chunk_size,
+            progress=not args.quiet,
+            generator=settings,
+            load_time=load_s,
+        )
+    except (KeyError, ValueError) as e:  # unknown planner, or --out holds a different run
+        raise SystemExit(f"pbjax bench: {e.args[0] if e.args else e}") from None
     run_s = time.perf_counter() - t1
     table_name = args.table or ("IV" if problems.ndim == 3 else "II")
     by = ["family", "planner"] if df["family"].nunique() > 1 else ["planner"]
