@@ -1,0 +1,28 @@
+"""``pbjax train``: argument parsing and clear errors for bad configs (no training here)."""
+
+import argparse
+
+from pbjax.train import cli
+
+
+def _parse(argv):
+    p = argparse.ArgumentParser()
+    cli.add_parser(p.add_subparsers())
+    return p.parse_args(argv)
+
+
+def test_parses_overrides():
+    a = _parse(["train", "gppn", "--set", "k=12", "--set", "shape=[28,28]", "--set", "optimizer=sgd", "--max-steps", "5"])
+    assert a.model == "gppn" and dict(a.sets) == {"k": 12, "shape": [28, 28], "optimizer": "sgd"} and a.max_steps == 5
+    assert a.func is cli.run
+
+
+def test_bad_config_is_a_clear_error(tmp_path, capsys):
+    f = tmp_path / "c.toml"
+    f.write_text("kernel = 4\n")
+    assert cli.run(_parse(["train", "vin", "--config", str(f), "--workdir", str(tmp_path / "w")])) == 2
+    err = capsys.readouterr().err
+    assert "c.toml" in err and "'kernel'" in err and "odd" in err
+    assert cli.run(_parse(["train", "vin", "--set", "epochs=0", "--workdir", str(tmp_path / "w")])) == 2
+    assert "'epochs'" in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()
