@@ -162,7 +162,8 @@ def _tick(variant: int, max_steps: int, fp, start, goal, st):
     new_pos = jnp.where(fo_step, pos + dirs[t_sel], new_pos)
     moved = moved | fo_step
     new_mode = jnp.where(fo_done2 | fo_stuck | (fo_done1 & ~closer), _FAIL, new_mode)
-    new_mode = jnp.where(fo_done1 & closer, _GOTO, new_mode)
+    # (fwd == 0: the loop closed on the leave point itself, the robot is already there)
+    new_mode = jnp.where(fo_done1 & closer, jnp.where(fwd == 0, _MOTION, _GOTO), new_mode)
     new_mode = jnp.where(fo_leave, _MOTION, new_mode)
     # goto leave point
     go_move = is_go
