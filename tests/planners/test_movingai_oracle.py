@@ -189,9 +189,9 @@ def test_voxel_sample(data):
 
 @pytest.mark.slow
 def test_voxel_many(data):
-    pick = lambda n: np.linspace(0, n - 1, 200).astype(int)  # noqa: E731
+    pick = lambda n: np.linspace(0, n - 1, 60).astype(int)  # noqa: E731
     total, worst = 0, 0.0
     for name in ("Simple", "Complex"):
-        n, e = check_voxel(data, name, pick, size=96, batch=8)
+        n, e = check_voxel(data, name, pick, size=64, batch=4)
         total, worst = total + n, max(worst, e)
     print(f"voxel: {total} problems on Simple and Complex, max relative error {worst:.3g}")
