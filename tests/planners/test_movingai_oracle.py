@@ -189,7 +189,7 @@ def test_voxel_sample(data):
 
 @pytest.mark.slow
 def test_voxel_many(data):
-    pick = lambda n: np.linspace(0, n - 1, 60).astype(int)  # noqa: E731
+    pick = lambda n: np.linspace(0, n - 1, 400).astype(int)  # noqa: E731
     total, worst = 0, 0.0
     for name in ("Simple", "Complex"):
         n, e = check_voxel(data, name, pick, size=64, batch=4)
