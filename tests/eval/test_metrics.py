@@ -345,3 +345,17 @@ def test_random_paths_match_reference(nd, kind):
             else:
                 assert got == pytest.approx(want, rel=1e-4, abs=1e-4), (i, name, paths[i])
     assert 0 < m["success"].sum() < n  # the test exercises both outcomes
+
+
+def test_optimum_and_deviation_vs_movingai_scenarios(data):
+    """The optimum the metrics use equals MovingAI's published optimal lengths (an external oracle)."""
+    from pbjax.maps import load_movingai
+    from pbjax.planners import make
+
+    p = load_movingai(data / "movingai" / "mazes_rooms_random" / "random" / "random512-25-0.map", max_problems=6)
+    ref = np.asarray(p.optimal, np.float64)
+    assert np.isfinite(ref).all()
+    m = {k: np.asarray(v) for k, v in metrics(p, make("dijkstra").plan(jax.random.key(0), p)).items()}
+    assert np.allclose(m["optimal"], ref, rtol=1e-5)
+    assert m["success"].all() and np.allclose(m["path_length"], ref, rtol=1e-5)
+    assert np.all(np.abs(m["path_deviation"]) < 1e-3)
