@@ -20,6 +20,9 @@ from pbjax import moves as mv
 from pbjax.eval import RESULT_COLUMNS, benchmark
 
 TIMING = ["time", "batch_time_s", "compile_s", "load_s"]
+# one planner object for the module: the runner caches its compiled executable per object and
+# input layout, so the tests below compile A* once
+ASTAR = pbjax.planners.make("astar")
 
 
 class StraightLine:
@@ -91,12 +94,12 @@ def _astar_legal(df, problems):
 
 def test_rows_columns_and_metrics():
     p = _problems()
-    df = benchmark(["astar", StraightLine()], p, key=3, trials=2, chunk_size=8)
+    df = benchmark({"astar": ASTAR, "straight": StraightLine()}, p, key=3, trials=2, chunk_size=8)
     assert list(df.columns) == list(RESULT_COLUMNS)
     assert len(df) == 2 * 20 * 2
     assert not df.duplicated(["planner", "trial", "problem"]).any()
     assert set(df.family) == {"a", "b"} and (df.seed == 3).all()
-    assert (df[df.planner == "astar"].compile_s.gt(0)).any()
+    assert (df[df.planner == "straight"].compile_s == 0).all()  # host-side: nothing compiled
     assert (df.time > 0).all() and (df.batch_size == 8).all()
     assert np.allclose(df.time, df.batch_time_s / df.batch_size)
     astar = df[df.planner == "astar"]
@@ -117,7 +120,7 @@ def test_rows_columns_and_metrics():
 
 def test_resume_after_interruption(tmp_path):
     p = _problems(n=20)
-    full = benchmark(["astar", StraightLine()], p, key=1, trials=2, chunk_size=8, out=tmp_path / "full")
+    full = benchmark({"astar": ASTAR, "straight": StraightLine()}, p, key=1, trials=2, chunk_size=8, out=tmp_path / "full")
     assert (tmp_path / "full" / "results.csv").exists()
     prov = json.loads((tmp_path / "full" / "results.provenance.json").read_text())
     assert prov["pbjax_version"] == pbjax.__version__ and prov["versions"]["jax"] == jax.__version__
@@ -125,7 +128,7 @@ def test_resume_after_interruption(tmp_path):
     assert "commit" in prov["git"] and prov["versions"]["ompl"]
 
     out = tmp_path / "resumed"
-    astar = pbjax.planners.make("astar")
+    astar = ASTAR
     # 3 chunks x 2 trials x 2 planners = 12 units; the straight planner is interrupted on its 4th call
     broken = Counting(StraightLine(), fail_on_call=4)
     with pytest.raises(KeyboardInterrupt):
@@ -168,7 +171,7 @@ _SHARDED = textwrap.dedent(
     p = _problems(n=20)
     placed = _place(p, _mesh())
     assert len(placed.occupancy.sharding.device_set) == 2
-    df = benchmark(["astar"], p, key=5, chunk_size=10)
+    df = benchmark(["dijkstra"], p, key=5, chunk_size=10)
     df.to_csv(sys.argv[1], index=False, float_format="%.17g")
     """
 )
@@ -183,7 +186,7 @@ def test_sharded_two_devices_equals_one(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     sharded = pd.read_csv(csv, keep_default_na=True, dtype={"family": str, "map_name": str})
     assert jax.device_count() == 1
-    single = benchmark(["astar"], _problems(n=20), key=5, chunk_size=10)
+    single = benchmark(["dijkstra"], _problems(n=20), key=5, chunk_size=10)
     cols = ["problem", "success", "path_length", "distance_left", "path_deviation", "search_space",
             "obstacle_clearance", "smoothness", "optimal", "expansions", "path_waypoints"]
     pd.testing.assert_frame_equal(sharded[cols].reset_index(drop=True), single[cols].reset_index(drop=True),
