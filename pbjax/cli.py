@@ -15,10 +15,11 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "parse_shape"]
 
 
-def _shape(text: str) -> tuple:
+def parse_shape(text: str) -> tuple:
+    """``--shape`` values: ``64x64``, ``28x28x28`` (or comma-separated)."""
     try:
         dims = tuple(int(x) for x in text.lower().replace(",", "x").split("x"))
     except ValueError:
@@ -148,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--n", type=int, default=100, help="number of maps (default 100)")
     g.add_argument("--seed", type=int, default=0, help="PRNG seed; the same seed gives the same maps (default 0)")
     g.add_argument("--dims", type=int, choices=(2, 3), default=2, help="2D (64x64) or 3D (28x28x28) default shape")
-    g.add_argument("--shape", type=_shape, default=None, help="map size, e.g. 64x64 or 16x16x16 (overrides --dims)")
+    g.add_argument("--shape", type=parse_shape, default=None, help="map size, e.g. 64x64 or 16x16x16 (overrides --dims)")
     g.add_argument("--min-distance", type=float, default=0.0, help="minimum Euclidean start-goal distance in cells")
     g.add_argument("--out", required=True, help="output folder (created if missing)")
     g.set_defaults(func=_cmd_maps_generate)

@@ -37,6 +37,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from pbjax.eval.metrics import METRICS, clearance_field, metrics, optimal_lengths
 from pbjax.eval.provenance import atomic_write_text, provenance, write_json
+from pbjax.progress import Progress
 from pbjax.types import PlanResult, Problems, validate_problems, validate_result
 
 __all__ = ["benchmark", "resolve_planners", "time_planner", "Progress", "RESULT_COLUMNS"]
@@ -49,30 +50,6 @@ RESULT_COLUMNS = (
 )
 
 _MB = 1024.0 * 1024.0
-
-
-class Progress:
-    """A small text progress bar on stderr (no dependency), updated once per finished unit."""
-
-    def __init__(self, total: int, *, enabled: bool = True, stream=None, width: int = 28):
-        self.total, self.done, self.enabled = int(total), 0, bool(enabled) and total > 0
-        self.stream = stream or sys.stderr
-        self.width, self.t0 = width, time.perf_counter()
-
-    def update(self, n: int = 1, note: str = "") -> None:
-        self.done += n
-        if not self.enabled:
-            return
-        frac = self.done / max(self.total, 1)
-        bar = "#" * int(round(frac * self.width))
-        elapsed = time.perf_counter() - self.t0
-        eta = elapsed / frac - elapsed if frac > 0 else float("nan")
-        self.stream.write(
-            f"\r[{bar:<{self.width}}] {self.done}/{self.total} {elapsed:6.1f}s eta {eta:6.1f}s {note[:40]:<40}"
-        )
-        if self.done >= self.total:
-            self.stream.write("\n")
-        self.stream.flush()
 
 
 # --------------------------------------------------------------------------------------------

@@ -12,19 +12,11 @@ import argparse
 import time
 from pathlib import Path
 
+from pbjax.cli import parse_shape as _shape
+
 __all__ = ["add_parser", "run", "load_maps"]
 
 _DEFAULT_SHAPE = {2: (64, 64), 3: (28, 28, 28)}
-
-
-def _shape(text: str) -> tuple:
-    try:
-        dims = tuple(int(x) for x in text.lower().replace(",", "x").split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--shape: expected e.g. 64x64 or 28x28x28, got {text!r}") from None
-    if len(dims) not in (2, 3) or min(dims) < 2:
-        raise argparse.ArgumentTypeError(f"--shape: expected 2 or 3 sizes >= 2, got {text!r}")
-    return dims
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

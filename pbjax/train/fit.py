@@ -27,6 +27,7 @@ import numpy as np
 import optax
 from flax import nnx
 
+from pbjax.progress import Progress
 from pbjax.train import checkpoint as ckpt
 from pbjax.train.config import TrainConfig
 from pbjax.train.data import Dataset, split_indices
@@ -294,9 +295,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
 
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=total, initial=step, desc=f"train {cfg.model}", unit="step", leave=False)
+        bar = Progress(total, initial=step)
     t_epoch = time.perf_counter()
     perm, perm_epoch = None, -1
     while step < stop:
@@ -310,8 +309,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
         running = [running[0] + float(mt["loss"]), running[1] + float(mt["accuracy"]), running[2] + 1]
         step += 1
         if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{float(mt['loss']):.4f}", acc=f"{float(mt['accuracy']):.3f}")
+            bar.update(1, f"train {cfg.model} loss {float(mt['loss']):.4f} acc {float(mt['accuracy']):.3f}")
         if not math.isfinite(float(mt["loss"])):
             raise FloatingPointError(f"training diverged at step {step}: loss {mt['loss']}; lower learning_rate")
         if step % spe == 0:
