@@ -27,7 +27,7 @@ import sys
 import time
 import weakref
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Optional, Sequence, Union
+from typing import Any, Mapping, Optional, Union
 
 import jax
 import jax.numpy as jnp
@@ -36,9 +36,10 @@ import pandas as pd
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from pbjax.eval.metrics import METRICS, clearance_field, metrics, optimal_lengths
-from pbjax.eval.provenance import atomic_write_text, provenance, write_json
+from pbjax.eval.provenance import provenance, write_json
+from pbjax.fileio import atomic_write_text
 from pbjax.progress import Progress
-from pbjax.types import PlanResult, Problems, validate_problems, validate_result
+from pbjax.types import Problems, validate_problems, validate_result
 
 __all__ = ["benchmark", "resolve_planners", "time_planner", "Progress", "RESULT_COLUMNS"]
 

@@ -78,7 +78,6 @@ def load_maps(paths, *, limit: int | None = None):
 def run(args) -> int:
     """Runs ``pbjax bench`` for parsed ``args``; returns the exit status."""
     import jax
-    import numpy as np
 
     from pbjax import eval as ev
 

@@ -49,7 +49,8 @@ from typing import Optional
 import numpy as np
 import pandas as pd
 
-from pbjax.eval.provenance import atomic_write_text, provenance as make_provenance
+from pbjax.eval.provenance import provenance as make_provenance
+from pbjax.fileio import atomic_write_text
 
 __all__ = ["RUN_PROPERTIES", "to_ompl_log"]
 

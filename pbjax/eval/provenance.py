@@ -8,14 +8,15 @@ import os
 import platform
 import socket
 import subprocess
-import tempfile
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Optional
 
 import jax
 
-__all__ = ["provenance", "git_commit", "atomic_write_text", "write_json"]
+from pbjax.fileio import atomic_write_text
+
+__all__ = ["provenance", "git_commit", "write_json"]
 
 
 def _version(dist: str) -> Optional[str]:
@@ -90,24 +91,6 @@ def provenance(*, seeds: Any = None, generator: Any = None, extra: Optional[dict
     if extra:
         rec.update(extra)
     return rec
-
-
-def atomic_write_text(path, text: str) -> Path:
-    """Writes ``text`` to ``path`` via a temporary file and ``os.replace`` (never half-written)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def write_json(path, obj) -> Path:

@@ -19,7 +19,6 @@ Fields (added by :func:`augment`, each from the ones before it):
 from __future__ import annotations
 
 import dataclasses
-import os
 import zipfile
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -28,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pbjax.fileio import atomic_path
 from pbjax.moves import check_connectivity
 from pbjax.train import label as L
 from pbjax.types import Problems, make_problems
@@ -220,13 +220,12 @@ def save_dataset(path, ds: Dataset) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     extra = {k: v for k, v in ds.arrays.items() if k not in PROBLEM_KEYS}
-    tmp = path.with_name(path.name + ".part")
-    save_problems(tmp, ds.problems(), metadata={"pbjax.train": {**ds.meta, "arrays": sorted(extra)}})
-    with zipfile.ZipFile(tmp, "a", compression=zipfile.ZIP_DEFLATED) as z:
-        for k, v in extra.items():
-            with z.open(f"{k}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.ascontiguousarray(v), allow_pickle=False)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        save_problems(tmp, ds.problems(), metadata={"pbjax.train": {**ds.meta, "arrays": sorted(extra)}})
+        with zipfile.ZipFile(tmp, "a", compression=zipfile.ZIP_DEFLATED) as z:
+            for k, v in extra.items():
+                with z.open(f"{k}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.ascontiguousarray(v), allow_pickle=False)
     return path
 
 

@@ -31,13 +31,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from typing import Optional
 
 import jax.numpy as jnp
 import numpy as np
 
+from pbjax.fileio import atomic_path
 from pbjax.maps.io.common import MapFormatError, check_cells_free
 from pbjax.types import Problems, make_problems
 
@@ -110,19 +110,8 @@ def save_problems(path, problems: Problems, metadata: Optional[dict] = None) -> 
         text = json.dumps(header, allow_nan=True)
     except (TypeError, ValueError) as e:
         raise TypeError(f"metadata: must be JSON-serialisable ({e})") from None
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=os.path.basename(path) + ".", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, header=np.frombuffer(text.encode("utf-8"), np.uint8),
-                                occupancy_bits=bits, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, header=np.frombuffer(text.encode("utf-8"), np.uint8), occupancy_bits=bits, **arrays)
 
 
 def load_problems(path) -> tuple:
