@@ -19,7 +19,7 @@ from math import ceil, floor
 
 import numpy as np
 
-__all__ = ["MARGIN", "ExactGrid", "segment_cells_many"]
+__all__ = ["MARGIN", "ExactGrid", "segment_cells_many", "visited_cells"]
 
 MARGIN = 1e-3
 
@@ -234,3 +234,75 @@ def segment_cells_many(a: np.ndarray, b: np.ndarray, shape) -> np.ndarray:
     cells = np.concatenate(parts).astype(np.int64)
     inside = np.all((cells >= 0) & (cells < np.asarray(shape, np.int64)), axis=1)
     return np.ravel_multi_index(tuple(cells[inside].T), tuple(shape))
+
+
+def visited_cells(vertices: np.ndarray, a: np.ndarray, b: np.ndarray, shape) -> np.ndarray:
+    """The cells touched by the vertices and by the segments ``a -> b`` (the search-space metric).
+
+    The same set as marking ``floor(vertices + 0.5)`` (cells inside ``shape``) and
+    :func:`segment_cells_many` ``(a, b, shape)``, computed in one pass: cell coordinates are
+    clamped into a grid padded by one cell on every side, so cells outside ``shape`` land on
+    the padding and are cut off at the end, with no per-cell bounds masks or index lists.
+
+    Args:
+      vertices: ``float[V, nd]`` points in cell coordinates.
+      a, b: ``float[E, nd]`` segment endpoints.
+      shape: spatial shape ``S``.
+
+    Returns:
+      ``bool[*S]``.
+    """
+    shape = tuple(int(s) for s in shape)
+    nd = len(shape)
+    pad = tuple(s + 2 for s in shape)
+    strides = [1] * nd
+    for k in range(nd - 2, -1, -1):
+        strides[k] = strides[k + 1] * pad[k + 1]
+    out = np.zeros(int(np.prod(pad)), dtype=bool)
+
+    def flat_of(cells: np.ndarray, axes) -> np.ndarray:
+        # cells: float[N, len(axes)] cell indices; clamped into [-1, n] then shifted by the pad
+        f = None
+        for col, k in enumerate(axes):
+            c = np.clip(cells[:, col], -1.0, shape[k]).astype(np.int64) + 1
+            f = c * strides[k] if f is None else f + c * strides[k]
+        return f
+
+    v = np.asarray(vertices, np.float64).reshape(-1, nd)
+    if len(v):
+        out[flat_of(np.floor(v + 0.5), range(nd))] = True
+    a = np.asarray(a, np.float64).reshape(-1, nd)
+    b = np.asarray(b, np.float64).reshape(-1, nd)
+    e = a.shape[0]
+    if e:
+        out[flat_of(np.floor(a + 0.5), range(nd))] = True
+        out[flat_of(np.floor(b + 0.5), range(nd))] = True
+        d = b - a
+        for k in range(nd):
+            # Boundaries h + 0.5 crossed on axis k; both cells beside each crossing (see
+            # segment_cells_many).
+            ak = a[:, k]
+            dk = d[:, k]
+            lo = np.minimum(ak, b[:, k])
+            hi = np.maximum(ak, b[:, k])
+            first = np.ceil(lo - 0.5)
+            count = np.floor(hi - 0.5) - first + 1
+            count[(count < 0) | (dk == 0)] = 0
+            count = count.astype(np.int64)
+            total = int(count.sum())
+            if total == 0:
+                continue
+            eid = np.repeat(np.arange(e), count)
+            h = np.arange(total) + np.repeat(first - (np.cumsum(count) - count), count)
+            t = np.clip((h + 0.5 - ak[eid]) / dk[eid], 0.0, 1.0)
+            base = 0
+            for j in range(nd):
+                if j != k:
+                    c = np.floor(a[:, j][eid] + t * d[:, j][eid] + 0.5)
+                    base = base + (np.clip(c, -1.0, shape[j]).astype(np.int64) + 1) * strides[j]
+            hk = np.clip(h, -1.0, shape[k]).astype(np.int64) + 1
+            out[base + hk * strides[k]] = True
+            hk1 = np.clip(h + 1, -1.0, shape[k]).astype(np.int64) + 1
+            out[base + hk1 * strides[k]] = True
+    inner = tuple(slice(1, s + 1) for s in shape)
+    return out.reshape(pad)[inner].copy()

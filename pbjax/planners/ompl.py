@@ -79,6 +79,7 @@ import atexit
 import concurrent.futures as cf
 import dataclasses
 import functools
+import itertools
 import math
 import multiprocessing
 import os
@@ -92,7 +93,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pbjax.planners._grid import ExactGrid, segment_cells_many
+from pbjax.planners._grid import ExactGrid, visited_cells
 from pbjax.planners.registry import register
 from pbjax.types import PlanResult, Problems, validate_problems
 
@@ -474,14 +475,7 @@ def _solve_one(spec: _Spec, occ, start, goal, extent, seed: int) -> dict:
     ):
         out["exact"] = False  # a claimed solution that fails the re-check (AORRTC, see module doc)
     verts, ea, eb = out.pop("vertices"), out.pop("edge_a"), out.pop("edge_b")
-    visited = np.zeros(occ.shape, dtype=bool)
-    if len(verts):
-        cells = np.floor(verts + 0.5).astype(np.int64)
-        inside = np.all((cells >= 0) & (cells < np.asarray(occ.shape)), axis=1)
-        visited[tuple(cells[inside].T)] = True
-    if len(ea):
-        visited.flat[segment_cells_many(ea, eb, occ.shape)] = True
-    out["visited"] = visited
+    out["visited"] = visited_cells(verts, ea, eb, occ.shape)
     out["seed"] = seed
     out["time"] = time.perf_counter() - t_begin
     out["rss_growth_mb"] = max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024.0
@@ -603,29 +597,36 @@ def _solve_ompl(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) ->
 
 
 def _planner_data(ob, si, ss, nd: int):
-    """Vertices ``float64[V, nd]`` and edge endpoint indices of the planner's tree/roadmap."""
+    """Vertices ``float64[V, nd]`` and edge endpoint indices of the planner's tree/roadmap.
+
+    The bindings offer no bulk export (PLY/GraphML text round coordinates), so this is one
+    pass of ``getVertex``/``getEdges`` calls collected into lists, converted with
+    ``np.fromiter`` (no per-edge Python work besides the bindings' own list).
+    """
     pd = ob.PlannerData(si)
     ss.getPlannerData(pd)
     nv = pd.numVertices()
-    coords = []
-    src = []
-    dst = []
     get_vertex = pd.getVertex
     get_edges = pd.getEdges
-    for i in range(nv):
-        st = get_vertex(i).getState()
-        coords.append((st[0], st[1]) if nd == 2 else (st[0], st[1], st[2]))
-        out = get_edges(i)
-        if out:
-            src.extend([i] * len(out))
-            dst.extend(out)
-    del pd
-    verts = np.asarray(coords, np.float64).reshape(nv, nd)
-    if not src:
+    states = [get_vertex(i).getState() for i in range(nv)]
+    if nd == 2:
+        flat = itertools.chain.from_iterable((st[0], st[1]) for st in states)
+    else:
+        flat = itertools.chain.from_iterable((st[0], st[1], st[2]) for st in states)
+    verts = np.fromiter(flat, np.float64, nv * nd).reshape(nv, nd)
+    outs = [get_edges(i) for i in range(nv)]
+    del states, pd
+    lens = np.fromiter(map(len, outs), np.int64, nv)
+    ne = int(lens.sum())
+    if ne == 0:
         return verts, np.zeros((0,), np.int64), np.zeros((0,), np.int64)
-    src = np.asarray(src, np.int64)
-    dst = np.asarray(dst, np.int64)
-    keys = np.unique(np.minimum(src, dst) * nv + np.maximum(src, dst))  # roadmaps store each edge twice
+    dst = np.fromiter(itertools.chain.from_iterable(outs), np.int64, ne)
+    src = np.repeat(np.arange(nv, dtype=np.int64), lens)
+    # Roadmaps store each edge twice: keep one per unordered pair (sort + neighbour compare,
+    # several times faster than np.unique here).
+    keys = np.minimum(src, dst) * nv + np.maximum(src, dst)
+    keys.sort()
+    keys = keys[np.concatenate(([True], keys[1:] != keys[:-1]))]
     return verts, keys // nv, keys % nv
 
 

@@ -20,7 +20,7 @@ import pytest
 import pbjax
 from pbjax.moves import continuous_path_is_legal, segment_cells
 from pbjax.planners import make, names
-from pbjax.planners._grid import ExactGrid, segment_cells_many
+from pbjax.planners._grid import ExactGrid, segment_cells_many, visited_cells
 from pbjax.planners.ompl import available_planners, problem_seeds, solve_chunk
 from pbjax.types import validate_result
 
@@ -290,7 +290,29 @@ def test_exact_grid_is_never_laxer_than_the_reference():
             want = {tuple(c) for c in segment_cells(a, b) if all(0 <= x < n for x, n in zip(c, shape))}
             got = {tuple(int(x) for x in c) for c in zip(*np.unravel_index(segment_cells_many(a[None], b[None], shape), shape))}
             assert got <= want and len(want - got) <= 2 * len(shape), (a, b)  # only corner/edge touches may be missed
+            vis = visited_cells(a[None], a[None], b[None], shape)  # the worker's one-pass version
+            assert {tuple(int(x) for x in c) for c in zip(*np.nonzero(vis))} == got, (a, b)
         assert stricter < 15  # conservative only within the 1e-3 margin
+
+
+def test_visited_cells_drops_cells_outside_the_grid():
+    # hand-computed: a segment along row coordinate 1 from -2 to 3 crosses cells (-2..3, 1);
+    # only (0, 1) and (1, 1) lie in a 2x4 grid; the vertices (5, 5) and (-0.6, 0) are outside
+    # it, (0.2, 3.4) is in cell (0, 3).
+    verts = np.array([[5.0, 5.0], [-0.6, 0.0], [0.2, 3.4]])
+    vis = visited_cells(verts, np.array([[-2.0, 1.0]]), np.array([[3.0, 1.0]]), (2, 4))
+    want = np.zeros((2, 4), bool)
+    want[0, 1] = want[1, 1] = want[0, 3] = True
+    np.testing.assert_array_equal(vis, want)
+    # many segments at once give the union of the single ones; no segments, only vertices
+    rng = np.random.default_rng(1)  # test data only
+    a = rng.uniform(-1.5, 6.5, (40, 3))
+    b = rng.uniform(-1.5, 6.5, (40, 3))
+    union = np.zeros((5, 6, 7), bool)
+    for i in range(40):
+        union |= visited_cells(np.zeros((0, 3)), a[i : i + 1], b[i : i + 1], (5, 6, 7))
+    np.testing.assert_array_equal(visited_cells(np.zeros((0, 3)), a, b, (5, 6, 7)), union)
+    assert not visited_cells(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), (3, 3)).any()
 
 
 def test_quiet_no_log_no_leak_warnings():
