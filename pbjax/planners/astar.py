@@ -19,7 +19,10 @@ block's key; a push lowers its block's key with a scatter-min. So each expansion
 ``O(sqrt(cells) + K)`` work in a handful of vector operations and never scans the map.
 
 Tie-breaking (deterministic): lowest ``f = g + h``, then lowest ``h`` (deepest cell first), then
-lowest flat cell index (row-major order). Keys are float32.
+lowest flat cell index (row-major order). ``f`` is float32; ``h`` is compared through its exact
+integer rank among the heuristic values of the map's offsets (equal floats, equal rank), so the
+``(h, index)`` tie-break is one packed int32 key and each block / row minimum takes two
+reductions. ``h`` and its rank come from one small table indexed by ``|cell - goal|``.
 
 Batching: the search state of every problem lives in flat batch arrays; ``lanes`` problems
 are searched side by side, one expansion per lane per step (pop one cell, relax its K
@@ -107,13 +110,26 @@ def outgoing_move_bits(free: jax.Array, mv: np.ndarray, corner_cutting: bool) ->
     return bits
 
 
-def _lexmin(f: jax.Array, h: jax.Array):
-    """Index, f and h of the lexicographically smallest ``(f, h, index)`` of 1-D arrays."""
-    fm = jnp.min(f)
-    hh = jnp.where(f == fm, h, _INF)
-    hm = jnp.min(hh)
-    idx = jnp.argmax((f == fm) & (hh == hm))
-    return idx, fm, hm
+_BIGQ = np.iinfo(np.int32).max
+
+
+def _lexmin(f: jax.Array, q: jax.Array, pos_bits):
+    """Index, f and q of the lexicographically smallest ``(f, q, index)`` along the last axis.
+
+    ``f: float32[..., n]``, ``q: int32[..., n]`` (a rank, ``>= 0``). Two reductions: the min of
+    ``f``, then the min of ``q * 2**pos_bits + index`` over the entries that hold it (one
+    integer key, so ties need no further pass); needs ``q < 2**(31 - pos_bits)``. With
+    ``pos_bits=None`` (maps too large for that) the second reduction is an argmin instead.
+    """
+    n = f.shape[-1]
+    fm = jnp.min(f, -1)
+    if pos_bits is None:
+        qq = jnp.where(f == fm[..., None], q, _BIGQ)
+        idx = jnp.argmin(qq, -1).astype(jnp.int32)  # the first (lowest index) of the minima
+        return idx, fm, jnp.take_along_axis(qq, idx[..., None], -1)[..., 0]
+    packed = (q << pos_bits) | jnp.arange(n, dtype=jnp.int32)
+    m = jnp.min(jnp.where(f == fm[..., None], packed, _BIGQ), -1)
+    return m & ((1 << pos_bits) - 1), fm, m >> pos_bits
 
 
 class _Layout:
@@ -133,6 +149,10 @@ class _Layout:
         self.mv = moves(self.nd, self.conn)
         self.cost = move_costs(self.nd, self.conn).astype(np.float32)
         self.off = (self.mv @ self.strides).astype(np.int32)
+        # bits of the position in a packed (h-rank, position) tie-break key; None: no packing
+        self.pos_bits = max(int(math.ceil(math.log2(max(self.bs, self.nb, 2)))), 1)
+        if int(math.ceil(math.log2(self.cells))) + self.pos_bits > 31:
+            self.pos_bits = None
 
     def coords(self, flat):
         """Padded flat index -> cell coordinates of the unpadded map, ``[..., nd]``."""
@@ -146,11 +166,6 @@ class _Layout:
         return jnp.sum((cell + 1) * self.strides, -1)
 
 
-def _lane_lexmin(f: jax.Array, h: jax.Array):
-    """:func:`_lexmin` over the last axis of ``[L, n]`` arrays."""
-    return jax.vmap(_lexmin)(f, h)
-
-
 class _Search(NamedTuple):
     """The search state of a whole batch (flat arrays over ``B * size`` cells) and its lanes.
 
@@ -158,8 +173,9 @@ class _Search(NamedTuple):
     key: ``float32[B*size]`` open key ``f = g + h``; inf when the cell is not open.
     parent: ``int8[B*size]`` index of the move that reached the cell.
     p: ``int32[L]`` problem each lane works on (``B`` = idle lane).
-    bf, bh: ``float32[L, nb]`` key (f, then h) of the best open cell of every block of the
-      lane's problem (inf when the block has no open cell).
+    bf: ``float32[L, nb]`` f of the best open cell of every block of the lane's problem (inf
+      when the block has no open cell).
+    bq: ``int32[L, nb]`` h-rank of that cell (meaningless where ``bf`` is inf).
     nxt: next problem of the queue to hand to a lane.
     """
 
@@ -168,7 +184,7 @@ class _Search(NamedTuple):
     parent: jax.Array
     p: jax.Array
     bf: jax.Array
-    bh: jax.Array
+    bq: jax.Array
     nxt: jax.Array
 
 
@@ -176,9 +192,8 @@ def _start_blocks(lay: _Layout, c, p):
     """Block keys of lanes that just took problem ``p`` (all inf when its start/goal is blocked)."""
     ok = c["valid"][p] & (p < c["B"])
     sb = c["s"][p] // lay.bs
-    hs = c["hs"][p]
     hot = (jnp.arange(lay.nb)[None, :] == sb[:, None]) & ok[:, None]
-    return jnp.where(hot, hs[:, None], _INF), jnp.where(hot, hs[:, None], _INF)
+    return jnp.where(hot, c["hs"][p][:, None], _INF), jnp.where(hot, c["qs"][p][:, None], _BIGQ)
 
 
 def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
@@ -192,21 +207,23 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     drop = B * size  # out-of-range flat index: the scatter entry is dropped
 
     # pop: best block, then best open cell of that block
-    b, fmin, _ = _lane_lexmin(st.bf, st.bh)
+    pb = lay.pos_bits
+    b, fmin, _ = _lexmin(st.bf, st.bq, pb)
     empty = fmin == _INF
     row_k = jax.vmap(lambda o: lax.dynamic_slice(st.key, (o,), (bs,)))(base + b * bs)
-    row_h = jax.vmap(lambda o: lax.dynamic_slice(c["h"], (o,), (bs,)))(base + b * bs)
-    j, _, _ = _lane_lexmin(row_k, row_h)
+    gl = c["gl"][ps][:, None]
+    row_q = jax.vmap(lambda o: lax.dynamic_slice(c["q"], (o,), (bs,)))(base + b * bs)
+    j, _, _ = _lexmin(row_k, row_q, pb)
     u = b * bs + j
     expand = active & ~empty
     at_goal = expand & (u == c["gl"][ps])
     relax = expand & ~at_goal
     rest = jnp.where(jnp.arange(bs)[None, :] == j[:, None], _INF, row_k)  # the row without u
-    _, nbf, nbh = _lane_lexmin(rest, row_h)
+    _, nbf, nbq = _lexmin(rest, row_q, pb)
     lane1 = jnp.arange(p.shape[0])
     bi = jnp.where(expand, b, lay.nb)  # out of range: dropped
     bf = st.bf.at[lane1, bi].set(nbf, mode="drop")
-    bh = st.bh.at[lane1, bi].set(nbh, mode="drop")
+    bq = st.bq.at[lane1, bi].set(nbq, mode="drop")
 
     # relax the K neighbours of u
     v = u[:, None] + jnp.asarray(lay.off)[None, :]
@@ -215,13 +232,16 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     legal = ((c["bits"][base + u][:, None] >> jnp.arange(K, dtype=jnp.int32)[None, :]) & 1) == 1
     ng = gu[:, None] + jnp.asarray(lay.cost)[None, :]
     imp = relax[:, None] & legal & (ng < gv)  # closed cells hold negative g: never improved
-    hv = c["h"][base[:, None] + v]
+    tv = _offset_index(lay, v, gl)
+    hv, qv = c["htab"][tv], c["qtab"][tv]
     fv = jnp.where(imp, ng + hv, _INF)
     bv = v // bs
     lane = jnp.arange(p.shape[0])[:, None]
     bf_new = bf.at[lane, bv].min(fv)
-    bh = jnp.where(bf_new < bf, _INF, bh)
-    bh = bh.at[lane, bv].min(jnp.where(imp & (fv == bf_new[lane, bv]), hv, _INF))
+    fb = bf_new[lane, bv]
+    # blocks whose f dropped forget their old h-rank (only the touched blocks: no dense pass)
+    bq = bq.at[lane, jnp.where(fb < bf[lane, bv], bv, lay.nb)].set(_BIGQ, mode="drop")
+    bq = bq.at[lane, bv].min(jnp.where(imp & (fv == fb), qv, _BIGQ))
     bf = bf_new
 
     # lanes that finished take the next problems of the queue
@@ -233,7 +253,7 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     load = loaded & c["valid"][nps]
     sb = jnp.where(load, c["s"][nps] // bs, lay.nb)  # the new problem's start block
     bf = jnp.where(finish[:, None], _INF, bf).at[lane1, sb].set(c["hs"][nps], mode="drop")
-    bh = jnp.where(finish[:, None], _INF, bh).at[lane1, sb].set(c["hs"][nps], mode="drop")
+    bq = jnp.where(finish[:, None], _BIGQ, bq).at[lane1, sb].set(c["qs"][nps], mode="drop")
     s_new = nps * size + c["s"][nps]
 
     # one scatter per array: close u, open / lower the improved v, open the new start
@@ -245,7 +265,33 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     g = st.g.at[gi].set(gval, mode="drop")
     key = st.key.at[gi].set(kval, mode="drop")
     parent = st.parent.at[gi[:, 1:-1]].set(jnp.broadcast_to(jnp.arange(K, dtype=jnp.int8), imp.shape), mode="drop")
-    return _Search(g, key, parent, newp, bf, bh, st.nxt + jnp.sum(finish).astype(jnp.int32))
+    return _Search(g, key, parent, newp, bf, bq, st.nxt + jnp.sum(finish).astype(jnp.int32))
+
+
+def _heuristic_tables(lay: _Layout):
+    """Heuristic of every absolute offset within the padded map, and its rank among them.
+
+    ``htab: float32[cells]`` and ``qtab: int32[cells]`` are indexed by the offset ``|cell - goal|``
+    flattened with the padded strides. ``qtab[a] < qtab[b]`` exactly when ``htab[a] < htab[b]``,
+    and ``qtab[a] == qtab[b]`` exactly when the float32 values are equal, so the h tie-break is
+    done on small integers. The tables are small (one map's worth), so looking ``h`` up for
+    any cell of any problem hits cache instead of a per-problem array.
+    """
+    grid = np.stack(np.unravel_index(np.arange(lay.cells), lay.pshape), -1).astype(np.int32)
+    htab = heuristic(jnp.asarray(grid), lay.conn)
+    qtab = jnp.searchsorted(jnp.sort(htab), htab, side="left").astype(jnp.int32)
+    return htab, qtab
+
+
+def _offset_index(lay: _Layout, flat, goal_flat):
+    """Table index of ``|cell - goal|`` for padded flat indices ``flat`` and ``goal_flat``
+    (broadcastable int32 arrays); the tail cells past ``cells`` are clipped into range."""
+    t = jnp.zeros(jnp.broadcast_shapes(flat.shape, goal_flat.shape), jnp.int32)
+    for st, n in zip(lay.strides, lay.pshape):
+        d = jnp.minimum(jnp.abs(flat // st - goal_flat // st), n - 1)
+        t = t + d * int(st)
+        flat, goal_flat = flat % st, goal_flat % st
+    return t
 
 
 def _lane_widths(batch: int, lanes: int) -> list:
@@ -272,13 +318,15 @@ def _search(lay: _Layout, occupancy, start, goal, lanes: int):
     free = jnp.pad(~occupancy, [(0, 0)] + [(1, 1)] * lay.nd, constant_values=False)
     bits = jax.vmap(lambda f: outgoing_move_bits(f, lay.mv, lay.corner_cutting))(free).reshape(B, -1)
     bits = jnp.pad(bits, ((0, 0), (0, lay.size - lay.cells))).reshape(-1)
-    coords = lay.coords(jnp.arange(lay.size, dtype=jnp.int32))
-    h = heuristic(coords[None] - goal[:, None, :], lay.conn)  # [B, size]
+    htab, qtab = _heuristic_tables(lay)
     s, gl = jax.vmap(lay.flat)(start), jax.vmap(lay.flat)(goal)
     ff = free.reshape(B, -1)
     rows = jnp.arange(B)
     valid = ff[rows, s] & ff[rows, gl]
-    c = dict(B=B, bits=bits, h=h.reshape(-1), s=s, gl=gl, hs=h[rows, s], valid=valid)
+    ts = _offset_index(lay, s, gl)
+    # per-problem h-ranks, so a popped block's row of ranks is one contiguous slice
+    q = qtab[_offset_index(lay, jnp.arange(lay.size, dtype=jnp.int32)[None, :], gl[:, None])].reshape(-1)
+    c = dict(q=q, B=B, bits=bits, htab=htab, qtab=qtab, s=s, gl=gl, hs=htab[ts], qs=qtab[ts], valid=valid)
     key = jnp.full((B * lay.size,), _INF, jnp.float32)
     g = jnp.full((B * lay.size,), _INF, jnp.float32)
     parent = jnp.zeros((B * lay.size,), jnp.int8)
@@ -288,9 +336,9 @@ def _search(lay: _Layout, occupancy, start, goal, lanes: int):
     p0 = jnp.arange(L, dtype=jnp.int32)
     ok0 = valid[jnp.minimum(p0, B - 1)] & (p0 < B)
     g = g.at[jnp.where(ok0, p0 * lay.size + s[p0], B * lay.size)].set(0.0, mode="drop")
-    key = key.at[jnp.where(ok0, p0 * lay.size + s[p0], B * lay.size)].set(h[p0, s[p0]], mode="drop")
-    bf, bh = _start_blocks(lay, c, p0)
-    st = _Search(g, key, parent, p0, bf, bh, jnp.int32(L))
+    key = key.at[jnp.where(ok0, p0 * lay.size + s[p0], B * lay.size)].set(c["hs"][p0], mode="drop")
+    bf, bq = _start_blocks(lay, c, p0)
+    st = _Search(g, key, parent, p0, bf, bq, jnp.int32(L))
     step = functools.partial(_lane_step, lay, c)
     cap = B * (lay.cells + 1)
     for i, w in enumerate(widths):
@@ -304,7 +352,7 @@ def _search(lay: _Layout, occupancy, start, goal, lanes: int):
         _, st = lax.while_loop(cond, lambda carry: (carry[0] + 1, step(carry[1])), (jnp.int32(0), st))
         if nxt_w:
             keep = jnp.argsort(st.p >= B, stable=True)[:nxt_w]  # active lanes first
-            st = st._replace(p=st.p[keep], bf=st.bf[keep], bh=st.bh[keep])
+            st = st._replace(p=st.p[keep], bf=st.bf[keep], bq=st.bq[keep])
     return st.g.reshape(B, lay.size), st.parent.reshape(B, lay.size)
 
 
