@@ -278,8 +278,9 @@ def _heuristic_tables(lay: _Layout):
     any cell of any problem hits cache instead of a per-problem array.
     """
     grid = np.stack(np.unravel_index(np.arange(lay.cells), lay.pshape), -1).astype(np.int32)
-    htab = heuristic(jnp.asarray(grid), lay.conn)
-    qtab = jnp.searchsorted(jnp.sort(htab), htab, side="left").astype(jnp.int32)
+    with jax.ensure_compile_time_eval():  # computed once while tracing, not constant-folded by XLA
+        htab = heuristic(jnp.asarray(grid), lay.conn)
+        qtab = jnp.searchsorted(jnp.sort(htab), htab, side="left").astype(jnp.int32)
     return htab, qtab
 
 
