@@ -1,4 +1,4 @@
-"""``dijkstra`` against the MovingAI benchmark's own optimal lengths (an oracle pbjax did not
+"""``dijkstra`` and ``astar`` against the MovingAI benchmark's own optimal lengths (an oracle pbjax did not
 compute): 2D street and game maps (``.map.scen``) and the Warframe voxel maps (``.3dscen``).
 
 The parsers here are deliberately minimal and independent of ``pbjax.maps.io``. Costs are the
@@ -6,7 +6,8 @@ returned paths' step lengths summed in float64 (``pbjax.moves.path_cost``); the 
 allowed is 1e-5 (the game files print 6 significant digits, the street files 8 decimals).
 
 The default run checks a few problems per map; ``-m slow`` checks every problem of 10 street
-maps and 5 game maps, and a sample of voxel problems on both small Warframe maps.
+maps and 5 game maps with both planners, and a sample of voxel problems on both small Warframe
+maps.
 
 Voxel problems run on a crop of the map around the problem (window of fixed size, so one
 compile serves them all). A crop can only lengthen the shortest path, and it is exact when no
@@ -53,13 +54,13 @@ def read_scen(path: Path) -> np.ndarray:
     return np.asarray(out, np.float64)
 
 
-def check_2d(root: Path, name: str, pick=None, batch: int = 8) -> tuple:
-    """Runs dijkstra on the problems of one map; returns (count, max relative error)."""
+def check_2d(root: Path, name: str, pick=None, batch: int = 8, planner: str = "dijkstra") -> tuple:
+    """Runs ``planner`` on the problems of one map; returns (count, max relative error)."""
     occ = read_map(root / f"{name}.map")
     scen = read_scen(root / f"{name}.map.scen")
     if pick is not None:
         scen = scen[pick(len(scen))]
-    planner = planners.make("dijkstra")
+    label, planner = planner, planners.make(planner)
     worst = 0.0
     for i0 in range(0, len(scen), batch):
         sc = scen[i0 : i0 + batch]
@@ -71,10 +72,10 @@ def check_2d(root: Path, name: str, pick=None, batch: int = 8) -> tuple:
         r = planner.plan(jax.random.key(0), p)
         path, n = np.asarray(r.path), np.asarray(r.path_len)
         for j in range(b):
-            assert n[j] > 0, f"{name}: no path for problem {i0 + j}"
+            assert n[j] > 0, f"{label} on {name}: no path for problem {i0 + j}"
             cost = path_cost(path[j], n[j])
             err = abs(cost - sc[j, 4]) / max(sc[j, 4], 1.0)
-            assert err <= REL, f"{name} problem {i0 + j}: cost {cost!r} vs optimal {sc[j, 4]!r}"
+            assert err <= REL, f"{label} on {name} problem {i0 + j}: cost {cost!r} vs optimal {sc[j, 4]!r}"
             worst = max(worst, err)
         if i0 == 0:
             assert path_is_legal(occ, path[0], n[0], start=st[0], goal=gl[0])
@@ -93,14 +94,15 @@ def test_street_and_game_maps_sample(data):
 
 
 @pytest.mark.slow
-def test_every_problem_of_15_maps(data):
+@pytest.mark.parametrize("planner,batch", [("dijkstra", 8), ("astar", 64)])
+def test_every_problem_of_15_maps(data, planner, batch):
     root = data / "movingai"
     total, worst = 0, 0.0
     for sub, name in [("street", m) for m in STREET] + [("games", m) for m in GAMES]:
-        n, e = check_2d(root / sub, name)
+        n, e = check_2d(root / sub, name, batch=batch, planner=planner)
         total, worst = total + n, max(worst, e)
-        print(f"  {name}: {n} problems, max relative error {e:.3g}", flush=True)
-    print(f"MovingAI: {total} problems on 15 maps, max relative error {worst:.3g}")
+        print(f"  {planner} {name}: {n} problems, max relative error {e:.3g}", flush=True)
+    print(f"MovingAI {planner}: {total} problems on 15 maps, max relative error {worst:.3g}")
     assert total > 20000
 
 
@@ -156,7 +158,7 @@ def check_voxel(data, name, pick, size=64, batch=4):
     ext = np.abs(scen[:, 0:3] - scen[:, 3:6]).max(1)
     cand = np.nonzero(ext <= min(size) - 16)[0]
     scen = scen[cand[pick(len(cand))]]
-    planner = planners.make("dijkstra")
+    label, planner = planner, planners.make(planner)
     worst = 0.0
     for i0 in range(0, len(scen), batch):
         sc = scen[i0 : i0 + batch]
