@@ -21,7 +21,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import functools
 import statistics
 import time
 

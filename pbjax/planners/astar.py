@@ -94,7 +94,6 @@ def outgoing_move_bits(free: jax.Array, mv: np.ndarray, corner_cutting: bool) ->
     Returns:
       ``int32[*S]`` bit masks (0 on blocked cells).
     """
-    nd = free.ndim
     fp = jnp.pad(free, 1, constant_values=False)
 
     def at(off):  # free[c + off] for every c

@@ -13,7 +13,6 @@ from scipy.sparse.csgraph import dijkstra
 from pbjax import PlanResult, make_problems
 from pbjax import moves as mv
 from pbjax.eval import metrics
-from pbjax.eval.metrics import clearance_field, optimal_lengths
 
 SQ2 = math.sqrt(2.0)
 

@@ -1,7 +1,6 @@
 """``dijkstra`` planner: costs against scipy's Dijkstra, legal paths, search space, failures."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 

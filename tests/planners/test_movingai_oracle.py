@@ -151,7 +151,7 @@ def _leave_bound(s, g, start, size, shape):
     return best
 
 
-def check_voxel(data, name, pick, size=64, batch=4):
+def check_voxel(data, name, pick, size=64, batch=4, planner="dijkstra"):
     occ = read_voxels(data / "voxel3d" / f"{name}.3dmap")
     scen = read_3dscen(data / "voxel3d" / f"{name}.3dmap.3dscen")
     size = tuple(min(size, n) for n in occ.shape)
@@ -176,24 +176,26 @@ def check_voxel(data, name, pick, size=64, batch=4):
             cost = path_cost(path[j], n[j])
             assert cost <= _leave_bound(s[j], g[j], starts[j], size, occ.shape) + 1e-9, "crop not proven exact"
             err = abs(cost - sc[j, 6]) / sc[j, 6]
-            assert err <= REL, f"{name}: cost {cost!r} vs optimal {sc[j, 6]!r}"
+            assert err <= REL, f"{label} on {name}: cost {cost!r} vs optimal {sc[j, 6]!r}"
             worst = max(worst, err)
         assert path_is_legal(crops[0], path[0], n[0], start=p.start[0], goal=p.goal[0])
     return len(scen), worst
 
 
-def test_voxel_sample(data):
+@pytest.mark.parametrize("planner", ["dijkstra", "astar"])
+def test_voxel_sample(data, planner):
     pick = lambda n: np.linspace(0, n - 1, 4).astype(int)  # noqa: E731
-    n1, e1 = check_voxel(data, "Simple", pick, size=48)
-    n2, e2 = check_voxel(data, "Complex", pick, size=48)
+    n1, e1 = check_voxel(data, "Simple", pick, size=48, planner=planner)
+    n2, e2 = check_voxel(data, "Complex", pick, size=48, planner=planner)
     assert n1 + n2 == 8 and max(e1, e2) <= REL
 
 
 @pytest.mark.slow
-def test_voxel_many(data):
+@pytest.mark.parametrize("planner", ["dijkstra", "astar"])
+def test_voxel_many(data, planner):
     pick = lambda n: np.linspace(0, n - 1, 400).astype(int)  # noqa: E731
     total, worst = 0, 0.0
     for name in ("Simple", "Complex"):
-        n, e = check_voxel(data, name, pick, size=64, batch=4)
+        n, e = check_voxel(data, name, pick, size=64, batch=4, planner=planner)
         total, worst = total + n, max(worst, e)
-    print(f"voxel: {total} problems on Simple and Complex, max relative error {worst:.3g}")
+    print(f"voxel {planner}: {total} problems on Simple and Complex, max relative error {worst:.3g}")

@@ -2,7 +2,6 @@
 
 import jax
 import numpy as np
-import pytest
 
 import pbjax.maps as maps
 import pbjax.planners as planners
