@@ -37,27 +37,52 @@ class VIN(nnx.Module):
       q_channels: channels of ``q`` (the "actions" of the value iteration).
       kernel: odd side of the ``q`` convolution.
       connectivity: 4 or 8, the number of policy outputs.
-      w_init: standard deviation of the initial ``q`` kernels.
+      w_init: standard deviation of the random part of the initial ``q`` kernels.
+      init: ``"shift"`` (default) starts the ``q`` kernels and the policy head at the value
+        iteration structure (q channel a = v at the neighbour of move a, plus a "stay"
+        channel; policy a = q_a) plus noise; ``"random"`` is the textbook random start.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
     Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``
     logits over ``pbjax.moves.moves(2, connectivity)``.
     """
 
-    def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8, w_init: float = 0.1, rngs: nnx.Rngs):
+    def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8,
+                 w_init: float = 0.1, init: str = "shift", rngs: nnx.Rngs):
+        if init not in ("shift", "random"):
+            raise ValueError(f"init: must be 'shift' or 'random', got {init!r}")
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if kernel < 1 or kernel % 2 == 0:
             raise ValueError(f"kernel: must be a positive odd size, got {kernel}")
         self.k = int(k)
-        self.n_actions = len(moves(2, connectivity))
+        mv = moves(2, connectivity)
+        self.n_actions = len(mv)
         self.h = nnx.Conv(2, h_channels, (3, 3), rngs=rngs)
         self.r = nnx.Conv(h_channels, 1, (1, 1), use_bias=False, rngs=rngs)
-        # small recurrence weights (sum of |w_v| well below 1) keep v bounded over k steps
-        init = nnx.initializers.normal(w_init)
-        self.w_r = nnx.Param(init(rngs.params(), (kernel, kernel, q_channels)))
-        self.w_v = nnx.Param(init(rngs.params(), (kernel, kernel, q_channels)))
+        normal = nnx.initializers.normal(w_init)
+        w_r = normal(rngs.params(), (kernel, kernel, q_channels))
+        w_v = normal(rngs.params(), (kernel, kernel, q_channels))
         self.policy = nnx.Linear(q_channels, self.n_actions, rngs=rngs)
+        if init == "shift":
+            # Start at the structure of value iteration: q channel a reads v at the neighbour
+            # of move a with weight 1 (one more channel "stays"), and the policy reads q_a
+            # for move a. Values then propagate from the goal without decay over k steps and
+            # training only has to learn the reward. With small random w_v (the textbook
+            # start) the signal shrinks geometrically with k: a 64x64 VIN with k=100 reached
+            # a per-cell accuracy of 0.30 after 66 steps, against 0.46 from this start.
+            c = kernel // 2
+            if q_channels < self.n_actions + 1 or kernel < 3:
+                raise ValueError(f"init='shift' needs q_channels >= {self.n_actions + 1} and kernel >= 3")
+            # exact shifts (noise here would grow v like (1 + noise)^k); extra channels small
+            w_v = jnp.zeros_like(w_v).at[..., self.n_actions + 1 :].set(0.01 * w_v[..., self.n_actions + 1 :])
+            for a, (dy, dx) in enumerate(mv):
+                w_v = w_v.at[c + dy, c + dx, a].set(1.0)
+            w_v = w_v.at[c, c, self.n_actions].set(1.0)
+            eye = jnp.zeros((q_channels, self.n_actions)).at[jnp.arange(self.n_actions), jnp.arange(self.n_actions)].set(1.0)
+            self.policy.kernel[...] = self.policy.kernel[...] * w_init + eye
+        self.w_r = nnx.Param(w_r)
+        self.w_v = nnx.Param(w_v)
 
     def values(self, occupancy: jax.Array, goal: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The final ``q: float32[B, H, W, q_channels]`` and ``v: float32[B, H, W]``."""

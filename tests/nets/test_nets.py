@@ -32,7 +32,7 @@ def _np_corr(x, w):
 
 @pytest.mark.parametrize("kernel", [3, 5])
 def test_vin_recurrence_matches_numpy_value_iteration(kernel):
-    m = VIN(k=4, h_channels=5, q_channels=3, kernel=kernel, w_init=0.5, rngs=rngs(2))
+    m = VIN(k=4, h_channels=5, q_channels=3, kernel=kernel, w_init=0.5, init="random", rngs=rngs(2))
     occ = jnp.asarray(np.random.default_rng(0).random((1, 7, 8)) < 0.3)
     goal = jnp.asarray([[3, 4]])
     q, v = nnx.jit(lambda m, o, g: m.values(o, g))(m, occ, goal)
@@ -45,6 +45,28 @@ def test_vin_recurrence_matches_numpy_value_iteration(kernel):
     qq = qr + _np_corr(vv, w_v)
     np.testing.assert_allclose(np.asarray(q[0]), qq, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(np.asarray(v[0]), qq.max(-1), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("conn,kernel", [(8, 3), (4, 5)])
+def test_vin_shift_init_reads_each_moves_neighbour(conn, kernel):
+    from pbjax.moves import moves
+
+    m = VIN(k=3, h_channels=4, q_channels=conn + 2, kernel=kernel, connectivity=conn, rngs=rngs(0))
+    w_v, c = np.asarray(m.w_v[...]), kernel // 2
+    for a, (dy, dx) in enumerate(moves(2, conn)):  # channel a = v at the neighbour of move a, exactly
+        want = np.zeros((kernel, kernel))
+        want[c + dy, c + dx] = 1.0
+        np.testing.assert_array_equal(w_v[..., a], want)
+    stay = np.zeros((kernel, kernel))
+    stay[c, c] = 1.0
+    np.testing.assert_array_equal(w_v[..., conn], stay)
+    assert np.abs(w_v[..., conn + 1]).max() < 0.05  # spare channel: small noise only
+    pol = np.asarray(m.policy.kernel[...])  # [q_channels, moves]: policy of move a ~ q_a
+    assert (np.argmax(pol[:conn], 1) == np.arange(conn)).all() and np.abs(pol[:conn] - np.eye(conn)).max() < 0.5
+    with pytest.raises(ValueError, match="q_channels >= 9"):
+        VIN(q_channels=8, rngs=rngs(0))
+    with pytest.raises(ValueError, match="init:"):
+        VIN(init="zeros", rngs=rngs(0))
 
 
 def test_grid_inputs():
@@ -74,7 +96,7 @@ def _reach(model, radius_ok, radius_far):
 
 def test_vin_receptive_field_is_k_iterations():
     k = 5  # h (3x3), the q conv of r (3x3), k q-convs of v (3x3): goal influence reaches k + 2 cells
-    _reach(VIN(k=k, h_channels=4, w_init=1.0, rngs=rngs(1)), k + 2, k + 3)  # w_init 1: no underflow
+    _reach(VIN(k=k, h_channels=4, w_init=1.0, init="random", rngs=rngs(1)), k + 2, k + 3)  # w_init 1: no underflow
 
 
 def test_gppn_receptive_field_is_k_iterations():
