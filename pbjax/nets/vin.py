@@ -9,6 +9,12 @@ original attends to the agent's cell only; dense labels train every cell at once
 The recurrence ``q = W_r * r + W_v * v`` has ``W_r * r`` computed once outside the loop and
 runs in channels-first (NCHW) layout: on the CPU this is about 2x faster for fwd+bwd than the
 textbook NHWC ``Conv([r, v])`` per iteration (``benchmarks/train_step.py``).
+
+The map is surrounded by a ring of blocked cells before ``h`` (as wide as the ``q`` kernel's
+radius). A zero-padded ``q`` conv reads ``r = v = 0`` off the map, which is as good as or
+better than the goal's value, so the borders became attractors: a hand-set exact VIN (the
+Bellman update of the movement model written into the weights) scored 0.22 per-cell
+accuracy with zero padding and 0.99 with the ring.
 """
 
 from __future__ import annotations
@@ -41,6 +47,10 @@ class VIN(nnx.Module):
       init: ``"shift"`` (default) starts the ``q`` kernels and the policy head at the value
         iteration structure (q channel a = v at the neighbour of move a, plus a "stay"
         channel; policy a = q_a) plus noise; ``"random"`` is the textbook random start.
+      reward_scale: fixed factor on ``r``. Walls must cost far more than steps; with Adam the
+        reward's range grows by about the learning rate per step, so a factor of 30 reaches
+        it some hundred steps sooner (per-cell accuracy 0.77 against 0.71 after 360 steps
+        on 32x32 maps; 10: 0.75).
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
     Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``
@@ -48,7 +58,7 @@ class VIN(nnx.Module):
     """
 
     def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8,
-                 w_init: float = 0.1, init: str = "shift", rngs: nnx.Rngs):
+                 w_init: float = 0.1, init: str = "shift", reward_scale: float = 30.0, rngs: nnx.Rngs):
         if init not in ("shift", "random"):
             raise ValueError(f"init: must be 'shift' or 'random', got {init!r}")
         if k < 1:
@@ -56,6 +66,7 @@ class VIN(nnx.Module):
         if kernel < 1 or kernel % 2 == 0:
             raise ValueError(f"kernel: must be a positive odd size, got {kernel}")
         self.k = int(k)
+        self.reward_scale = float(reward_scale)
         mv = moves(2, connectivity)
         self.n_actions = len(mv)
         self.h = nnx.Conv(2, h_channels, (3, 3), rngs=rngs)
@@ -86,8 +97,15 @@ class VIN(nnx.Module):
 
     def values(self, occupancy: jax.Array, goal: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The final ``q: float32[B, H, W, q_channels]`` and ``v: float32[B, H, W]``."""
+        # Run on the map inside a ring of blocked cells as wide as the q kernel's radius: a
+        # zero-padded q conv would read r = v = 0 outside the map, which looks like the goal
+        # (or better), so border cells would head off the map (see the class docstring).
+        p = self.w_v.shape[0] // 2
+        if p:
+            occupancy = jnp.pad(occupancy, ((0, 0), (p, p), (p, p)), constant_values=True)
+            goal = goal + p
         x = grid_inputs(occupancy, goal)
-        r = self.r(self.h(x))[:, None, :, :, 0]  # [B, 1, H, W]
+        r = self.reward_scale * self.r(self.h(x))[:, None, :, :, 0]  # [B, 1, H, W]
         w_r = jnp.transpose(self.w_r[...], (2, 0, 1))[:, None]  # OIHW [C, 1, F, F]
         w_v = jnp.transpose(self.w_v[...], (2, 0, 1))[:, None]
         qr = _conv_nchw(r, w_r)  # [B, C, H, W]
@@ -98,6 +116,8 @@ class VIN(nnx.Module):
         v0 = jnp.max(qr, 1, keepdims=True)
         v, _ = jax.lax.scan(step, v0, None, length=self.k - 1)
         q = jnp.transpose(qr + _conv_nchw(v, w_v), (0, 2, 3, 1))
+        if p:
+            q = q[:, p:-p, p:-p]
         return q, jnp.max(q, -1)
 
     def __call__(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:

@@ -20,7 +20,11 @@ from flax import nnx
 
 from pbjax.train.config import TrainConfig
 
-__all__ = ["checkpoint_manager", "latest_step", "save_state", "restore_state", "save_model", "load_model", "build_model"]
+__all__ = ["checkpoint_manager", "latest_step", "save_state", "restore_state", "save_model", "load_model", "build_model",
+           "load_init_params", "ARCH_FIELDS"]
+
+# config fields that fix the parameter shapes (k and the map shape do not)
+ARCH_FIELDS = ("model", "channels", "q_channels", "kernel", "connectivity")
 
 
 def checkpoint_manager(directory, *, max_to_keep: int = 2) -> ocp.CheckpointManager:
@@ -110,3 +114,20 @@ def load_model(path) -> tuple[nnx.Module, TrainConfig, dict]:
     nnx.replace_by_pure_dict(state, params)
     nnx.update(model, state)
     return model, cfg, blob
+
+
+def load_init_params(path, cfg: TrainConfig) -> dict:
+    """The pure-dict parameters of the saved model at ``path`` (or ``path/best``) for a run of ``cfg``.
+
+    Raises:
+      FileNotFoundError: when ``path`` holds no saved model.
+      ValueError: when its architecture differs from ``cfg``'s (naming the fields).
+    """
+    path = Path(path)
+    if (path / "best" / "config.json").is_file():
+        path = path / "best"
+    model, saved, _ = load_model(path)
+    diff = [f"{f}: {getattr(saved, f)!r} there, {getattr(cfg, f)!r} here" for f in ARCH_FIELDS if getattr(saved, f) != getattr(cfg, f)]
+    if diff:
+        raise ValueError(f"config field 'init_from': {str(path)!r} has another architecture ({'; '.join(diff)})")
+    return nnx.to_pure_dict(nnx.state(model, nnx.Param))

@@ -50,6 +50,10 @@ class TrainConfig:
       shape: generated map shape ``(H, W)``.
       max_steps_factor: learned-planner rollout cap as a multiple of ``H + W`` (not of the
         optimal path).
+      init_from: a saved model (a :func:`pbjax.train.save_model` folder or a training
+        workdir) whose parameters start this run instead of a random initialisation: fine-
+        tuning, or a curriculum from small maps to large ones. Its architecture (model,
+        channels, q_channels, kernel, connectivity) must match; ``k`` and ``shape`` may differ.
     """
 
     model: str = "vin"
@@ -76,6 +80,7 @@ class TrainConfig:
     n_maps: int = 1000
     shape: tuple = (64, 64)
     max_steps_factor: float = 8.0
+    init_from: str = ""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):

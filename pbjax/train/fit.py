@@ -274,6 +274,10 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     total = spe * cfg.epochs
     apply, init_fn, tx, step_fn, eval_fn = _functions(_compile_key(cfg))
     params = init_fn(k_init)
+    if cfg.init_from:
+        start = ckpt.load_init_params(cfg.init_from, cfg)
+        params = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), params, start)
+        log.info("parameters from %s", cfg.init_from)
     state = {"params": params, "opt_state": tx.init(params), "best_params": params, "step": jnp.asarray(0, jnp.int32)}
     meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
     manager = ckpt.checkpoint_manager(workdir / "checkpoints", max_to_keep=cfg.max_to_keep)

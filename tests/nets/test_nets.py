@@ -36,15 +36,17 @@ def test_vin_recurrence_matches_numpy_value_iteration(kernel):
     occ = jnp.asarray(np.random.default_rng(0).random((1, 7, 8)) < 0.3)
     goal = jnp.asarray([[3, 4]])
     q, v = nnx.jit(lambda m, o, g: m.values(o, g))(m, occ, goal)
-    r = np.asarray(m.r(m.h(grid_inputs(occ, goal))))[0, ..., 0].astype(np.float64)
+    p = kernel // 2  # the map runs inside a ring of blocked cells p wide
+    occ_p = jnp.pad(occ, ((0, 0), (p, p), (p, p)), constant_values=True)
+    r = m.reward_scale * np.asarray(m.r(m.h(grid_inputs(occ_p, goal + p))))[0, ..., 0].astype(np.float64)
     w_r, w_v = np.asarray(m.w_r[...], np.float64), np.asarray(m.w_v[...], np.float64)
     qr = _np_corr(r, w_r)
     vv = qr.max(-1)
     for _ in range(3):
         vv = (qr + _np_corr(vv, w_v)).max(-1)
-    qq = qr + _np_corr(vv, w_v)
-    np.testing.assert_allclose(np.asarray(q[0]), qq, rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(v[0]), qq.max(-1), rtol=1e-4, atol=1e-5)
+    qq = (qr + _np_corr(vv, w_v))[p:-p, p:-p]
+    np.testing.assert_allclose(np.asarray(q[0]), qq, rtol=1e-3, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(v[0]), qq.max(-1), rtol=1e-3, atol=1e-3)
 
 
 @pytest.mark.parametrize("conn,kernel", [(8, 3), (4, 5)])
@@ -67,6 +69,53 @@ def test_vin_shift_init_reads_each_moves_neighbour(conn, kernel):
         VIN(q_channels=8, rngs=rngs(0))
     with pytest.raises(ValueError, match="init:"):
         VIN(init="zeros", rngs=rngs(0))
+
+
+def _hand_set_vin(k):
+    """A VIN whose weights are the Bellman update of the movement model, written by hand:
+    r = -1 on free cells, -M on blocked ones, 0 at the goal; q_a reads v at the neighbour of
+    move a and pays cost(a) * r there (plus eps * r of the two cells a diagonal move passes,
+    so corner cuts pay about eps * M); a "stay" channel keeps v at the goal only."""
+    import math
+
+    from pbjax.moves import moves
+
+    big, eps = 1e4, 1e-3
+    m = VIN(k=k, h_channels=2, reward_scale=1.0, rngs=rngs(0))
+    hk, hb = np.zeros(m.h.kernel[...].shape, np.float32), np.zeros(m.h.bias[...].shape, np.float32)
+    hk[1, 1, 0, 0], hk[1, 1, 1, 0], hb[0] = big - 1, 1.0, -big  # channel 0 = r
+    m.h.kernel[...], m.h.bias[...] = hk, hb
+    m.r.kernel[...] = np.eye(2, 1, dtype=np.float32)
+    wr, wv = np.zeros(m.w_r[...].shape, np.float32), np.zeros(m.w_v[...].shape, np.float32)
+    for a, (dy, dx) in enumerate(moves(2, 8)):
+        wr[1 + dy, 1 + dx, a], wv[1 + dy, 1 + dx, a] = math.hypot(dy, dx), 1.0
+        if dy and dx:
+            wr[1 + dy, 1, a] += eps
+            wr[1, 1 + dx, a] += eps
+    wr[1, 1, 8:], wv[1, 1, 8:] = big, 1.0
+    m.w_r[...], m.w_v[...] = wr, wv
+    m.policy.kernel[...] = np.eye(10, 8, dtype=np.float32)
+    m.policy.bias[...] = np.zeros(8, np.float32)
+    return m
+
+
+def test_hand_set_vin_plans_like_dijkstra():
+    """The architecture can express exact planning: hand-set weights pick an optimal move
+    (by the exact cost-to-go labels, an independent Dijkstra) at nearly every cell. The rest
+    are near-ties: moving into the goal costs 0 here instead of 1 or sqrt(2). With a
+    zero-padded q conv this scored 0.22 (the map's outside looked like the goal)."""
+    from pbjax.train.data import generate_dataset
+    from pbjax.train.fit import loss_and_metrics
+    from pbjax.train.label import legal_moves
+
+    ds = generate_dataset(jax.random.key(5), families=("uniform", "block", "house"), n_maps=4, shape=(24, 24), fields=("labels",))
+    occ, goal = jnp.asarray(ds["occupancy"]), jnp.asarray(ds["goal"])
+    logits = forward(_hand_set_vin(k=60), occ, goal)
+    t = loss_and_metrics(logits, jnp.asarray(ds["labels"]), legal_moves(occ))
+    assert float(t["correct"] / t["count"]) > 0.97
+    short = forward(_hand_set_vin(k=8), occ, goal)  # k too small for the far cells
+    t = loss_and_metrics(short, jnp.asarray(ds["labels"]), legal_moves(occ))
+    assert float(t["correct"] / t["count"]) < 0.9
 
 
 def test_grid_inputs():

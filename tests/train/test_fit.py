@@ -78,3 +78,18 @@ def test_fit_checks_dataset(ds, tmp_path):
         fit(TrainConfig(connectivity=4, **TINY), ds, tmp_path, progress=False)
     with pytest.raises(ValueError, match="batch_size"):
         fit(TrainConfig(**{**TINY, "batch_size": 64}), ds, tmp_path, progress=False)
+
+
+def test_init_from_starts_at_saved_parameters(ds, tmp_path):
+    cfg = TrainConfig(model="vin", epochs=1, **TINY)
+    apply, params = model_fns(cfg, jax.random.key(3))
+    params = jax.tree.map(lambda x: x + 0.25, params)  # not any seed's initialisation
+    save_model(tmp_path / "small", params, cfg.replace(k=2, shape=(8, 8)))  # k and shape may differ
+    r = fit(cfg.replace(init_from=str(tmp_path / "small")), ds, tmp_path / "run", max_steps=0, progress=False)
+    assert r.step == 0 and _eq(r.params, params)
+    r = fit(cfg.replace(init_from=str(tmp_path / "small")), ds, tmp_path / "run2", max_steps=1, progress=False)
+    assert not _eq(r.params, params)  # and it trains from there
+    with pytest.raises(ValueError, match="init_from.*channels: 8 there, 6 here"):
+        fit(cfg.replace(channels=6, init_from=str(tmp_path / "small")), ds, tmp_path / "run3", progress=False)
+    with pytest.raises(FileNotFoundError, match="no saved model"):
+        fit(cfg.replace(init_from=str(tmp_path / "nothing")), ds, tmp_path / "run4", progress=False)
