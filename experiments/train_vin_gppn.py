@@ -34,12 +34,31 @@ from pbjax.planners.learned import LearnedPlanner, shipped_weights
 from pbjax.train import TrainConfig, generate_dataset, load_model, rollout_metrics, train_and_evaluate
 
 FAMILIES = ("uniform", "block", "house")
-# Full-size configs (sized for a GPU run; on the 2-core CPU use --quick or smaller --set values).
-CONFIGS = {
+# Full-size configs (``--preset gpu``): the papers' channel counts, sized for a GPU run.
+GPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=40, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(64, 64)),
     ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, batch_size=32, epochs=30, learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=28, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(28, 28)),
     ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, batch_size=32, epochs=30, learning_rate=1e-3, shape=(28, 28)),
+}
+# CPU-sized configs (``--preset cpu``, the default), sized so that both 64x64 models train in
+# well under an hour on the 2-core CPU. VIN's cost is its k value-iteration steps (h channels
+# barely matter) and k must cover the longest path in steps (~130 on 64x64 house maps), so it
+# keeps k and drops channels. GPPN's per-cell LSTM costs ~4 hidden^2 per step, so the CPU GPPN
+# is small. Both first train on 32x32 maps of the same families (a curriculum: the networks
+# are fully convolutional, and a 32x32 step costs about 1/6 of a 64x64 one), then go on from
+# those weights on 64x64 maps (``init_from``).
+CPU_CONFIGS = {
+    ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=6, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, batch_size=16, epochs=2, learning_rate=1e-3, shape=(64, 64)),
+    ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
+    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, batch_size=16, epochs=6, learning_rate=3e-3, shape=(28, 28)),
+}
+CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 300, ("28", "vin"): 1000, ("28", "gppn"): 500}
+# the 32x32 first stage of the CPU curriculum: (config changes, maps per family)
+CPU_PRETRAIN = {
+    ("64", "vin"): (dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000),
+    ("64", "gppn"): (dict(shape=(32, 32), k=12, epochs=4, learning_rate=3e-3), 600),
 }
 QUICK = dict(vin=dict(k=12, channels=16), gppn=dict(k=8, channels=16, kernel=5))
 TARGETS = {("64", "gppn"): {"success": 0.90}, ("64", "vin"): {"success": 0.80}, ("28", "gppn"): {"success": 0.979, "optimal": 0.965}}
@@ -49,7 +68,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--setups", default="64,28", help="comma list of 64, 28")
     ap.add_argument("--models", default="vin,gppn")
-    ap.add_argument("--n-train", type=int, default=3000, help="generated maps per family for train/val/test split")
+    ap.add_argument("--preset", choices=("cpu", "gpu"), default="cpu", help="model sizes: CPU-sized (default) or the papers' (GPU)")
+    ap.add_argument("--n-train", type=int, default=None,
+                    help="generated maps per family for the train/val/test split (default: 3000 for gpu, per model for cpu)")
     ap.add_argument("--n-test", type=int, default=1000, help="separately generated held-out maps per family")
     ap.add_argument("--epochs", type=int, default=None, help="override the configs' epochs")
     ap.add_argument("--workdir", default="runs/train_vin_gppn")
@@ -59,20 +80,32 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     setups = a.setups.split(",")
     models = a.models.split(",")
-    n_train, n_test = (40, 16) if a.quick else (a.n_train, a.n_test)
+    configs = CPU_CONFIGS if a.preset == "cpu" else GPU_CONFIGS
     root = Path(a.workdir)
     rows = []
     t_all = time.perf_counter()
     for setup in setups:
         for model in models:
-            cfg = CONFIGS[(setup, model)].replace(families=FAMILIES, n_maps=n_train, seed=a.seed)
+            n_train = a.n_train or (CPU_TRAIN_MAPS[(setup, model)] if a.preset == "cpu" else 3000)
+            n_test = a.n_test
+            if a.quick:
+                n_train, n_test = 40, 16
+            cfg = configs[(setup, model)].replace(families=FAMILIES, n_maps=n_train, seed=a.seed)
             if a.quick:
                 cfg = cfg.replace(shape=(16, 16) if setup == "64" else (28, 28), epochs=2, batch_size=8, **QUICK[model])
             if a.epochs is not None:
                 cfg = cfg.replace(epochs=a.epochs)
             wd = root / f"{setup}_{model}"
+            pre_seconds = 0.0
+            if a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
+                changes, n_pre = CPU_PRETRAIN[(setup, model)]
+                pre = cfg.replace(n_maps=n_pre, **changes)
+                print(f"== {setup} {model}, first stage: {pre}", flush=True)
+                pre_seconds = train_and_evaluate(pre, wd / "stage1", progress=True)["train_seconds"]
+                cfg = cfg.replace(init_from=str(wd / "stage1" / "best"))
             print(f"== {setup} {model}: {cfg}", flush=True)
             out = train_and_evaluate(cfg, wd, progress=True)
+            out["train_seconds"] += pre_seconds
             net, cfg_best, _ = load_model(wd / "best")
             planner = LearnedPlanner(model, net, cfg_best, batch_size=cfg.batch_size)
             test_ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 1000 + int(setup)), families=FAMILIES,
@@ -90,7 +123,7 @@ def main(argv=None) -> int:
                     shutil.rmtree(dst)
                 shutil.copytree(wd / "best", dst)
                 print(f"shipped {wd / 'best'} -> {dst}")
-    print(f"\nheld-out rollouts ({n_test} maps per family), total time {time.perf_counter() - t_all:.0f} s")
+    print(f"\nheld-out rollouts ({rows[0]['n'] if rows else 0} maps per family), total time {time.perf_counter() - t_all:.0f} s")
     print(f"{'setup':<6} {'model':<6} {'family':<8} {'n':>5} {'success':>8} {'optimal':>8} {'dev %':>7} {'cell acc':>8} {'train s':>8}  target")
     for r in rows:
         tgt = TARGETS.get((r["setup"], r["model"]), {})
