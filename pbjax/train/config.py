@@ -33,6 +33,9 @@ class TrainConfig:
       corner_cutting: movement model of labels and rollouts.
       optimizer: one of ``adam, adamw, sgd, rmsprop``.
       learning_rate: > 0.
+      decay_steps: 0 keeps ``learning_rate`` constant; > 0 decays it along a cosine to 0 over
+        this many steps (then stays at 0). Learned costs must be precise for far cells, where
+        routes of nearly equal length compete, and a decaying rate sharpens them.
       weight_decay: >= 0 (adamw only; must be 0 otherwise).
       momentum: sgd momentum in [0, 1).
       grad_clip: global-norm clip; 0 disables it.
@@ -65,6 +68,7 @@ class TrainConfig:
     corner_cutting: bool = False
     optimizer: str = "adam"
     learning_rate: float = 1e-3
+    decay_steps: int = 0
     weight_decay: float = 0.0
     momentum: float = 0.0
     grad_clip: float = 1.0
@@ -119,6 +123,8 @@ class TrainConfig:
             bad("momentum", "a number in [0, 1)")
         if self.grad_clip < 0:
             bad("grad_clip", "a number >= 0 (0 disables clipping)")
+        if self.decay_steps < 0:
+            bad("decay_steps", "an integer >= 0 (0: constant learning rate)")
         if self.checkpoint_every < 0 or self.seed < 0:
             bad("checkpoint_every" if self.checkpoint_every < 0 else "seed", "an integer >= 0")
         if len(self.split) != 3 or any(not isinstance(x, (int, float)) or x < 0 for x in self.split) or abs(sum(self.split) - 1) > 1e-6:

@@ -52,15 +52,17 @@ log.propagate = False  # the run's log goes to its train.log (the CLI adds a con
 
 
 def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
-    """The optax optimiser of ``cfg`` (with global-norm clipping when ``grad_clip > 0``)."""
+    """The optax optimiser of ``cfg`` (with global-norm clipping when ``grad_clip > 0``, and a
+    cosine learning-rate decay when ``decay_steps > 0``)."""
+    lr = optax.cosine_decay_schedule(cfg.learning_rate, cfg.decay_steps) if cfg.decay_steps else cfg.learning_rate
     if cfg.optimizer == "adam":
-        tx = optax.adam(cfg.learning_rate)
+        tx = optax.adam(lr)
     elif cfg.optimizer == "adamw":
-        tx = optax.adamw(cfg.learning_rate, weight_decay=cfg.weight_decay)
+        tx = optax.adamw(lr, weight_decay=cfg.weight_decay)
     elif cfg.optimizer == "sgd":
-        tx = optax.sgd(cfg.learning_rate, momentum=cfg.momentum or None)
+        tx = optax.sgd(lr, momentum=cfg.momentum or None)
     elif cfg.optimizer == "rmsprop":
-        tx = optax.rmsprop(cfg.learning_rate, momentum=cfg.momentum)
+        tx = optax.rmsprop(lr, momentum=cfg.momentum)
     else:
         raise ValueError(f"optimizer: unknown optimizer {cfg.optimizer!r}")
     return optax.chain(optax.clip_by_global_norm(cfg.grad_clip), tx) if cfg.grad_clip > 0 else tx
@@ -191,7 +193,7 @@ class FitResult:
 
 
 _COMPILE_FIELDS = ("model", "k", "channels", "q_channels", "kernel", "connectivity", "corner_cutting", "optimizer",
-                   "learning_rate", "weight_decay", "momentum", "grad_clip")
+                   "learning_rate", "decay_steps", "weight_decay", "momentum", "grad_clip")
 
 
 def _compile_key(cfg: TrainConfig) -> TrainConfig:

@@ -24,6 +24,8 @@ from pbjax.train.config import TrainConfig, load_config
         (dict(shape=(64,)), "'shape'"),
         (dict(val_metric="f1"), "'val_metric'"),
         (dict(families=()), "'families'"),
+        (dict(decay_steps=-1), "'decay_steps'.*>= 0"),
+        (dict(init_from=3), "'init_from'.*type str"),
     ],
 )
 def test_bad_values_name_the_field(kw, match):

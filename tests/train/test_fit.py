@@ -93,3 +93,22 @@ def test_init_from_starts_at_saved_parameters(ds, tmp_path):
         fit(cfg.replace(channels=6, init_from=str(tmp_path / "small")), ds, tmp_path / "run3", progress=False)
     with pytest.raises(FileNotFoundError, match="no saved model"):
         fit(cfg.replace(init_from=str(tmp_path / "nothing")), ds, tmp_path / "run4", progress=False)
+
+
+def test_cosine_decay_of_the_learning_rate():
+    import math
+
+    from pbjax.train.fit import make_optimizer
+
+    tx = make_optimizer(TrainConfig(optimizer="sgd", learning_rate=0.5, decay_steps=4, grad_clip=0.0))
+    params = {"w": jnp.zeros(())}
+    state = tx.init(params)
+    steps = []
+    for _ in range(6):  # grad 1: each update is -lr(t)
+        upd, state = tx.update({"w": jnp.ones(())}, state, params)
+        steps.append(-float(upd["w"]))
+    want = [0.5 * 0.5 * (1 + math.cos(math.pi * min(t, 4) / 4)) for t in range(6)]
+    np.testing.assert_allclose(steps, want, atol=1e-7)
+    const = make_optimizer(TrainConfig(optimizer="sgd", learning_rate=0.5, grad_clip=0.0))
+    upd, _ = const.update({"w": jnp.ones(())}, const.init(params), params)
+    assert float(upd["w"]) == -0.5
