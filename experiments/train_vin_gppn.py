@@ -49,8 +49,8 @@ GPU_CONFIGS = {
 # are fully convolutional, and a 32x32 step costs about 1/6 of a 64x64 one), then go on from
 # those weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
-    ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=6, learning_rate=1e-3, shape=(64, 64)),
-    ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, batch_size=16, epochs=2, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=16, kernel=7, batch_size=16, epochs=2, learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
     ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, batch_size=16, epochs=6, learning_rate=3e-3, shape=(28, 28)),
 }
@@ -58,10 +58,35 @@ CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 300, ("28", "vin"): 1000,
 # the 32x32 first stage of the CPU curriculum: (config changes, maps per family)
 CPU_PRETRAIN = {
     ("64", "vin"): (dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000),
-    ("64", "gppn"): (dict(shape=(32, 32), k=12, epochs=4, learning_rate=3e-3), 600),
+    ("64", "gppn"): (dict(shape=(32, 32), k=20, epochs=10, learning_rate=3e-3), 800),
 }
+# CPU runs whose learning rate decays along a cosine over the whole run
+CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("64", "gppn", "stage1")}
+
+
+def with_decay(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with ``decay_steps`` = its total number of train steps (see ``split_indices``)."""
+    n_train = int(round(cfg.split[0] * cfg.n_maps * len(cfg.families)))
+    return cfg.replace(decay_steps=(n_train // cfg.batch_size) * cfg.epochs)
+
+
 QUICK = dict(vin=dict(k=12, channels=16), gppn=dict(k=8, channels=16, kernel=5))
 TARGETS = {("64", "gppn"): {"success": 0.90}, ("64", "vin"): {"success": 0.80}, ("28", "gppn"): {"success": 0.979, "optimal": 0.965}}
+
+
+def portable_config(path: Path, heldout=None) -> None:
+    """Rewrites a shipped model's ``config.json`` without paths of the training machine: the
+    ``init_from`` folder is replaced by that first stage's own config (under ``curriculum``),
+    and the held-out results are recorded beside it."""
+    blob = json.loads(path.read_text())
+    src = blob["config"].get("init_from")
+    if src:
+        stage = json.loads((Path(src) / "config.json").read_text())
+        blob["curriculum"] = {"stage1": {k: v for k, v in stage["config"].items() if k != "init_from"}}
+        blob["config"]["init_from"] = ""
+    if heldout is not None:
+        blob["heldout"] = heldout
+    path.write_text(json.dumps(blob, indent=1))
 
 
 def main(argv=None) -> int:
@@ -100,9 +125,13 @@ def main(argv=None) -> int:
             if a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
                 changes, n_pre = CPU_PRETRAIN[(setup, model)]
                 pre = cfg.replace(n_maps=n_pre, **changes)
+                if (setup, model, "stage1") in CPU_DECAY:
+                    pre = with_decay(pre)
                 print(f"== {setup} {model}, first stage: {pre}", flush=True)
                 pre_seconds = train_and_evaluate(pre, wd / "stage1", progress=True)["train_seconds"]
                 cfg = cfg.replace(init_from=str(wd / "stage1" / "best"))
+            if a.preset == "cpu" and not a.quick and (setup, model) in CPU_DECAY:
+                cfg = with_decay(cfg)
             print(f"== {setup} {model}: {cfg}", flush=True)
             out = train_and_evaluate(cfg, wd, progress=True)
             out["train_seconds"] += pre_seconds
@@ -122,6 +151,7 @@ def main(argv=None) -> int:
                 if dst.exists():
                     shutil.rmtree(dst)
                 shutil.copytree(wd / "best", dst)
+                portable_config(dst / "config.json", heldout=[r for r in rows if r["setup"] == setup and r["model"] == model])
                 print(f"shipped {wd / 'best'} -> {dst}")
     print(f"\nheld-out rollouts ({rows[0]['n'] if rows else 0} maps per family), total time {time.perf_counter() - t_all:.0f} s")
     print(f"{'setup':<6} {'model':<6} {'family':<8} {'n':>5} {'success':>8} {'optimal':>8} {'dev %':>7} {'cell acc':>8} {'train s':>8}  target")

@@ -1,0 +1,26 @@
+"""The experiment scripts run end to end (tiny settings) and report what they claim."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_train_vin_gppn_quick(tmp_path, capsys):
+    mod = _load("train_vin_gppn")
+    assert mod.main(["--quick", "--setups", "64", "--models", "vin", "--workdir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    rows = json.loads((tmp_path / "summary.json").read_text())
+    assert [r["family"] for r in rows] == ["uniform", "block", "house"]
+    for r in rows:
+        assert r["n"] == 16 and 0.0 <= r["success"] <= 1.0 and r["optimal"] <= r["success"] and r["train_seconds"] > 0
+    assert "held-out rollouts (16 maps per family)" in out and "success>=0.800:" in out
+    assert (tmp_path / "64_vin" / "best" / "config.json").is_file() and (tmp_path / "64_vin" / "curves.png").is_file()
