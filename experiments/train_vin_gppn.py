@@ -58,7 +58,7 @@ CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 300, ("28", "vin"): 1000,
 # the 32x32 first stage of the CPU curriculum: (config changes, maps per family)
 CPU_PRETRAIN = {
     ("64", "vin"): (dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000),
-    ("64", "gppn"): (dict(shape=(32, 32), k=20, epochs=10, learning_rate=3e-3), 800),
+    ("64", "gppn"): (dict(shape=(32, 32), k=20, epochs=24, learning_rate=3e-3), 800),
 }
 # CPU runs whose learning rate decays along a cosine over the whole run
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("64", "gppn", "stage1")}
