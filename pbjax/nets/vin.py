@@ -90,8 +90,7 @@ class VIN(nnx.Module):
             for a, (dy, dx) in enumerate(mv):
                 w_v = w_v.at[c + dy, c + dx, a].set(1.0)
             w_v = w_v.at[c, c, self.n_actions].set(1.0)
-            eye = jnp.zeros((q_channels, self.n_actions)).at[jnp.arange(self.n_actions), jnp.arange(self.n_actions)].set(1.0)
-            self.policy.kernel[...] = self.policy.kernel[...] * w_init + eye
+            self.policy.kernel[...] = self.policy.kernel[...] * w_init + jnp.eye(q_channels, self.n_actions)
         self.w_r = nnx.Param(w_r)
         self.w_v = nnx.Param(w_v)
 

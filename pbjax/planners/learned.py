@@ -173,9 +173,7 @@ def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None,
                 f"(`pbjax train {name} --config FILE`) and pass checkpoint='<workdir>/best', or pass init_seed=0 for an untrained network"
             )
     if checkpoint is not None:
-        path = Path(checkpoint)
-        if (path / "best" / "config.json").is_file():  # a training workdir
-            path = path / "best"
+        path = ckpt.model_dir(checkpoint)  # a model folder or a training workdir
         model, cfg, _ = ckpt.load_model(path)
         if cfg.model != name:
             raise ValueError(f"checkpoint: {str(path)!r} holds a {cfg.model!r} model, not {name!r}")

@@ -21,7 +21,7 @@ from flax import nnx
 from pbjax.train.config import TrainConfig
 
 __all__ = ["checkpoint_manager", "latest_step", "save_state", "restore_state", "save_model", "load_model", "build_model",
-           "load_init_params", "ARCH_FIELDS"]
+           "load_init_params", "model_dir", "ARCH_FIELDS"]
 
 # config fields that fix the parameter shapes (k and the map shape do not)
 ARCH_FIELDS = ("model", "channels", "q_channels", "kernel", "connectivity")
@@ -116,6 +116,12 @@ def load_model(path) -> tuple[nnx.Module, TrainConfig, dict]:
     return model, cfg, blob
 
 
+def model_dir(path) -> Path:
+    """``path`` itself, or ``path/best`` when ``path`` is a training workdir (see :func:`pbjax.train.fit`)."""
+    path = Path(path)
+    return path / "best" if (path / "best" / "config.json").is_file() else path
+
+
 def load_init_params(path, cfg: TrainConfig) -> dict:
     """The pure-dict parameters of the saved model at ``path`` (or ``path/best``) for a run of ``cfg``.
 
@@ -123,9 +129,7 @@ def load_init_params(path, cfg: TrainConfig) -> dict:
       FileNotFoundError: when ``path`` holds no saved model.
       ValueError: when its architecture differs from ``cfg``'s (naming the fields).
     """
-    path = Path(path)
-    if (path / "best" / "config.json").is_file():
-        path = path / "best"
+    path = model_dir(path)
     model, saved, _ = load_model(path)
     diff = [f"{f}: {getattr(saved, f)!r} there, {getattr(cfg, f)!r} here" for f in ARCH_FIELDS if getattr(saved, f) != getattr(cfg, f)]
     if diff:

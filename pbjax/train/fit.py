@@ -275,15 +275,16 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
         raise ValueError(f"batch_size: {cfg.batch_size} exceeds the {len(train_idx)} training maps")
     total = spe * cfg.epochs
     apply, init_fn, tx, step_fn, eval_fn = _functions(_compile_key(cfg))
+    manager = ckpt.checkpoint_manager(workdir / "checkpoints", max_to_keep=cfg.max_to_keep)
+    resuming = resume and manager.latest_step() is not None
     params = init_fn(k_init)
-    if cfg.init_from:
+    if cfg.init_from and not resuming:  # a resumed run restores its own parameters
         start = ckpt.load_init_params(cfg.init_from, cfg)
         params = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), params, start)
         log.info("parameters from %s", cfg.init_from)
     state = {"params": params, "opt_state": tx.init(params), "best_params": params, "step": jnp.asarray(0, jnp.int32)}
     meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
-    manager = ckpt.checkpoint_manager(workdir / "checkpoints", max_to_keep=cfg.max_to_keep)
-    if resume and manager.latest_step() is not None:
+    if resuming:
         state, meta, _ = ckpt.restore_state(manager, state)
         if meta["config"] != cfg.to_dict():
             raise ValueError(f"{workdir}: its checkpoints were made with a different config; use a new workdir or resume=False")

@@ -89,6 +89,13 @@ def test_init_from_starts_at_saved_parameters(ds, tmp_path):
     assert r.step == 0 and _eq(r.params, params)
     r = fit(cfg.replace(init_from=str(tmp_path / "small")), ds, tmp_path / "run2", max_steps=1, progress=False)
     assert not _eq(r.params, params)  # and it trains from there
+    import shutil
+
+    shutil.copytree(tmp_path / "small", tmp_path / "small_kept")
+    shutil.rmtree(tmp_path / "small")  # a resumed run restores its own state, not init_from's
+    again = fit(cfg.replace(init_from=str(tmp_path / "small")), ds, tmp_path / "run2", max_steps=2, progress=False)
+    assert again.step == 2
+    shutil.copytree(tmp_path / "small_kept", tmp_path / "small")
     with pytest.raises(ValueError, match="init_from.*channels: 8 there, 6 here"):
         fit(cfg.replace(channels=6, init_from=str(tmp_path / "small")), ds, tmp_path / "run3", progress=False)
     with pytest.raises(FileNotFoundError, match="no saved model"):
