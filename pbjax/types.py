@@ -230,7 +230,7 @@ def validate_problems(p: Problems, *, check_free: bool = False) -> None:
             inside = np.all((pts >= 0) & (pts < shape), axis=1)
             if not inside.all():
                 i = int(np.argmin(inside))
-                raise _err(name, f"problem {i}: cell {pts[i].tolist()} is outside the map of shape {tuple(shape)}")
+                raise _err(name, f"problem {i}: cell {pts[i].tolist()} is outside the map of shape {tuple(int(n) for n in shape)}")
             blocked = occ_np[(np.arange(b),) + tuple(pts.T)]
             if blocked.any():
                 i = int(np.argmax(blocked))

@@ -65,7 +65,7 @@ def test_make_problems_validation_names_field():
     occ2[1, 4, 4] = True
     with pytest.raises(ValueError, match="goal: problem 1"):
         make_problems(occ2, s, g)
-    with pytest.raises(ValueError, match="start: problem 0.*outside"):
+    with pytest.raises(ValueError, match=r"start: problem 0.*outside the map of shape \(\d+, \d+\)$"):
         make_problems(occ, s - 1, g)
 
 

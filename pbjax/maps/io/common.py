@@ -181,7 +181,7 @@ def check_cells_free(maps: np.ndarray, map_index: np.ndarray, start: np.ndarray,
         inside = np.all((pts >= 0) & (pts < shape), axis=1)
         if not inside.all():
             i = int(np.argmin(inside))
-            raise ValueError(f"{name}: problem {i}: cell {pts[i].tolist()} is outside the map of shape {tuple(shape)}")
+            raise ValueError(f"{name}: problem {i}: cell {pts[i].tolist()} is outside the map of shape {tuple(int(n) for n in shape)}")
         blocked = maps[(np.asarray(map_index),) + tuple(pts.T)]
         if blocked.any():
             i = int(np.argmax(blocked))
