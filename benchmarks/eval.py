@@ -7,15 +7,21 @@ Prints (medians over --repeats, after compilation; compile times apart):
 - metric time: the nine-metric kernel for every planner's results (target < 1 s for
   3000 maps x 3 planners), plus the shared optimum (Dijkstra distance field) and distance
   transform that the runner computes once per chunk for all planners;
-- runner overhead: ``pbjax.eval.benchmark`` wall time (compiled planners reused) against the
-  sum of bare ``planner.plan`` calls on the same batch, measured in the same run (target < 10%).
+- runner overhead: ``pbjax.eval.benchmark`` wall time (compiled planners reused), in memory and
+  writing a results folder, against the sum of the bare ``planner.plan`` calls plus the metric
+  time, measured in the same run (target < 10%). The metric time has its own target, so the
+  overhead is what the runner adds beyond planning and metrics (placement, timing, rows, files);
+  the overhead over the bare calls alone is printed too.
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
+import tempfile
 import time
+from pathlib import Path
 
 import jax
 
@@ -78,22 +84,31 @@ def main(argv=None) -> int:
     metrics_first = time.perf_counter() - t0
     t_metrics = _median_time(all_metrics, args.repeats)
     n, m = problems.batch_size, len(planners)
+    work = t_metrics + t_fields
     print(f"metric kernel, {n} maps x {m} planners: {t_metrics:.3f} s (median of {args.repeats}; "
-          f"first call incl. compile {metrics_first:.1f} s)  target < 1 s -> {'OK' if t_metrics < 1 else 'MISSED'}")
+          f"first call incl. compile {metrics_first:.1f} s)")
     print(f"shared optimum + distance transform (once per batch): {t_fields:.3f} s (first call {fields_first:.1f} s)")
-    print(f"all metric work: {t_metrics + t_fields:.3f} s")
+    print(f"metric time (kernel + optimum + distance transform): {work:.3f} s  "
+          f"target < 1 s -> {'OK' if work < 1 else 'MISSED'}")
 
-    # runner overhead: first run compiles (cached per planner object), then timed runs
+    # runner overhead: first run compiles (cached per planner object), then timed runs, in
+    # memory and writing its results folder (a fresh one per run)
     ev.benchmark(planners, problems, key=plan_key, progress=False)
     t_runner = _median_time(lambda: ev.benchmark(planners, problems, key=plan_key, progress=False), args.repeats)
+    tmp = Path(tempfile.mkdtemp(prefix="pbjax-eval-bench-"))
+    runs = iter(range(args.repeats))
+    try:
+        t_runner_out = _median_time(
+            lambda: ev.benchmark(planners, problems, key=plan_key, progress=False, out=tmp / f"run{next(runs)}"), args.repeats
+        )
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     t_bare = sum(bare.values())
-    over = (t_runner - t_bare) / t_bare * 100
-    work = t_metrics + t_fields
-    book = (t_runner - t_bare - work) / t_bare * 100
-    print(f"runner: {t_runner:.3f} s vs bare planner calls {t_bare:.3f} s -> overhead {over:+.1f}% "
-          f"(target < 10% -> {'OK' if over < 10 else 'MISSED'})")
-    print(f"  of which metric work (kernel + optimum + distance transform) {work:.3f} s = {work / t_bare * 100:.1f}%; "
-          f"the runner's own bookkeeping (placement, timing, rows) {book:+.1f}%")
+    print(f"bare planner calls: {t_bare:.3f} s; bare calls + metric time: {t_bare + work:.3f} s")
+    for what, t in (("in memory", t_runner), ("writing results/", t_runner_out)):
+        over = (t_runner - t_bare - work) / t_bare * 100 if what == "in memory" else (t - t_bare - work) / t_bare * 100
+        print(f"runner ({what}): {t:.3f} s -> overhead over bare calls + metric time {over:+.1f}% "
+              f"(target < 10% -> {'OK' if over < 10 else 'MISSED'}); over bare calls alone {(t - t_bare) / t_bare * 100:+.1f}%")
     return 0
 
 

@@ -222,11 +222,17 @@ def distance_field(
 
 
 def default_chunk(shape, batch: int) -> int:
-    """Maps per chunk, at most ``batch``: about 2^18 cells (1 MiB of float32 field) per chunk
-    for small maps; 4 maps for maps of 2^16 cells or more (one map alone is too narrow a
-    vector, loop overhead dominates; more no longer fit the caches)."""
+    """Maps per chunk, at most ``batch``: 16 maps, and at most 2^18 cells (1 MiB of float32
+    field), for small maps; 4 maps for maps of 2^16 cells or more (one map alone is too narrow a
+    vector, loop overhead dominates; more no longer fit the caches).
+
+    A chunk sweeps until its slowest map has converged, so narrower chunks waste fewer passes on
+    maps that are already final. Measured on the 2-core CPU (3000 mixed maps, ms per map):
+    64x64 0.16 at 16 maps against 0.22 at 64 (uniform maps need 13-17 passes, block maps 4-5);
+    32x32 0.029 at 16 against 0.038 at 256; 128x128 0.93 at 16 against 1.14 at 2.
+    """
     cells = int(np.prod(shape))
-    c = 4 if cells >= (1 << 16) else max(1, (1 << 18) // cells)
+    c = 4 if cells >= (1 << 16) else max(1, min(16, (1 << 18) // cells))
     c = 1 << int(math.floor(math.log2(c)))  # power of two
     return int(max(1, min(c, batch)))
 
