@@ -32,9 +32,15 @@ Behaviour, per problem:
   AORRTC returns ``[goal, goal]`` as an exact solution when start and goal see each other.)
 - ``simplify`` runs OMPL's path simplifier (exact motion checks) and ``interpolate`` inserts
   states along the path; both are recorded in ``extras``.
-- ``visited``: the cells touched by the planner data's vertices and edges (tree or roadmap);
-  ``expansions``: the number of planner-data vertices. For AORRTC (exports no planner data)
-  and BIT* (reading it leaks the space information in OMPL 2.0.1) ``visited`` is None, so the
+- ``visited``: the cells touched by the vertices and edges of the tree or roadmap;
+  ``expansions``: the number of planner-data vertices. For RRT, RRT-Connect and PRM the tree or
+  roadmap is recorded from the collision callbacks while the planner runs (each of them adds
+  an edge exactly for every motion check that succeeds, and PRM a milestone for every valid
+  sample; a test checks the record against the planner data), which avoids exporting the
+  planner data (up to a third of the solve time). PRM's planner data leaves out isolated
+  milestones; the record counts them. Every other planner, or
+  ``search_space="planner_data"``, reads ``getPlannerData``. For
+  AORRTC (exports no planner data) and BIT* (reading it leaks the space information in OMPL 2.0.1) ``visited`` is None, so the
   search-space metric is NaN, expansions are 0 and ``extras["has_planner_data"]`` is False.
 
 Seeds and determinism: problem ``i`` gets the OMPL seed ``fold_in(key, i)`` (32 bits, never
@@ -147,6 +153,18 @@ OMPL_IDS = {
     "SORRTstar": "sorrt_star",
     "AORRTC": "aorrtc",
 }
+# Planners whose tree or roadmap is recorded from the collision callbacks during the solve
+# (``search_space="auto"``): an edge for every successful motion check (OMPL 2.0.1: RRT and
+# RRT-Connect add a new vertex and edge exactly when ``checkMotion`` succeeds, PRM's
+# addMilestone adds an edge exactly when it does), plus these vertices: "start" / "goal" (tree
+# roots) and "valid" (every state the validity checker accepts: each PRM sample, start and goal
+# become milestones). test_ompl checks the record against the planner data: the same cells and
+# vertex count for RRT and RRT-Connect; for PRM the same edges, while the planner data omits
+# the roadmap's isolated milestones (PRM::getPlannerData exports start, goal and edges only),
+# which the record keeps.
+_RECORDED_TREES = {"RRT": ("start",), "RRTConnect": ("start", "goal"), "PRM": ("valid",)}
+_SEARCH_SPACES = ("auto", "planner_data")
+_RECORD_CHECK: Optional[Callable] = None  # test hook: called with (spec, record, planner data) per solve
 # Planners whose planner data the adapter does not read (checked on OMPL 2.0.1): their results
 # have ``visited=None`` (search-space metric NaN) and 0 expansions.
 _NO_PLANNER_DATA = {
@@ -166,6 +184,7 @@ _ADAPTER_OPTIONS = (
     "executor",
     "chunk_size",
     "log_level",
+    "search_space",
 )
 # Just under eval's 0.5-cell success radius, leaving room for the float32 rounding of paths.
 DEFAULT_GOAL_THRESHOLD = 0.499
@@ -277,6 +296,7 @@ class _Spec:
     goal_threshold: float
     log_level: str
     has_planner_data: bool
+    search_space: str = "auto"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -386,18 +406,25 @@ def _motion_validator_class():
         class ExactMotionValidator(ob.MotionValidator):
             """Segment valid iff every cell it touches is free (supercover walk); counts checks."""
 
-            def __init__(self, si, grid: ExactGrid, budget: "_Budget"):
+            def __init__(self, si, grid: ExactGrid, budget: "_Budget", record: Optional[list] = None):
                 super().__init__(si)
                 self.nd = grid.ndim
                 self.free2 = grid.segment_free2
                 self.free3 = grid.segment_free3
                 self.budget = budget
+                self.record = record  # endpoints of every successful check, while not None
 
             def checkMotion(self, s1, s2):
                 self.budget.tick()
                 if self.nd == 2:
-                    return self.free2(s1[0], s1[1], s2[0], s2[1])
-                return self.free3(s1[0], s1[1], s1[2], s2[0], s2[1], s2[2])
+                    m = (s1[0], s1[1], s2[0], s2[1])
+                    ok = self.free2(*m)
+                else:
+                    m = (s1[0], s1[1], s1[2], s2[0], s2[1], s2[2])
+                    ok = self.free3(*m)
+                if ok and self.record is not None:
+                    self.record.append(m)
+                return ok
 
         _MV = ExactMotionValidator
     return _MV
@@ -515,13 +542,26 @@ def _solve_ompl(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) ->
     budget = _Budget(spec.max_iterations)
     state_valid = grid.state_valid
     tick = budget.tick
+    roots = _RECORDED_TREES.get(spec.ompl_class) if spec.search_space == "auto" and spec.has_planner_data else None
+    motions: Optional[list] = [] if roots is not None else None
+    valid_states: list = []
+    if roots is not None and "valid" in roots:
+        record_state = valid_states.append
 
-    def valid(state) -> bool:
-        tick()
-        return state_valid(state)
+        def valid(state) -> bool:
+            tick()
+            ok = state_valid(state)
+            if ok:
+                record_state(tuple(state[k] for k in range(nd)))
+            return ok
+    else:
+
+        def valid(state) -> bool:
+            tick()
+            return state_valid(state)
 
     si.setStateValidityChecker(valid)
-    mv = _motion_validator_class()(si, grid, budget)
+    mv = _motion_validator_class()(si, grid, budget, motions)
     si.setMotionValidator(mv)
     si.setup()
     ss = og.SimpleSetup(si)
@@ -548,6 +588,7 @@ def _solve_ompl(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) ->
     t0 = time.perf_counter()
     status = ss.solve(ptc)
     solve_time = time.perf_counter() - t0
+    mv.record = None  # the tree is complete; simplification's checks are not part of it
     iterations = budget.count
     budget.ptc = None
     pdef = ss.getProblemDefinition()
@@ -571,8 +612,15 @@ def _solve_ompl(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) ->
             interpolated = True
         path = np.array([[s[k] for k in range(nd)] for s in geo.getStates()], dtype=np.float64).reshape(-1, nd)
         del geo
-    verts, ea, eb = _planner_data(ob, si, ss, nd) if spec.has_planner_data else (np.zeros((0, nd)), [], [])
-    nv = len(verts)
+    if roots is not None:
+        verts, ea, eb, nv = _recorded_tree(nd, roots, motions, valid_states, start, goal)
+        if _RECORD_CHECK is not None:  # tests: compare the record with the planner data
+            _RECORD_CHECK(spec, (verts, ea, eb, nv), _planner_data(ob, si, ss, nd))
+    elif spec.has_planner_data:
+        verts, ea, eb = _planner_data(ob, si, ss, nd)
+        nv = len(verts)
+    else:
+        verts, ea, eb, nv = np.zeros((0, nd)), [], [], 0
     status_code = int(status)
     # Release in dependency order: nothing may keep the Python motion validator alive past
     # the SpaceInformation that holds it (that is what nanobind would report as a leak).
@@ -591,9 +639,25 @@ def _solve_ompl(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) ->
         "has_planner_data": spec.has_planner_data and nv > 0,
         "expansions": nv,
         "vertices": verts,
-        "edge_a": verts[ea] if len(ea) else np.zeros((0, nd)),
-        "edge_b": verts[eb] if len(eb) else np.zeros((0, nd)),
+        "edge_a": ea if roots is not None else (verts[ea] if len(ea) else np.zeros((0, nd))),
+        "edge_b": eb if roots is not None else (verts[eb] if len(eb) else np.zeros((0, nd))),
     }
+
+
+def _recorded_tree(nd: int, roots, motions: list, valid_states: list, start, goal):
+    """Vertices ``float64[V, nd]``, edge endpoints ``float64[E, nd]`` twice, and the vertex
+    count, from the callbacks' record (see ``_RECORDED_TREES``); no planner-data export."""
+    seg = np.asarray(motions, np.float64).reshape(-1, 2 * nd)
+    pts = [np.asarray(valid_states, np.float64).reshape(-1, nd)]
+    if "valid" in roots:  # every accepted sample is a milestone (start and goal are checked twice)
+        nv = len(set(valid_states))
+    else:  # a tree: one new vertex per successful motion, plus the roots
+        nv = len(roots) + len(seg)
+    if "start" in roots:
+        pts.append(np.asarray(start, np.float64).reshape(1, nd))
+    if "goal" in roots:
+        pts.append(np.asarray(goal, np.float64).reshape(1, nd))
+    return np.concatenate(pts), seg[:, :nd], seg[:, nd:], nv
 
 
 def _planner_data(ob, si, ss, nd: int):
@@ -720,6 +784,7 @@ def _factory(name: str, cls_name: Optional[str]):
         executor: Optional[cf.Executor] = None,
         chunk_size: Optional[int] = None,
         log_level: str = "none",
+        search_space: str = "auto",
         **params,
     ) -> OMPLPlanner:
         if time_limit is None and max_iterations is None:
@@ -742,6 +807,8 @@ def _factory(name: str, cls_name: Optional[str]):
             raise ValueError(f"planner {name!r}: workers must be a positive int or None, got {workers!r}")
         if executor is not None and not hasattr(executor, "submit"):
             raise TypeError(f"planner {name!r}: executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
+        if search_space not in _SEARCH_SPACES:
+            raise ValueError(f"planner {name!r}: search_space must be one of {_SEARCH_SPACES}, got {search_space!r}")
         if chunk_size is not None and (not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1):
             raise ValueError(f"planner {name!r}: chunk_size must be a positive int or None, got {chunk_size!r}")
         spec_params = planner_parameters(name)
@@ -770,6 +837,7 @@ def _factory(name: str, cls_name: Optional[str]):
             goal_threshold=float(goal_threshold),
             log_level=log_level,
             has_planner_data=cls_name not in _NO_PLANNER_DATA,
+            search_space=search_space,
         )
         return OMPLPlanner(name=name, spec=spec, workers=None if workers is None else int(workers), executor=executor, chunk_size=chunk_size)
 

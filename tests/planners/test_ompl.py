@@ -271,6 +271,51 @@ def test_visited_and_expansions_cover_the_tree():
     assert bit.visited is None and not np.asarray(bit.extras["has_planner_data"]).any()
 
 
+@pytest.mark.parametrize("name", ["rrt", "rrt_connect", "prm"])
+@pytest.mark.parametrize("shape", [(40, 40), (8, 16, 16)])
+def test_recorded_tree_matches_the_planner_data(name, shape, monkeypatch):
+    """RRT, RRT-Connect and PRM record their tree / roadmap from the collision callbacks
+    instead of exporting the planner data. In the same solve, compare the record with OMPL's
+    planner data: RRT and RRT-Connect give the same cells and vertex count; for PRM every
+    planner-data edge was recorded, and the record's extra vertices are exactly PRM's isolated
+    milestones (its getPlannerData exports start, goal and edges only)."""
+    from pbjax.maps import generate
+    from pbjax.planners import ompl as O
+
+    seen = []
+
+    def check(spec, record, pd):
+        verts, a, b, nv = record
+        pv, ea, eb = pd
+        nd = pv.shape[1]
+        pa = pv[ea] if len(ea) else np.zeros((0, nd))
+        pb = pv[eb] if len(eb) else np.zeros((0, nd))
+        mine = visited_cells(verts, a, b, shape)
+        theirs = visited_cells(pv, pa, pb, shape)
+        rec_edges = {frozenset((tuple(x), tuple(y))) for x, y in zip(a, b)}
+        pd_edges = {frozenset((tuple(x), tuple(y))) for x, y in zip(pa, pb)}
+        if spec.ompl_class == "PRM":
+            assert pd_edges <= rec_edges
+            assert (theirs <= mine).all()
+            ends = {tuple(v) for e in rec_edges for v in e}
+            isolated = [v for v in {tuple(v) for v in verts} if v not in ends]
+            assert nv == len(pv) + len([v for v in isolated if v not in {tuple(x) for x in pv}])
+            np.testing.assert_array_equal(mine, theirs | visited_cells(np.asarray(isolated).reshape(-1, nd), np.zeros((0, nd)), np.zeros((0, nd)), shape))
+        else:  # RRT-Connect's planner data adds the edge that joins its two trees
+            assert rec_edges <= pd_edges and len(pd_edges - rec_edges) <= 1
+            np.testing.assert_array_equal(mine, theirs)
+            assert nv == len(pv)
+        seen.append(nv)
+
+    monkeypatch.setattr(O, "_RECORD_CHECK", check)
+    p = generate("block", jax.random.key(5), 4, shape=shape)
+    res = make(name, time_limit=None, max_iterations=2000, workers=1).plan(jax.random.key(1), p)
+    assert len(seen) == p.batch_size and min(seen) > 1
+    np.testing.assert_array_equal(np.asarray(res.expansions), seen)
+    with pytest.raises(ValueError, match="search_space"):
+        make(name, search_space="tree")
+
+
 # ------------------------------------------------------------------ exact grid
 def test_exact_grid_is_never_laxer_than_the_reference():
     rng = np.random.default_rng(0)  # test data only
