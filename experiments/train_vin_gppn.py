@@ -74,15 +74,21 @@ QUICK = dict(vin=dict(k=12, channels=16), gppn=dict(k=8, channels=16, kernel=5))
 TARGETS = {("64", "gppn"): {"success": 0.90}, ("64", "vin"): {"success": 0.80}, ("28", "gppn"): {"success": 0.979, "optimal": 0.965}}
 
 
-def portable_config(path: Path, heldout=None) -> None:
+def portable_config(path: Path, heldout=None, init=None) -> None:
     """Rewrites a shipped model's ``config.json`` without paths of the training machine: the
-    ``init_from`` folder is replaced by that first stage's own config (under ``curriculum``),
-    and the held-out results are recorded beside it."""
+    ``init_from`` folder is replaced by the configs of the stages before it (under
+    ``curriculum``, ``stage1`` first), and the held-out results are recorded beside it.
+
+    ``init``: the ``config.json`` contents of the ``init_from`` folder, read before that folder
+    may be replaced (continuing the shipped model ships over its own folder); default: read it
+    now."""
     blob = json.loads(path.read_text())
     src = blob["config"].get("init_from")
     if src:
-        stage = json.loads((Path(src) / "config.json").read_text())
-        blob["curriculum"] = {"stage1": {k: v for k, v in stage["config"].items() if k != "init_from"}}
+        stage = init if init is not None else json.loads((Path(src) / "config.json").read_text())
+        chain = dict(stage.get("curriculum", {}))
+        chain[f"stage{len(chain) + 1}"] = {k: v for k, v in stage["config"].items() if k != "init_from"}
+        blob["curriculum"] = chain
         blob["config"]["init_from"] = ""
     if heldout is not None:
         blob["heldout"] = heldout
@@ -101,12 +107,17 @@ def main(argv=None) -> int:
     ap.add_argument("--workdir", default="runs/train_vin_gppn")
     ap.add_argument("--quick", action="store_true", help="tiny run: 16x16 / 28x28 maps, small models, 2 epochs, few maps")
     ap.add_argument("--ship", action="store_true", help="copy the best 64x64 models into pbjax/nets/weights/")
+    ap.add_argument("--init-from", default=None,
+                    help="start from this saved model instead of the CPU first stage, e.g. pbjax/nets/weights/vin to "
+                         "continue training the shipped VIN (one setup and model only)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     setups = a.setups.split(",")
     models = a.models.split(",")
     configs = CPU_CONFIGS if a.preset == "cpu" else GPU_CONFIGS
     root = Path(a.workdir)
+    if a.init_from and len(setups) * len(models) != 1:
+        ap.error("--init-from: give exactly one --setups and one --models")
     rows = []
     t_all = time.perf_counter()
     for setup in setups:
@@ -122,7 +133,12 @@ def main(argv=None) -> int:
                 cfg = cfg.replace(epochs=a.epochs)
             wd = root / f"{setup}_{model}"
             pre_seconds = 0.0
-            if a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
+            if a.init_from:
+                cfg = cfg.replace(init_from=str(Path(a.init_from).resolve()))
+                # what the started-from model cost to train (recorded by this script when shipped)
+                for r in json.loads((Path(a.init_from) / "config.json").read_text()).get("heldout", [])[:1]:
+                    pre_seconds = float(r.get("train_seconds", 0.0))
+            elif a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
                 changes, n_pre = CPU_PRETRAIN[(setup, model)]
                 pre = cfg.replace(n_maps=n_pre, **changes)
                 if (setup, model, "stage1") in CPU_DECAY:
@@ -134,6 +150,8 @@ def main(argv=None) -> int:
                 cfg = with_decay(cfg)
             print(f"== {setup} {model}: {cfg}", flush=True)
             out = train_and_evaluate(cfg, wd, progress=True)
+            init_blob = json.loads((Path(cfg.init_from) / "config.json").read_text()) if cfg.init_from else None
+            print(f"trained in {out['train_seconds']:.0f} s (+{pre_seconds:.0f} s before this stage)", flush=True)
             out["train_seconds"] += pre_seconds
             net, cfg_best, _ = load_model(wd / "best")
             planner = LearnedPlanner(model, net, cfg_best, batch_size=cfg.batch_size)
@@ -151,7 +169,7 @@ def main(argv=None) -> int:
                 if dst.exists():
                     shutil.rmtree(dst)
                 shutil.copytree(wd / "best", dst)
-                portable_config(dst / "config.json", heldout=[r for r in rows if r["setup"] == setup and r["model"] == model])
+                portable_config(dst / "config.json", heldout=[r for r in rows if r["setup"] == setup and r["model"] == model], init=init_blob)
                 print(f"shipped {wd / 'best'} -> {dst}")
     print(f"\nheld-out rollouts ({rows[0]['n'] if rows else 0} maps per family), total time {time.perf_counter() - t_all:.0f} s")
     print(f"{'setup':<6} {'model':<6} {'family':<8} {'n':>5} {'success':>8} {'optimal':>8} {'dev %':>7} {'cell acc':>8} {'train s':>8}  target")

@@ -24,3 +24,17 @@ def test_train_vin_gppn_quick(tmp_path, capsys):
         assert r["n"] == 16 and 0.0 <= r["success"] <= 1.0 and r["optimal"] <= r["success"] and r["train_seconds"] > 0
     assert "held-out rollouts (16 maps per family)" in out and "success>=0.800:" in out
     assert (tmp_path / "64_vin" / "best" / "config.json").is_file() and (tmp_path / "64_vin" / "curves.png").is_file()
+
+
+def test_portable_config_keeps_the_whole_curriculum(tmp_path):
+    """A model continued from a shipped one (itself from a first stage) records both earlier
+    stages, in order, and no path of the training machine."""
+    mod = _load("train_vin_gppn")
+    shipped = {"config": {"k": 64, "shape": [32, 32], "init_from": ""}, "curriculum": {"stage1": {"k": 32, "shape": [16, 16]}}}
+    cont = tmp_path / "config.json"
+    cont.write_text(json.dumps({"config": {"k": 128, "shape": [64, 64], "init_from": "/machine/path/weights/vin"}}))
+    mod.portable_config(cont, heldout=[{"success": 0.5}], init=shipped)
+    blob = json.loads(cont.read_text())
+    assert blob["config"]["init_from"] == "" and "/machine" not in cont.read_text()
+    assert blob["curriculum"] == {"stage1": {"k": 32, "shape": [16, 16]}, "stage2": {"k": 64, "shape": [32, 32]}}
+    assert blob["heldout"] == [{"success": 0.5}]
