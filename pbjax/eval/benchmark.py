@@ -296,10 +296,27 @@ def _to_csv(df: pd.DataFrame) -> str:
     return buf.getvalue()
 
 
-def _read_csv(path: Path) -> pd.DataFrame:
+def _read_csv(path) -> pd.DataFrame:
     df = pd.read_csv(path, keep_default_na=True, dtype={"planner": str, "family": str, "map_name": str})
     df["family"] = df["family"].fillna("")
     return df
+
+
+def _join_csv(paths: list) -> str:
+    """One CSV text from chunk files written by :func:`_to_csv`: the header of
+    :data:`RESULT_COLUMNS`, then every file's rows as written (no parse and re-format:
+    serialising is the slow part)."""
+    header = ",".join(RESULT_COLUMNS)
+    parts = []
+    for path in paths:
+        head, _, rows = path.read_text().partition("\n")
+        if head != header:
+            raise ValueError(
+                f"out: {path} has columns {head!r}, expected {header!r}; it holds results of another pbjax version "
+                "(delete the folder or pick another)"
+            )
+        parts.append(rows)
+    return header + "\n" + "".join(parts)
 
 
 def _manifest(out: Path, config: dict) -> None:
@@ -429,8 +446,9 @@ def benchmark(
     order = [(r.label, t, c) for r in runners for t in range(int(trials)) for c in range(n_chunks)]
     if out is None:
         return pd.concat([frames[o] for o in order], ignore_index=True)
-    df = pd.concat([_read_csv(_chunk_path(out, *o)) for o in order], ignore_index=True)
-    atomic_write_text(out / "results.csv", _to_csv(df))
+    text = _join_csv([_chunk_path(out, *o) for o in order])
+    atomic_write_text(out / "results.csv", text)
+    df = _read_csv(io.StringIO(text))
     prov = provenance(seeds={"seed": seed, "trials": int(trials)}, generator=generator, extra={"config": config, "load_time_s": load_time})
     write_json(out / "results.provenance.json", prov)
     return df

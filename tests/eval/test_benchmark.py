@@ -145,9 +145,19 @@ def test_resume_after_interruption(tmp_path):
     # a third run finds everything done and returns the same rows from disk
     third = benchmark({"astar": Counting(astar), "straight": StraightLine()}, p, key=1, trials=2, chunk_size=8, out=out)
     pd.testing.assert_frame_equal(third, resumed)
+    # results.csv holds exactly the returned rows, and an in-memory run gives the same rows
+    pd.testing.assert_frame_equal(pd.read_csv(out / "results.csv", dtype={"family": str}).fillna({"family": ""}), third)
+    mem = benchmark({"astar": astar, "straight": StraightLine()}, p, key=1, trials=2, chunk_size=8)
+    pd.testing.assert_frame_equal(mem.drop(columns=TIMING + ["memory_batch_mb", "max_memory"]),
+                                  full.drop(columns=TIMING + ["memory_batch_mb", "max_memory"]), check_dtype=False)
     # resuming with different settings into the same folder is refused
     with pytest.raises(ValueError, match="different run"):
         benchmark(["astar"], p, key=1, trials=2, chunk_size=8, out=out)
+    # a chunk file with other columns (another pbjax version) is refused, naming the file
+    first = sorted((out / "chunks").glob("*.csv"))[0]
+    first.write_text(first.read_text().replace("planner,", "planner_name,", 1))
+    with pytest.raises(ValueError, match=f"{first.name}.*columns"):
+        benchmark({"astar": astar, "straight": StraightLine()}, p, key=1, trials=2, chunk_size=8, out=out)
 
 
 def test_bad_arguments():
