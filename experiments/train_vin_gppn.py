@@ -52,16 +52,16 @@ CPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
     ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=16, kernel=7, batch_size=16, epochs=2, learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
-    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, batch_size=16, epochs=6, learning_rate=3e-3, shape=(28, 28)),
+    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, batch_size=16, epochs=50, learning_rate=3e-3, shape=(28, 28)),
 }
-CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 300, ("28", "vin"): 1000, ("28", "gppn"): 500}
+CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 300, ("28", "vin"): 1000, ("28", "gppn"): 1000}
 # the 32x32 first stage of the CPU curriculum: (config changes, maps per family)
 CPU_PRETRAIN = {
     ("64", "vin"): (dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000),
     ("64", "gppn"): (dict(shape=(32, 32), k=20, epochs=24, learning_rate=3e-3), 800),
 }
 # CPU runs whose learning rate decays along a cosine over the whole run
-CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("64", "gppn", "stage1")}
+CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("64", "gppn", "stage1"), ("28", "gppn")}
 
 
 def with_decay(cfg: TrainConfig) -> TrainConfig:
