@@ -18,21 +18,11 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import jax
-
-
-def _median_time(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def main(argv=None) -> int:
@@ -47,6 +37,7 @@ def main(argv=None) -> int:
 
     from pbjax import eval as ev
     from pbjax import planners as registry
+    from pbjax.eval.benchmark import median_seconds
     from pbjax.eval.metrics import clearance_field, metrics, optimal_lengths
 
     shape = tuple(int(x) for x in args.shape.split("x"))
@@ -66,7 +57,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         results[name] = jax.block_until_ready(p.plan(plan_key, problems))
         first = time.perf_counter() - t0
-        bare[name] = _median_time(lambda p=p: p.plan(plan_key, problems), args.repeats)
+        bare[name] = median_seconds(lambda p=p: p.plan(plan_key, problems), args.repeats)
         print(f"  bare {name:<10} {bare[name]:8.3f} s/batch  (first call incl. compile {first:.1f} s)")
 
     # metrics: shared fields once, the kernel per planner
@@ -74,7 +65,7 @@ def main(argv=None) -> int:
     opt = jax.block_until_ready(optimal_lengths(problems))
     edt = jax.block_until_ready(clearance_field(problems))
     fields_first = time.perf_counter() - t0
-    t_fields = _median_time(lambda: (optimal_lengths(problems), clearance_field(problems)), args.repeats)
+    t_fields = median_seconds(lambda: (optimal_lengths(problems), clearance_field(problems)), args.repeats)
 
     def all_metrics():
         return [metrics(problems, r, optimal=opt, clearance=edt) for r in results.values()]
@@ -82,7 +73,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     jax.block_until_ready(all_metrics())
     metrics_first = time.perf_counter() - t0
-    t_metrics = _median_time(all_metrics, args.repeats)
+    t_metrics = median_seconds(all_metrics, args.repeats)
     n, m = problems.batch_size, len(planners)
     work = t_metrics + t_fields
     print(f"metric kernel, {n} maps x {m} planners: {t_metrics:.3f} s (median of {args.repeats}; "
@@ -94,11 +85,11 @@ def main(argv=None) -> int:
     # runner overhead: first run compiles (cached per planner object), then timed runs, in
     # memory and writing its results folder (a fresh one per run)
     ev.benchmark(planners, problems, key=plan_key, progress=False)
-    t_runner = _median_time(lambda: ev.benchmark(planners, problems, key=plan_key, progress=False), args.repeats)
+    t_runner = median_seconds(lambda: ev.benchmark(planners, problems, key=plan_key, progress=False), args.repeats)
     tmp = Path(tempfile.mkdtemp(prefix="pbjax-eval-bench-"))
     runs = iter(range(args.repeats))
     try:
-        t_runner_out = _median_time(
+        t_runner_out = median_seconds(
             lambda: ev.benchmark(planners, problems, key=plan_key, progress=False, out=tmp / f"run{next(runs)}"), args.repeats
         )
     finally:

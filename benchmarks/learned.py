@@ -15,20 +15,10 @@ Example::
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import jax
 import numpy as np
-
-
-def _median(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def main(argv=None) -> int:
@@ -43,6 +33,7 @@ def main(argv=None) -> int:
 
     from pbjax import eval as ev
     from pbjax import planners as registry
+    from pbjax.eval.benchmark import median_seconds
     from pbjax.planners.learned import rollout
 
     families = args.families.split(",")
@@ -55,7 +46,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     jax.block_until_ready(base.plan(plan_key, problems))
     first = time.perf_counter() - t0
-    t_base = _median(lambda: base.plan(plan_key, problems), args.repeats)
+    t_base = median_seconds(lambda: base.plan(plan_key, problems), args.repeats)
     print(f"  {'astar':<6} {1e3 * t_base / b:9.3f} ms/map (first call incl. compile {first:.1f} s)  [baseline]")
 
     for name in args.planners.split(","):
@@ -63,15 +54,15 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         res = jax.block_until_ready(p.plan(plan_key, problems))
         first = time.perf_counter() - t0
-        t_plan = _median(lambda: p.plan(plan_key, problems), args.repeats)
-        t_fwd = _median(lambda: p.policy(problems), args.repeats)
+        t_plan = median_seconds(lambda: p.plan(plan_key, problems), args.repeats)
+        t_fwd = median_seconds(lambda: p.policy(problems), args.repeats)
         logits, legal = p.policy(problems)
         cap = p.cap(problems.shape)
 
         def roll():
             return rollout(logits, legal, problems.start, problems.goal, max_steps=cap, connectivity=p.config.connectivity)
 
-        t_roll = _median(roll, args.repeats)
+        t_roll = median_seconds(roll, args.repeats)
         m = ev.metrics(problems, res)
         fam = np.asarray(problems.family_id)
         ok = np.asarray(m["success"])

@@ -41,7 +41,7 @@ from pbjax.fileio import atomic_write_text
 from pbjax.progress import Progress
 from pbjax.types import Problems, validate_problems, validate_result
 
-__all__ = ["benchmark", "resolve_planners", "time_planner", "Progress", "RESULT_COLUMNS"]
+__all__ = ["benchmark", "resolve_planners", "time_planner", "median_seconds", "Progress", "RESULT_COLUMNS"]
 
 #: Columns of every results DataFrame, in order (metric columns as in DESIGN.md §5).
 RESULT_COLUMNS = (
@@ -233,15 +233,21 @@ class _Runner:
         return result, seconds, compile_s, mem, per_time, per_mem
 
 
+def median_seconds(fn, repeats: int = 3) -> float:
+    """Median wall seconds of ``fn()`` over ``repeats`` calls, each to ``block_until_ready``
+    (no warm-up: call it once first to keep compilation out)."""
+    ts = []
+    for _ in range(int(repeats)):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
 def time_planner(planner, key, problems, *, repeats: int = 3) -> float:
     """Median seconds of a bare ``planner.plan`` call after ``block_until_ready`` (after a warm-up)."""
     jax.block_until_ready(planner.plan(key, problems))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(planner.plan(key, problems))
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+    return median_seconds(lambda: planner.plan(key, problems), repeats)
 
 
 # --------------------------------------------------------------------------------------------
