@@ -97,7 +97,7 @@ def main(argv=None) -> int:
     t_bare = sum(bare.values())
     print(f"bare planner calls: {t_bare:.3f} s; bare calls + metric time: {t_bare + work:.3f} s")
     for what, t in (("in memory", t_runner), ("writing results/", t_runner_out)):
-        over = (t_runner - t_bare - work) / t_bare * 100 if what == "in memory" else (t - t_bare - work) / t_bare * 100
+        over = (t - t_bare - work) / t_bare * 100
         print(f"runner ({what}): {t:.3f} s -> overhead over bare calls + metric time {over:+.1f}% "
               f"(target < 10% -> {'OK' if over < 10 else 'MISSED'}); over bare calls alone {(t - t_bare) / t_bare * 100:+.1f}%")
     return 0

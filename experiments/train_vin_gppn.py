@@ -133,10 +133,12 @@ def main(argv=None) -> int:
                 cfg = cfg.replace(epochs=a.epochs)
             wd = root / f"{setup}_{model}"
             pre_seconds = 0.0
+            init_blob = None  # the started-from model's config.json (read before --ship replaces it)
             if a.init_from:
                 cfg = cfg.replace(init_from=str(Path(a.init_from).resolve()))
+                init_blob = json.loads((Path(a.init_from) / "config.json").read_text())
                 # what the started-from model cost to train (recorded by this script when shipped)
-                for r in json.loads((Path(a.init_from) / "config.json").read_text()).get("heldout", [])[:1]:
+                for r in init_blob.get("heldout", [])[:1]:
                     pre_seconds = float(r.get("train_seconds", 0.0))
             elif a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
                 changes, n_pre = CPU_PRETRAIN[(setup, model)]
@@ -150,7 +152,6 @@ def main(argv=None) -> int:
                 cfg = with_decay(cfg)
             print(f"== {setup} {model}: {cfg}", flush=True)
             out = train_and_evaluate(cfg, wd, progress=True)
-            init_blob = json.loads((Path(cfg.init_from) / "config.json").read_text()) if cfg.init_from else None
             print(f"trained in {out['train_seconds']:.0f} s (+{pre_seconds:.0f} s before this stage)", flush=True)
             out["train_seconds"] += pre_seconds
             net, cfg_best, _ = load_model(wd / "best")

@@ -39,9 +39,10 @@ Behaviour, per problem:
   sample; a test checks the record against the planner data), which avoids exporting the
   planner data (up to a third of the solve time). PRM's planner data leaves out isolated
   milestones; the record counts them. Every other planner, or
-  ``search_space="planner_data"``, reads ``getPlannerData``. For
-  AORRTC (exports no planner data) and BIT* (reading it leaks the space information in OMPL 2.0.1) ``visited`` is None, so the
-  search-space metric is NaN, expansions are 0 and ``extras["has_planner_data"]`` is False.
+  ``search_space="planner_data"``, reads ``getPlannerData``. For AORRTC (exports no planner
+  data) and BIT* (reading it leaks the space information in OMPL 2.0.1) ``visited`` is None,
+  so the search-space metric is NaN, expansions are 0 and ``extras["has_planner_data"]`` is
+  False.
 
 Seeds and determinism: problem ``i`` gets the OMPL seed ``fold_in(key, i)`` (32 bits, never
 0), recorded in ``extras["seed"]``. OMPL's seed is process-global: ``RNG::setSeed`` reseeds
@@ -545,20 +546,14 @@ def _solve_ompl(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) ->
     roots = _RECORDED_TREES.get(spec.ompl_class) if spec.search_space == "auto" and spec.has_planner_data else None
     motions: Optional[list] = [] if roots is not None else None
     valid_states: list = []
-    if roots is not None and "valid" in roots:
-        record_state = valid_states.append
+    record_state = valid_states.append if roots is not None and "valid" in roots else None
 
-        def valid(state) -> bool:
-            tick()
-            ok = state_valid(state)
-            if ok:
-                record_state(tuple(state[k] for k in range(nd)))
-            return ok
-    else:
-
-        def valid(state) -> bool:
-            tick()
-            return state_valid(state)
+    def valid(state) -> bool:
+        tick()
+        ok = state_valid(state)
+        if ok and record_state is not None:
+            record_state(tuple(state[k] for k in range(nd)))
+        return ok
 
     si.setStateValidityChecker(valid)
     mv = _motion_validator_class()(si, grid, budget, motions)
@@ -617,10 +612,11 @@ def _solve_ompl(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) ->
         if _RECORD_CHECK is not None:  # tests: compare the record with the planner data
             _RECORD_CHECK(spec, (verts, ea, eb, nv), _planner_data(ob, si, ss, nd))
     elif spec.has_planner_data:
-        verts, ea, eb = _planner_data(ob, si, ss, nd)
-        nv = len(verts)
+        verts, ia, ib = _planner_data(ob, si, ss, nd)
+        ea, eb, nv = verts[ia], verts[ib], len(verts)
     else:
-        verts, ea, eb, nv = np.zeros((0, nd)), [], [], 0
+        verts = ea = eb = np.zeros((0, nd))
+        nv = 0
     status_code = int(status)
     # Release in dependency order: nothing may keep the Python motion validator alive past
     # the SpaceInformation that holds it (that is what nanobind would report as a leak).
@@ -639,8 +635,8 @@ def _solve_ompl(spec: _Spec, grid: ExactGrid, start, goal, extent, seed: int) ->
         "has_planner_data": spec.has_planner_data and nv > 0,
         "expansions": nv,
         "vertices": verts,
-        "edge_a": ea if roots is not None else (verts[ea] if len(ea) else np.zeros((0, nd))),
-        "edge_b": eb if roots is not None else (verts[eb] if len(eb) else np.zeros((0, nd))),
+        "edge_a": ea,
+        "edge_b": eb,
     }
 
 
