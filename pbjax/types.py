@@ -138,9 +138,11 @@ def make_problems(
     """Builds and validates a :class:`Problems` batch, filling defaults.
 
     Args:
-      occupancy: ``bool[B, *S]`` (True = blocked) or a single ``bool[*S]`` map together with
-        ``start``/``goal`` of shape ``[nd]`` (then a batch of one is made).
-      start, goal: ``int[B, nd]`` cells.
+      occupancy: ``bool[B, *S]`` (True = blocked) or a single ``bool[*S]`` map.
+      start, goal: ``int[B, nd]`` cells, or ``int[nd]``: with a single map, a batch of one is
+        made; with a batch of maps, the same cells are used on every map. The number of
+        coordinates ``nd`` tells which (a ``[1, 4, 4]`` array is one 2D map in a batch when
+        the cells have 2 coordinates, one 3D map when they have 3).
       extent: ``int[B, nd]``; default the full shape.
       optimal: ``float[B]``; default NaN.
       resolution: scalar or ``float[B]`` metres per cell; default 1.
@@ -157,8 +159,17 @@ def make_problems(
     occ = jnp.asarray(occupancy)
     start = jnp.asarray(start)
     goal = jnp.asarray(goal)
-    if occ.ndim in (2, 3) and start.ndim == 1:
-        occ, start, goal = occ[None], start[None], goal[None]
+    if start.ndim == 1 and goal.ndim == 1 and start.shape == goal.shape and start.shape[0] in (2, 3):
+        nd = start.shape[0]
+        if occ.ndim == nd:  # one map
+            occ, start, goal = occ[None], start[None], goal[None]
+        elif occ.ndim == nd + 1:  # a batch of maps sharing one start and goal
+            start = jnp.broadcast_to(start, (occ.shape[0], nd))
+            goal = jnp.broadcast_to(goal, (occ.shape[0], nd))
+        else:
+            axes = "H, W" if nd == 2 else "D, H, W"
+            raise _err("occupancy", f"start and goal have {nd} coordinates, so expected one {nd}D map bool[{axes}] "
+                       f"or a batch bool[B, {axes}], got shape {occ.shape}")
     if occ.ndim not in (3, 4):
         raise _err("occupancy", f"expected bool[B, H, W] or bool[B, D, H, W], got shape {occ.shape}")
     if occ.dtype != jnp.bool_:

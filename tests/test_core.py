@@ -51,6 +51,24 @@ def test_path_is_legal_and_cost():
     assert not path_is_legal(occ, np.array([[0.5, 0.0], [1.0, 0.0]]))
 
 
+def test_make_problems_reads_unbatched_cells_by_their_coordinate_count():
+    one = make_problems(np.zeros((4, 4), bool), [0, 0], [3, 3])
+    assert one.batch_size == 1 and one.shape == (4, 4)
+    # [1, 4, 4] with 2-coordinate cells: a batch of one 2D map, not one 3D map
+    b1 = make_problems(np.zeros((1, 4, 4), bool), [0, 0], [3, 3])
+    assert b1.batch_size == 1 and b1.shape == (4, 4)
+    # with 3-coordinate cells the same array is one 3D map
+    v = make_problems(np.zeros((1, 4, 4), bool), [0, 0, 0], [0, 3, 3])
+    assert v.batch_size == 1 and v.shape == (1, 4, 4)
+    # a batch of maps sharing one start and goal
+    b3 = make_problems(np.zeros((3, 4, 4), bool), [0, 1], [3, 2])
+    assert b3.batch_size == 3
+    np.testing.assert_array_equal(np.asarray(b3.start), [[0, 1]] * 3)
+    np.testing.assert_array_equal(np.asarray(b3.goal), [[3, 2]] * 3)
+    with pytest.raises(ValueError, match=r"occupancy: start and goal have 2 coordinates.*got shape \(2, 2, 4, 4\)"):
+        make_problems(np.zeros((2, 2, 4, 4), bool), [0, 0], [3, 3])
+
+
 def test_make_problems_validation_names_field():
     occ = np.zeros((2, 5, 5), bool)
     s = np.zeros((2, 2), np.int32)
