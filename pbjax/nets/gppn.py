@@ -2,9 +2,16 @@
 
 The value-iteration recurrence of VIN is replaced by a convolutional LSTM: an embedding
 ``hid`` (3x3 conv of [free, goal] to ``hidden`` channels) gives the initial state ``h0, c0``
-(3x3 convs); each of ``k`` iterations computes an input ``x = conv_F([h, free])`` (one
-channel, kernel ``F``) and updates ``h, c`` with an LSTM cell shared by every cell. The
-policy is a per-cell linear map of the final ``h`` to the moves.
+(3x3 convs); each of ``k`` iterations computes an input ``x = conv_F([h, free])`` (kernel
+``F``, ``inputs`` channels: one in the paper) and updates ``h, c`` with an LSTM cell shared by
+every cell. The policy is a per-cell linear map of the final ``h`` to the moves.
+
+With one input channel, everything a cell learns of its neighbours in a step passes through
+one number, so a small LSTM must decode from its sequence which neighbour leads to the goal.
+A few input channels remove that bottleneck for a small cost. On 28x28 maps of the three
+families with 16 hidden channels, F=5, k=16 (1800 training maps, batch 16, 2-core CPU), 4
+inputs reached per-cell accuracy 0.784 after 9 epochs (364 s), where 1 input reached 0.779
+after 50 epochs (1253 s) and 0.75 after 15.
 
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
@@ -30,15 +37,19 @@ class GPPN(nnx.Module):
       k: number of recurrence steps (>= 1).
       hidden: LSTM hidden channels per cell.
       kernel: odd side ``F`` of the recurrence convolution.
+      inputs: channels of the recurrence convolution, the LSTM's input (>= 1; the paper: 1).
       connectivity: 4 or 8, the number of policy outputs.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
     Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``.
     """
 
-    def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, rngs: nnx.Rngs):
+    def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, inputs: int = 1,
+                 rngs: nnx.Rngs):
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
+        if inputs < 1:
+            raise ValueError(f"inputs: must be >= 1, got {inputs}")
         if kernel < 1 or kernel % 2 == 0:
             raise ValueError(f"kernel: must be a positive odd size, got {kernel}")
         self.k = int(k)
@@ -48,9 +59,9 @@ class GPPN(nnx.Module):
         self.h0 = nnx.Conv(hidden, hidden, (3, 3), rngs=rngs)
         self.c0 = nnx.Conv(hidden, hidden, (3, 3), rngs=rngs)
         init = nnx.initializers.lecun_normal(in_axis=1, out_axis=0)
-        self.w_conv = nnx.Param(init(rngs.params(), (1, hidden + 1, kernel, kernel)))  # OIHW
-        self.b_conv = nnx.Param(jnp.zeros((1,)))
-        self.w_x = nnx.Param(init(rngs.params(), (4 * hidden, 1)))
+        self.w_conv = nnx.Param(init(rngs.params(), (inputs, hidden + 1, kernel, kernel)))  # OIHW
+        self.b_conv = nnx.Param(jnp.zeros((inputs,)))
+        self.w_x = nnx.Param(init(rngs.params(), (4 * hidden, inputs)))
         self.w_h = nnx.Param(init(rngs.params(), (4 * hidden, hidden)))
         self.b_gates = nnx.Param(jnp.zeros((4 * hidden,)))
         self.policy = nnx.Linear(hidden, self.n_actions, rngs=rngs)
@@ -62,7 +73,7 @@ class GPPN(nnx.Module):
         h, c = nchw(self.h0(hid)), nchw(self.c0(hid))
         free = nchw(x[..., :1])
         w_conv, b_conv = self.w_conv[...], self.b_conv[...]
-        w_x = self.w_x[...][None, :, :, None]  # [1, 4h, 1, 1]
+        w_x = self.w_x[...]  # [4h, inputs]
         w_h, b = self.w_h[...], self.b_gates[...][None, :, None, None]
         n = self.hidden
 
@@ -71,7 +82,7 @@ class GPPN(nnx.Module):
             inp = jax.lax.conv_general_dilated(
                 jnp.concatenate([h, free], 1), w_conv, (1, 1), "SAME", dimension_numbers=("NCHW", "OIHW", "NCHW")
             ) + b_conv[None, :, None, None]
-            g = w_x * inp + jnp.einsum("oi,bihw->bohw", w_h, h) + b
+            g = jnp.einsum("oi,bihw->bohw", w_x, inp) + jnp.einsum("oi,bihw->bohw", w_h, h) + b
             i, f, o, u = (g[:, j * n : (j + 1) * n] for j in range(4))
             c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(u)
             h = jax.nn.sigmoid(o) * jnp.tanh(c)

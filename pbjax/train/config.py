@@ -29,6 +29,8 @@ class TrainConfig:
       channels: VIN ``h`` channels / GPPN hidden channels.
       q_channels: VIN ``q`` channels (ignored by GPPN).
       kernel: VIN ``q`` kernel / GPPN recurrence kernel ``F`` (odd).
+      lstm_inputs: GPPN recurrence-conv channels, the LSTM's input (the paper: 1; ignored by
+        VIN).
       connectivity: 4 or 8 moves (labels, masks and the policy head).
       corner_cutting: movement model of labels and rollouts.
       optimizer: one of ``adam, adamw, sgd, rmsprop``.
@@ -56,7 +58,7 @@ class TrainConfig:
       init_from: a saved model (a :func:`pbjax.train.save_model` folder or a training
         workdir) whose parameters start this run instead of a random initialisation: fine-
         tuning, or a curriculum from small maps to large ones. Its architecture (model,
-        channels, q_channels, kernel, connectivity) must match; ``k`` and ``shape`` may differ.
+        channels, q_channels, kernel, lstm_inputs, connectivity) must match; ``k`` and ``shape`` may differ.
     """
 
     model: str = "vin"
@@ -64,6 +66,7 @@ class TrainConfig:
     channels: int = 150
     q_channels: int = 10
     kernel: int = 3
+    lstm_inputs: int = 1
     connectivity: int = 8
     corner_cutting: bool = False
     optimizer: str = "adam"
@@ -110,7 +113,7 @@ class TrainConfig:
             bad("val_metric", f"one of {VAL_METRICS}")
         if self.connectivity not in (4, 8):
             bad("connectivity", "4 or 8 (2D maps)")
-        for name in ("k", "channels", "q_channels", "batch_size", "epochs", "max_to_keep", "n_maps"):
+        for name in ("k", "channels", "q_channels", "lstm_inputs", "batch_size", "epochs", "max_to_keep", "n_maps"):
             if getattr(self, name) < 1:
                 bad(name, "an integer >= 1")
         if self.kernel < 1 or self.kernel % 2 == 0:

@@ -192,7 +192,7 @@ class FitResult:
     workdir: Path
 
 
-_COMPILE_FIELDS = ("model", "k", "channels", "q_channels", "kernel", "connectivity", "corner_cutting", "optimizer",
+_COMPILE_FIELDS = ("model", "k", "channels", "q_channels", "kernel", "lstm_inputs", "connectivity", "corner_cutting", "optimizer",
                    "learning_rate", "decay_steps", "weight_decay", "momentum", "grad_clip")
 
 

@@ -158,12 +158,15 @@ def test_bad_options():
         VIN(k=0, rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="kernel:"):
         GPPN(kernel=4, rngs=nnx.Rngs(0))
+    with pytest.raises(ValueError, match="inputs:"):
+        GPPN(inputs=0, rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="connectivity"):
         VIN(connectivity=6, rngs=nnx.Rngs(0))
 
 
-def test_gppn_recurrence_matches_numpy_lstm():
-    m = GPPN(k=3, hidden=4, kernel=3, rngs=rngs(4))
+@pytest.mark.parametrize("inputs", [1, 3])
+def test_gppn_recurrence_matches_numpy_lstm(inputs):
+    m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, rngs=rngs(4))
     occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.3)
     goal = jnp.asarray([[2, 5]])
     got = np.asarray(forward(m, occ, goal))[0]
@@ -171,18 +174,18 @@ def test_gppn_recurrence_matches_numpy_lstm():
     hid = m.hid(x)
     h, c = np.asarray(m.h0(hid))[0].astype(np.float64), np.asarray(m.c0(hid))[0].astype(np.float64)
     free = np.asarray(x)[0, ..., :1]
-    w = np.asarray(m.w_conv[...], np.float64)[0]  # [C_in, F, F]
+    w = np.asarray(m.w_conv[...], np.float64)  # [inputs, C_in, F, F]
     w_x, w_h, b = (np.asarray(a[...], np.float64) for a in (m.w_x, m.w_h, m.b_gates))
     sig = lambda z: 1 / (1 + np.exp(-z))  # noqa: E731
     for _ in range(3):
         z = np.concatenate([h, free], -1)  # [H, W, C_in]
         zp = np.pad(z, ((1, 1), (1, 1), (0, 0)))
-        inp = np.zeros(h.shape[:2])
+        inp = np.zeros(h.shape[:2] + (inputs,))
         for i in range(h.shape[0]):
             for j in range(h.shape[1]):
-                inp[i, j] = np.einsum("abc,cab->", zp[i : i + 3, j : j + 3], w)
-        inp = inp + float(np.asarray(m.b_conv[...])[0])
-        g = inp[..., None] * w_x[:, 0] + h @ w_h.T + b
+                inp[i, j] = np.einsum("abc,ocab->o", zp[i : i + 3, j : j + 3], w)
+        inp = inp + np.asarray(m.b_conv[...], np.float64)
+        g = inp @ w_x.T + h @ w_h.T + b
         gi, gf, go, gu = np.split(g, 4, -1)
         c = sig(gf) * c + sig(gi) * np.tanh(gu)
         h = sig(go) * np.tanh(c)
