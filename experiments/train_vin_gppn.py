@@ -34,9 +34,11 @@ from pbjax.planners.learned import LearnedPlanner, shipped_weights
 from pbjax.train import TrainConfig, generate_dataset, load_model, rollout_metrics, train_and_evaluate
 
 FAMILIES = ("uniform", "block", "house")
-# Full-size configs (``--preset gpu``): the papers' channel counts, sized for a GPU run.
+# Full-size configs (``--preset gpu``): the papers' channel counts, sized for a GPU run (not yet
+# run: no session had a GPU). The 64x64 VIN keeps the CPU VIN's k=128, which covers the long
+# routes of house maps (90th percentile of the optimal path: 115).
 GPU_CONFIGS = {
-    ("64", "vin"): TrainConfig(model="vin", k=40, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(64, 64)),
+    ("64", "vin"): TrainConfig(model="vin", k=128, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(64, 64)),
     ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, batch_size=32, epochs=30, learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=28, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(28, 28)),
     ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, batch_size=32, epochs=30, learning_rate=1e-3, shape=(28, 28)),
@@ -45,20 +47,28 @@ GPU_CONFIGS = {
 # well under an hour on the 2-core CPU. VIN's cost is its k value-iteration steps (h channels
 # barely matter) and k must cover the longest path in steps (~130 on 64x64 house maps), so it
 # keeps k and drops channels. GPPN's per-cell LSTM costs ~4 hidden^2 per step, so the CPU GPPN
-# is small. Both first train on 32x32 maps of the same families (a curriculum: the networks
-# are fully convolutional, and a 32x32 step costs about 1/6 of a 64x64 one), then go on from
-# those weights on 64x64 maps (``init_from``).
+# is small, with 4 LSTM inputs instead of the paper's 1 (see ``pbjax.nets.GPPN``), and few
+# iterations: with 16 hidden channels, k=48 stalled at per-cell accuracy 0.50 on 32x32 maps
+# after 8 epochs, where k=16 reaches 0.78 on 28x28. Both first train on 32x32 maps of the same
+# families (a curriculum: the networks are fully convolutional, and a 32x32 step costs about
+# 1/6 of a 64x64 one), then go on from those weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
-    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=16, kernel=7, batch_size=16, epochs=2, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, batch_size=16, epochs=2, learning_rate=1e-3,
+                                shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
-    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, batch_size=16, epochs=50, learning_rate=3e-3, shape=(28, 28)),
+    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, lstm_inputs=4, batch_size=16, epochs=24, learning_rate=3e-3,
+                                shape=(28, 28)),
 }
-CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 300, ("28", "vin"): 1000, ("28", "gppn"): 1000}
-# the 32x32 first stage of the CPU curriculum: (config changes, maps per family)
+CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 1000, ("28", "vin"): 1000, ("28", "gppn"): 1000}
+# the 32x32 first stage of the CPU curriculum: (config changes, maps per family). The GPPN's
+# first stage runs the same k as its second: its LSTM recurrence does not settle to a fixed
+# point, so a GPPN trained at one k is worse at another (a 28x28 GPPN trained at k=16, F=9:
+# per-cell accuracy 0.768 at k=16, 0.660 at k=24, 0.523 at k=32). The VIN's value iteration
+# does converge, so its first stage may use fewer iterations on the smaller maps.
 CPU_PRETRAIN = {
     ("64", "vin"): (dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000),
-    ("64", "gppn"): (dict(shape=(32, 32), k=20, epochs=24, learning_rate=3e-3), 800),
+    ("64", "gppn"): (dict(shape=(32, 32), epochs=8, learning_rate=3e-3), 1000),
 }
 # CPU runs whose learning rate decays along a cosine over the whole run
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("64", "gppn", "stage1"), ("28", "gppn")}
