@@ -11,6 +11,7 @@ Example::
 
     python benchmarks/train_step.py                                # 64x64, VIN K=40 150 ch vs smaller
     python benchmarks/train_step.py --shape 28x28 --batch 16 --repeats 3
+    python benchmarks/train_step.py --shape 28x28 --batch 16 --no-baseline  # GPPN with 1 vs 4 LSTM inputs
 """
 
 from __future__ import annotations
@@ -93,6 +94,9 @@ def main(argv=None):
         ("vin K=40 32ch", TrainConfig(model="vin", k=40, channels=32)),
         ("vin K=20 32ch", TrainConfig(model="vin", k=20, channels=32)),
         ("gppn K=20 32h F=5", TrainConfig(model="gppn", k=20, channels=32, kernel=5)),
+        ("gppn K=16 16h F=5", TrainConfig(model="gppn", k=16, channels=16, kernel=5)),
+        ("gppn K=16 16h F=5 4in", TrainConfig(model="gppn", k=16, channels=16, kernel=5, lstm_inputs=4)),
+        ("gppn K=24 16h F=7 4in", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4)),
     ]
     if a.full_gppn:
         configs.append(("gppn K=20 150h F=9", TrainConfig(model="gppn", k=20, channels=150, kernel=9)))

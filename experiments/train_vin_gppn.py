@@ -57,8 +57,9 @@ CPU_CONFIGS = {
     ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, batch_size=16, epochs=2, learning_rate=1e-3,
                                 shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
-    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, lstm_inputs=4, batch_size=16, epochs=24, learning_rate=3e-3,
-                                shape=(28, 28)),
+    # 4 LSTM inputs, 24 epochs: per-cell accuracy 0.816 (this config: 0.775) in 973 s (1253 s), but
+    # held-out success 58.6 / 82.3 / 24.2 % (this config: 60.6 / 85.7 / 27.5 %)
+    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, batch_size=16, epochs=50, learning_rate=3e-3, shape=(28, 28)),
 }
 CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 1000, ("28", "vin"): 1000, ("28", "gppn"): 1000}
 # the 32x32 first stage of the CPU curriculum: (config changes, maps per family). The GPPN's

@@ -121,8 +121,8 @@ def test_loading_errors(tmp_path, monkeypatch):
 
 
 def test_shipped_weights_load_and_plan():
-    """The pretrained models ship with the package; the VIN solves block maps (99 % on 1000
-    held-out ones), judged by the independent path checker."""
+    """The pretrained models ship with the package and solve block maps (on 1000 held-out
+    ones: VIN 99 %, GPPN 42 %), judged by the independent path checker."""
     from pbjax.maps import generate
 
     probs = generate("block", jax.random.key(11), 24, shape=(64, 64))
@@ -131,7 +131,6 @@ def test_shipped_weights_load_and_plan():
         assert planner.config.shape == (64, 64) and planner.config.model == name
         res = planner.plan(jax.random.key(0), probs)
         validate_result(res, probs)
-        if name == "vin":
-            ok = [path_is_legal(np.asarray(probs.occupancy[i]), np.asarray(res.path[i]), int(res.path_len[i]),
-                                start=np.asarray(probs.start[i]), goal=np.asarray(probs.goal[i])) for i in range(24)]
-            assert sum(ok) >= 20, sum(ok)
+        ok = [path_is_legal(np.asarray(probs.occupancy[i]), np.asarray(res.path[i]), int(res.path_len[i]),
+                            start=np.asarray(probs.start[i]), goal=np.asarray(probs.goal[i])) for i in range(24)]
+        assert sum(ok) >= {"vin": 20, "gppn": 6}[name], (name, sum(ok))
