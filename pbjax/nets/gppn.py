@@ -8,10 +8,13 @@ every cell. The policy is a per-cell linear map of the final ``h`` to the moves.
 
 With one input channel, everything a cell learns of its neighbours in a step passes through
 one number, so a small LSTM must decode from its sequence which neighbour leads to the goal.
-A few input channels remove that bottleneck for a small cost. On 28x28 maps of the three
-families with 16 hidden channels, F=5, k=16 (1800 training maps, batch 16, 2-core CPU), 4
-inputs reached per-cell accuracy 0.784 after 9 epochs (364 s), where 1 input reached 0.779
-after 50 epochs (1253 s) and 0.75 after 15.
+More input channels widen that bottleneck; the recurrence conv then costs ``inputs`` times as
+much. On 28x28 maps of the three families with 16 hidden channels, F=5, k=16 (1800 training
+maps, batch 16, 2-core CPU), a step with 4 inputs cost 2.0x one with 1 input
+(``benchmarks/train_step.py``), and reached per-cell accuracy 0.784 after 9 epochs (364 s),
+where 1 input reached 0.779 after 50 epochs (1253 s). After 24 epochs 4 inputs reached 0.816,
+but held-out rollout success did not rise with it (58.6 / 82.3 / 24.2 % against 60.6 / 85.7 /
+27.5 % on uniform / block / house), so per-cell accuracy is not the whole story.
 
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
