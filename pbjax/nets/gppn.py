@@ -4,7 +4,8 @@ The value-iteration recurrence of VIN is replaced by a convolutional LSTM: an em
 ``hid`` (3x3 conv of [free, goal] to ``hidden`` channels) gives the initial state ``h0, c0``
 (3x3 convs); each of ``k`` iterations computes an input ``x = conv_F([h, free])`` (kernel
 ``F``, ``inputs`` channels: one in the paper) and updates ``h, c`` with an LSTM cell shared by
-every cell. The policy is a per-cell linear map of the final ``h`` to the moves.
+every cell. The policy head maps the final ``h`` to move logits: per cell (a 1x1 conv) in the
+paper, or a ``policy_kernel`` x ``policy_kernel`` conv that also reads the neighbours' ``h``.
 
 With one input channel, everything a cell learns of its neighbours in a step passes through
 one number, so a small LSTM must decode from its sequence which neighbour leads to the goal.
@@ -15,6 +16,13 @@ maps, batch 16, 2-core CPU), a step with 4 inputs cost 2.0x one with 1 input
 where 1 input reached 0.779 after 50 epochs (1253 s). After 24 epochs 4 inputs reached 0.816,
 but held-out rollout success did not rise with it (58.6 / 82.3 / 24.2 % against 60.6 / 85.7 /
 27.5 % on uniform / block / house), so per-cell accuracy is not the whole story.
+
+A 3x3 policy head lets the move scores at a cell compare the states of the cells the moves
+lead to, as VIN's policy compares the values of its neighbours; with a 1x1 head each cell's
+own 16 channels must spell out the direction. On the same 28x28 maps (F=5, k=16, 1 input,
+12 epochs, 245 s either way) it raised per-cell accuracy from 0.603 to 0.728 and rollout
+success on 200 validation maps per family from 24.7 to 44.3 % (mean of uniform / block /
+house).
 
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
@@ -41,6 +49,8 @@ class GPPN(nnx.Module):
       hidden: LSTM hidden channels per cell.
       kernel: odd side ``F`` of the recurrence convolution.
       inputs: channels of the recurrence convolution, the LSTM's input (>= 1; the paper: 1).
+      policy_kernel: odd side of the policy head's convolution over the final ``h`` (the
+        paper: 1, a per-cell linear map).
       connectivity: 4 or 8, the number of policy outputs.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
@@ -48,13 +58,15 @@ class GPPN(nnx.Module):
     """
 
     def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, inputs: int = 1,
-                 rngs: nnx.Rngs):
+                 policy_kernel: int = 1, rngs: nnx.Rngs):
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if inputs < 1:
             raise ValueError(f"inputs: must be >= 1, got {inputs}")
         if kernel < 1 or kernel % 2 == 0:
             raise ValueError(f"kernel: must be a positive odd size, got {kernel}")
+        if policy_kernel < 1 or policy_kernel % 2 == 0:
+            raise ValueError(f"policy_kernel: must be a positive odd size, got {policy_kernel}")
         self.k = int(k)
         self.hidden = int(hidden)
         self.n_actions = len(moves(2, connectivity))
@@ -67,7 +79,9 @@ class GPPN(nnx.Module):
         self.w_x = nnx.Param(init(rngs.params(), (4 * hidden, inputs)))
         self.w_h = nnx.Param(init(rngs.params(), (4 * hidden, hidden)))
         self.b_gates = nnx.Param(jnp.zeros((4 * hidden,)))
-        self.policy = nnx.Linear(hidden, self.n_actions, rngs=rngs)
+        # 1x1: a Linear, as the checkpoints saved before policy_kernel existed
+        self.policy = (nnx.Linear(hidden, self.n_actions, rngs=rngs) if policy_kernel == 1 else
+                       nnx.Conv(hidden, self.n_actions, (policy_kernel, policy_kernel), rngs=rngs))
 
     def __call__(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
         x = grid_inputs(occupancy, goal)

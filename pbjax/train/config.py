@@ -31,6 +31,8 @@ class TrainConfig:
       kernel: VIN ``q`` kernel / GPPN recurrence kernel ``F`` (odd).
       lstm_inputs: GPPN recurrence-conv channels, the LSTM's input (the paper: 1; ignored by
         VIN).
+      policy_kernel: GPPN policy-head conv side, odd (the paper: 1, per cell; 3 also reads
+        the neighbouring cells; ignored by VIN).
       connectivity: 4 or 8 moves (labels, masks and the policy head).
       corner_cutting: movement model of labels and rollouts.
       optimizer: one of ``adam, adamw, sgd, rmsprop``.
@@ -58,7 +60,7 @@ class TrainConfig:
       init_from: a saved model (a :func:`pbjax.train.save_model` folder or a training
         workdir) whose parameters start this run instead of a random initialisation: fine-
         tuning, or a curriculum from small maps to large ones. Its architecture (model,
-        channels, q_channels, kernel, lstm_inputs, connectivity) must match; ``k`` and
+        channels, q_channels, kernel, lstm_inputs, policy_kernel, connectivity) must match; ``k`` and
         ``shape`` may differ.
     """
 
@@ -68,6 +70,7 @@ class TrainConfig:
     q_channels: int = 10
     kernel: int = 3
     lstm_inputs: int = 1
+    policy_kernel: int = 1
     connectivity: int = 8
     corner_cutting: bool = False
     optimizer: str = "adam"
@@ -117,8 +120,9 @@ class TrainConfig:
         for name in ("k", "channels", "q_channels", "lstm_inputs", "batch_size", "epochs", "max_to_keep", "n_maps"):
             if getattr(self, name) < 1:
                 bad(name, "an integer >= 1")
-        if self.kernel < 1 or self.kernel % 2 == 0:
-            bad("kernel", "a positive odd integer")
+        for name in ("kernel", "policy_kernel"):
+            if getattr(self, name) < 1 or getattr(self, name) % 2 == 0:
+                bad(name, "a positive odd integer")
         if not self.learning_rate > 0:
             bad("learning_rate", "a number > 0")
         if self.weight_decay < 0 or (self.weight_decay > 0 and self.optimizer != "adamw"):

@@ -151,6 +151,8 @@ def test_vin_receptive_field_is_k_iterations():
 def test_gppn_receptive_field_is_k_iterations():
     k, f = 3, 5  # hid, h0/c0 (3x3) + k convs of radius f // 2
     _reach(GPPN(k=k, hidden=4, kernel=f, rngs=rngs(1)), 2 + k * (f // 2), 3 + k * (f // 2))
+    # a 3x3 policy head reads the neighbours' final state: one cell further
+    _reach(GPPN(k=k, hidden=4, kernel=f, policy_kernel=3, rngs=rngs(1)), 3 + k * (f // 2), 4 + k * (f // 2))
 
 
 def test_bad_options():
@@ -160,13 +162,15 @@ def test_bad_options():
         GPPN(kernel=4, rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="inputs:"):
         GPPN(inputs=0, rngs=nnx.Rngs(0))
+    with pytest.raises(ValueError, match="policy_kernel:"):
+        GPPN(policy_kernel=2, rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="connectivity"):
         VIN(connectivity=6, rngs=nnx.Rngs(0))
 
 
-@pytest.mark.parametrize("inputs", [1, 3])
-def test_gppn_recurrence_matches_numpy_lstm(inputs):
-    m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, rngs=rngs(4))
+@pytest.mark.parametrize("inputs,policy_kernel", [(1, 1), (3, 1), (1, 3)])
+def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel):
+    m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, policy_kernel=policy_kernel, rngs=rngs(4))
     occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.3)
     goal = jnp.asarray([[2, 5]])
     got = np.asarray(forward(m, occ, goal))[0]
@@ -189,5 +193,12 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs):
         gi, gf, go, gu = np.split(g, 4, -1)
         c = sig(gf) * c + sig(gi) * np.tanh(gu)
         h = sig(go) * np.tanh(c)
-    want = h @ np.asarray(m.policy.kernel[...], np.float64) + np.asarray(m.policy.bias[...], np.float64)
+    wp = np.asarray(m.policy.kernel[...], np.float64)  # Linear [C, K] or Conv [P, P, C, K]
+    wp = wp.reshape((1, 1) + wp.shape) if wp.ndim == 2 else wp
+    r = policy_kernel // 2
+    hp = np.pad(h, ((r, r), (r, r), (0, 0)))  # SAME: zero state off the map
+    want = np.zeros(h.shape[:2] + (wp.shape[-1],)) + np.asarray(m.policy.bias[...], np.float64)
+    for i in range(h.shape[0]):
+        for j in range(h.shape[1]):
+            want[i, j] += np.einsum("abc,abck->k", hp[i : i + policy_kernel, j : j + policy_kernel], wp)
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)

@@ -27,6 +27,7 @@ from pbjax.train.config import TrainConfig, load_config
         (dict(decay_steps=-1), "'decay_steps'.*>= 0"),
         (dict(init_from=3), "'init_from'.*type str"),
         (dict(lstm_inputs=0), "'lstm_inputs'.*>= 1"),
+        (dict(policy_kernel=2), "'policy_kernel'.*odd"),
     ],
 )
 def test_bad_values_name_the_field(kw, match):

@@ -45,8 +45,9 @@ def test_tiny_model_loss_falls(ds, tmp_path, model, kw):
     assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "best" / "config.json").is_file()
 
 
-def test_checkpoint_round_trip(tmp_path):
-    cfg = TrainConfig(model="vin", **TINY)
+@pytest.mark.parametrize("model,kw", [("vin", {}), ("gppn", {"kernel": 3, "lstm_inputs": 2, "policy_kernel": 3})])
+def test_checkpoint_round_trip(tmp_path, model, kw):
+    cfg = TrainConfig(model=model, **{**TINY, **kw})
     apply, params = model_fns(cfg, jax.random.key(7))
     params = jax.tree.map(lambda x: x + 0.5, params)  # not the initialisation load_model starts from
     save_model(tmp_path / "m", params, cfg, extra={"note": 1})
