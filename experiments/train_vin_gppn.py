@@ -47,19 +47,21 @@ GPU_CONFIGS = {
 # well under an hour on the 2-core CPU. VIN's cost is its k value-iteration steps (h channels
 # barely matter) and k must cover the longest path in steps (~130 on 64x64 house maps), so it
 # keeps k and drops channels. GPPN's per-cell LSTM costs ~4 hidden^2 per step, so the CPU GPPN
-# is small, with 4 LSTM inputs instead of the paper's 1 (see ``pbjax.nets.GPPN``), and few
-# iterations: with 16 hidden channels, k=48 stalled at per-cell accuracy 0.50 on 32x32 maps
-# after 8 epochs, where k=16 reaches 0.78 on 28x28. Both first train on 32x32 maps of the same
+# is small, with a 3x3 policy head instead of the paper's 1x1 (and on 64x64 maps 4 LSTM inputs
+# instead of its 1; see ``pbjax.nets.GPPN``), and few iterations: with 16 hidden channels, k=48
+# stalled at per-cell accuracy 0.50 on 32x32 maps after 8 epochs, where k=16 reaches 0.78 on
+# 28x28. Both first train on 32x32 maps of the same
 # families (a curriculum: the networks are fully convolutional, and a 32x32 step costs about
 # 1/6 of a 64x64 one), then go on from those weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
-    ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, batch_size=16, epochs=2, learning_rate=1e-3,
-                                shape=(64, 64)),
+    ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, policy_kernel=3, batch_size=16, epochs=2,
+                                learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
-    # 4 LSTM inputs, 24 epochs: per-cell accuracy 0.816 (this config: 0.775) in 973 s (1253 s), but
-    # held-out success 58.6 / 82.3 / 24.2 % (this config: 60.6 / 85.7 / 27.5 %)
-    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, batch_size=16, epochs=50, learning_rate=3e-3, shape=(28, 28)),
+    # with the 1x1 head: 1 input, 50 epochs: per-cell accuracy 0.775, held-out success 60.6 / 85.7 /
+    # 27.5 % in 1253 s; 4 inputs, 24 epochs: 0.816, but 58.6 / 82.3 / 24.2 % in 973 s
+    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, policy_kernel=3, batch_size=16, epochs=50, learning_rate=3e-3,
+                                shape=(28, 28)),
 }
 CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 1000, ("28", "vin"): 1000, ("28", "gppn"): 1000}
 # the 32x32 first stage of the CPU curriculum: (config changes, maps per family). The GPPN's

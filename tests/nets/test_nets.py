@@ -168,6 +168,13 @@ def test_bad_options():
         VIN(connectivity=6, rngs=nnx.Rngs(0))
 
 
+def test_gppn_forget_gate_bias_starts_at_forget_bias():
+    for fb in (1.0, 0.0):
+        b = np.asarray(GPPN(k=1, hidden=4, kernel=3, forget_bias=fb, rngs=rngs(0)).b_gates[...])
+        gates = np.split(b, 4)  # i, f, o, u, as the numpy LSTM below splits them
+        np.testing.assert_array_equal(np.stack(gates), [[0] * 4, [fb] * 4, [0] * 4, [0] * 4])
+
+
 @pytest.mark.parametrize("inputs,policy_kernel", [(1, 1), (3, 1), (1, 3)])
 def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel):
     m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, policy_kernel=policy_kernel, rngs=rngs(4))
