@@ -36,12 +36,15 @@ from pbjax.train import TrainConfig, generate_dataset, load_model, rollout_metri
 FAMILIES = ("uniform", "block", "house")
 # Full-size configs (``--preset gpu``): the papers' channel counts, sized for a GPU run (not yet
 # run: no session had a GPU). The 64x64 VIN keeps the CPU VIN's k=128, which covers the long
-# routes of house maps (90th percentile of the optimal path: 115).
+# routes of house maps (90th percentile of the optimal path: 115). The GPPNs take the 3x3 policy
+# head that raised the CPU GPPN's rollout success (``pbjax.nets.GPPN``).
 GPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(64, 64)),
-    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, batch_size=32, epochs=30, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, policy_kernel=3, batch_size=32, epochs=30,
+                                learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=28, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(28, 28)),
-    ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, batch_size=32, epochs=30, learning_rate=1e-3, shape=(28, 28)),
+    ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, policy_kernel=3, batch_size=32, epochs=30,
+                                learning_rate=1e-3, shape=(28, 28)),
 }
 # CPU-sized configs (``--preset cpu``, the default), sized so that both 64x64 models train in
 # well under an hour on the 2-core CPU. VIN's cost is its k value-iteration steps (h channels
@@ -54,7 +57,7 @@ GPU_CONFIGS = {
 # families (a curriculum: the networks are fully convolutional, and a 32x32 step costs about
 # 1/6 of a 64x64 one), then go on from those weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
-    ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=20, learning_rate=1e-3, shape=(64, 64)),
     ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, policy_kernel=3, batch_size=16, epochs=2,
                                 learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
@@ -64,17 +67,21 @@ CPU_CONFIGS = {
                                 shape=(28, 28)),
 }
 CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 1000, ("28", "vin"): 1000, ("28", "gppn"): 1000}
-# the 32x32 first stage of the CPU curriculum: (config changes, maps per family). The GPPN's
-# first stage runs the same k as its second: its LSTM recurrence does not settle to a fixed
-# point, so a GPPN trained at one k is worse at another (a 28x28 GPPN trained at k=16, F=9:
-# per-cell accuracy 0.768 at k=16, 0.660 at k=24, 0.523 at k=32). The VIN's value iteration
-# does converge, so its first stage may use fewer iterations on the smaller maps.
+# the stages of the CPU curriculum before the final config: (config changes, maps per family,
+# learning rate decays along a cosine over the stage). The first runs on 32x32 maps. The
+# GPPN's first stage runs the same k as its second: its LSTM recurrence does not settle to a
+# fixed point, so a GPPN trained at one k is worse at another (a 28x28 GPPN trained at k=16,
+# F=9: per-cell accuracy 0.768 at k=16, 0.660 at k=24, 0.523 at k=32). The VIN's value
+# iteration does converge, so its first stage may use fewer iterations on the smaller maps.
+# The VIN has two 64x64 stages (8 epochs, then the final 20), each with its own cosine: the
+# 8-epoch model reached 77.5 / 99.0 / 42.3 % success, and the shipped model is the one that went
+# on for 20 more epochs (one 28-epoch stage was not tried).
 CPU_PRETRAIN = {
-    ("64", "vin"): (dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000),
-    ("64", "gppn"): (dict(shape=(32, 32), epochs=8, learning_rate=3e-3), 1000),
+    ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False), (dict(epochs=8), 1000, True)],
+    ("64", "gppn"): [(dict(shape=(32, 32), epochs=8, learning_rate=3e-3), 1000, True)],
 }
-# CPU runs whose learning rate decays along a cosine over the whole run
-CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("64", "gppn", "stage1"), ("28", "gppn")}
+# CPU final stages whose learning rate decays along a cosine over the whole stage
+CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
 
 
 def with_decay(cfg: TrainConfig) -> TrainConfig:
@@ -89,18 +96,22 @@ TARGETS = {("64", "gppn"): {"success": 0.90}, ("64", "vin"): {"success": 0.80}, 
 
 def portable_config(path: Path, heldout=None, init=None) -> None:
     """Rewrites a shipped model's ``config.json`` without paths of the training machine: the
-    ``init_from`` folder is replaced by the configs of the stages before it (under
+    ``init_from`` chain of folders is replaced by the configs of the stages before it (under
     ``curriculum``, ``stage1`` first), and the held-out results are recorded beside it.
 
     ``init``: the ``config.json`` contents of the ``init_from`` folder, read before that folder
     may be replaced (continuing the shipped model ships over its own folder); default: read it
-    now."""
+    now. The chain is followed back through each stage's ``init_from`` until a stage that
+    already records its ``curriculum`` (a shipped model) or has no ``init_from``."""
     blob = json.loads(path.read_text())
     src = blob["config"].get("init_from")
     if src:
-        stage = init if init is not None else json.loads((Path(src) / "config.json").read_text())
-        chain = dict(stage.get("curriculum", {}))
-        chain[f"stage{len(chain) + 1}"] = {k: v for k, v in stage["config"].items() if k != "init_from"}
+        stages = [init if init is not None else json.loads((Path(src) / "config.json").read_text())]  # nearest first
+        while not stages[-1].get("curriculum") and stages[-1]["config"].get("init_from"):
+            stages.append(json.loads((Path(stages[-1]["config"]["init_from"]) / "config.json").read_text()))
+        chain = dict(stages[-1].get("curriculum", {}))
+        for stage in reversed(stages):
+            chain[f"stage{len(chain) + 1}"] = {k: v for k, v in stage["config"].items() if k != "init_from"}
         blob["curriculum"] = chain
         blob["config"]["init_from"] = ""
     if heldout is not None:
@@ -154,13 +165,12 @@ def main(argv=None) -> int:
                 for r in init_blob.get("heldout", [])[:1]:
                     pre_seconds = float(r.get("train_seconds", 0.0))
             elif a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
-                changes, n_pre = CPU_PRETRAIN[(setup, model)]
-                pre = cfg.replace(n_maps=n_pre, **changes)
-                if (setup, model, "stage1") in CPU_DECAY:
-                    pre = with_decay(pre)
-                print(f"== {setup} {model}, first stage: {pre}", flush=True)
-                pre_seconds = train_and_evaluate(pre, wd / "stage1", progress=True)["train_seconds"]
-                cfg = cfg.replace(init_from=str(wd / "stage1" / "best"))
+                for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
+                    pre = cfg.replace(n_maps=n_pre, **changes)
+                    pre = with_decay(pre) if decay else pre
+                    print(f"== {setup} {model}, stage {j}: {pre}", flush=True)
+                    pre_seconds += train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"]
+                    cfg = cfg.replace(init_from=str(wd / f"stage{j}" / "best"))
             if a.preset == "cpu" and not a.quick and (setup, model) in CPU_DECAY:
                 cfg = with_decay(cfg)
             print(f"== {setup} {model}: {cfg}", flush=True)

@@ -38,3 +38,20 @@ def test_portable_config_keeps_the_whole_curriculum(tmp_path):
     assert blob["config"]["init_from"] == "" and "/machine" not in cont.read_text()
     assert blob["curriculum"] == {"stage1": {"k": 32, "shape": [16, 16]}, "stage2": {"k": 64, "shape": [32, 32]}}
     assert blob["heldout"] == [{"success": 0.5}]
+
+
+def test_portable_config_follows_a_chain_of_stage_folders(tmp_path):
+    """Stages trained in one run point at each other's folders; the shipped config lists them
+    all, first stage first, without the folders' paths."""
+    mod = _load("train_vin_gppn")
+    cfgs = {"stage1": {"k": 64, "shape": [32, 32], "init_from": ""},
+            "stage2": {"k": 128, "shape": [64, 64], "epochs": 8, "init_from": str(tmp_path / "stage1" / "best")}}
+    for name, c in cfgs.items():
+        (tmp_path / name / "best").mkdir(parents=True)
+        (tmp_path / name / "best" / "config.json").write_text(json.dumps({"config": c}))
+    final = tmp_path / "config.json"
+    final.write_text(json.dumps({"config": {"k": 128, "epochs": 20, "init_from": str(tmp_path / "stage2" / "best")}}))
+    mod.portable_config(final)
+    blob = json.loads(final.read_text())
+    assert str(tmp_path) not in final.read_text() and blob["config"]["init_from"] == ""
+    assert blob["curriculum"] == {"stage1": {"k": 64, "shape": [32, 32]}, "stage2": {"k": 128, "shape": [64, 64], "epochs": 8}}
