@@ -61,8 +61,9 @@ CPU_CONFIGS = {
     ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, policy_kernel=3, batch_size=16, epochs=2,
                                 learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
-    # with the 1x1 head: 1 input, 50 epochs: per-cell accuracy 0.775, held-out success 60.6 / 85.7 /
-    # 27.5 % in 1253 s; 4 inputs, 24 epochs: 0.816, but 58.6 / 82.3 / 24.2 % in 973 s
+    # held-out success 69.5 / 92.6 / 36.7 %, per-cell accuracy 0.867, 1025 s. With the 1x1 head and
+    # forget bias 0: 1 input, 50 epochs: 0.775, 60.6 / 85.7 / 27.5 % in 1253 s; 4 inputs, 24 epochs:
+    # 0.816, but 58.6 / 82.3 / 24.2 % in 973 s
     ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, policy_kernel=3, batch_size=16, epochs=50, learning_rate=3e-3,
                                 shape=(28, 28)),
 }

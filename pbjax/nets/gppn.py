@@ -1,4 +1,4 @@
-"""Gated Path Planning Network (Lee et al., ICML 2018) with a per-cell policy head.
+"""Gated Path Planning Network (Lee et al., ICML 2018) with a dense policy head.
 
 The value-iteration recurrence of VIN is replaced by a convolutional LSTM: an embedding
 ``hid`` (3x3 conv of [free, goal] to ``hidden`` channels) gives the initial state ``h0, c0``
@@ -22,7 +22,9 @@ lead to, as VIN's policy compares the values of its neighbours; with a 1x1 head 
 own 16 channels must spell out the direction. On the same 28x28 maps (F=5, k=16, 1 input,
 12 epochs, 245 s either way) it raised per-cell accuracy from 0.603 to 0.728 and rollout
 success on 200 validation maps per family from 24.7 to 44.3 % (mean of uniform / block /
-house).
+house). With both the 3x3 head and ``forget_bias=1`` (50 epochs, 1025 s), held-out success
+rose from 60.6 / 85.7 / 27.5 % to 69.5 / 92.6 / 36.7 %; on 64x64 maps (the shipped config) the
+mean rose from 25.3 to 34.1 % at the same training time.
 
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
@@ -51,9 +53,10 @@ class GPPN(nnx.Module):
       inputs: channels of the recurrence convolution, the LSTM's input (>= 1; the paper: 1).
       policy_kernel: odd side of the policy head's convolution over the final ``h`` (the
         paper: 1, a per-cell linear map).
-      forget_bias: initial bias of the LSTM's forget gate (the usual 1: cells start out
-        keeping their state; 0 is PyTorch's start). On the 28x28 maps of the docstring it
-        raised 12-epoch per-cell accuracy 0.603 -> 0.680 and rollout success 24.7 -> 45.9 %.
+      forget_bias: initial bias of the LSTM's forget gate (1, a common choice: cells start
+        out keeping their state; this class used 0 before). On the 28x28 maps of the
+        docstring it raised 12-epoch per-cell accuracy 0.603 -> 0.680 and rollout success
+        24.7 -> 45.9 %.
       connectivity: 4 or 8, the number of policy outputs.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
