@@ -53,9 +53,9 @@ GPU_CONFIGS = {
 # is small, with a 3x3 policy head instead of the paper's 1x1 (and on 64x64 maps 4 LSTM inputs
 # instead of its 1; see ``pbjax.nets.GPPN``), and few iterations: with 16 hidden channels, k=48
 # stalled at per-cell accuracy 0.50 on 32x32 maps after 8 epochs, where k=16 reaches 0.78 on
-# 28x28. Both first train on 32x32 maps of the same
-# families (a curriculum: the networks are fully convolutional, and a 32x32 step costs about
-# 1/6 of a 64x64 one), then go on from those weights on 64x64 maps (``init_from``).
+# 28x28. Both first train on 32x32 maps of the same families (a curriculum: the networks are
+# fully convolutional, and a 32x32 step costs about 1/6 of a 64x64 one), then go on from those
+# weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=20, learning_rate=1e-3, shape=(64, 64)),
     ("64", "gppn"): TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, policy_kernel=3, batch_size=16, epochs=2,

@@ -60,8 +60,8 @@ class TrainConfig:
       init_from: a saved model (a :func:`pbjax.train.save_model` folder or a training
         workdir) whose parameters start this run instead of a random initialisation: fine-
         tuning, or a curriculum from small maps to large ones. Its architecture (model,
-        channels, q_channels, kernel, lstm_inputs, policy_kernel, connectivity) must match; ``k`` and
-        ``shape`` may differ.
+        channels, q_channels, kernel, lstm_inputs, policy_kernel, connectivity) must match;
+        ``k`` and ``shape`` may differ.
     """
 
     model: str = "vin"

@@ -188,24 +188,20 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel):
     w = np.asarray(m.w_conv[...], np.float64)  # [inputs, C_in, F, F]
     w_x, w_h, b = (np.asarray(a[...], np.float64) for a in (m.w_x, m.w_h, m.b_gates))
     sig = lambda z: 1 / (1 + np.exp(-z))  # noqa: E731
+    def corr_same(z, w_hwio):  # SAME cross-correlation with zeros off the map, z: [H, W, C]
+        r = w_hwio.shape[0] // 2
+        zp = np.pad(z, ((r, r), (r, r), (0, 0)))
+        return np.stack([[np.einsum("abc,abco->o", zp[i : i + 2 * r + 1, j : j + 2 * r + 1], w_hwio)
+                          for j in range(z.shape[1])] for i in range(z.shape[0])])
+
     for _ in range(3):
-        z = np.concatenate([h, free], -1)  # [H, W, C_in]
-        zp = np.pad(z, ((1, 1), (1, 1), (0, 0)))
-        inp = np.zeros(h.shape[:2] + (inputs,))
-        for i in range(h.shape[0]):
-            for j in range(h.shape[1]):
-                inp[i, j] = np.einsum("abc,ocab->o", zp[i : i + 3, j : j + 3], w)
-        inp = inp + np.asarray(m.b_conv[...], np.float64)
+        inp = corr_same(np.concatenate([h, free], -1), w.transpose(2, 3, 1, 0)) + np.asarray(m.b_conv[...], np.float64)
         g = inp @ w_x.T + h @ w_h.T + b
         gi, gf, go, gu = np.split(g, 4, -1)
         c = sig(gf) * c + sig(gi) * np.tanh(gu)
         h = sig(go) * np.tanh(c)
     wp = np.asarray(m.policy.kernel[...], np.float64)  # Linear [C, K] or Conv [P, P, C, K]
     wp = wp.reshape((1, 1) + wp.shape) if wp.ndim == 2 else wp
-    r = policy_kernel // 2
-    hp = np.pad(h, ((r, r), (r, r), (0, 0)))  # SAME: zero state off the map
-    want = np.zeros(h.shape[:2] + (wp.shape[-1],)) + np.asarray(m.policy.bias[...], np.float64)
-    for i in range(h.shape[0]):
-        for j in range(h.shape[1]):
-            want[i, j] += np.einsum("abc,abck->k", hp[i : i + policy_kernel, j : j + policy_kernel], wp)
+    assert wp.shape[0] == policy_kernel
+    want = corr_same(h, wp) + np.asarray(m.policy.bias[...], np.float64)
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
