@@ -78,7 +78,7 @@ def build_model(cfg: TrainConfig, key: jax.Array) -> nnx.Module:
         return VIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, kernel=cfg.kernel, connectivity=cfg.connectivity, rngs=rngs)
     if cfg.model == "gppn":
         return GPPN(k=cfg.k, hidden=cfg.channels, kernel=cfg.kernel, connectivity=cfg.connectivity, inputs=cfg.lstm_inputs,
-                    policy_kernel=cfg.policy_kernel, rngs=rngs)
+                    policy_kernel=cfg.policy_kernel, forget_bias=cfg.forget_bias, rngs=rngs)
     raise ValueError(f"model: unknown model {cfg.model!r}")
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,9 @@ class TrainConfig:
         VIN).
       policy_kernel: GPPN policy-head conv side, odd (the paper: 1, per cell; 3 also reads
         the neighbouring cells; ignored by VIN).
+      forget_bias: GPPN initial bias of the LSTM forget gate (1: cells start out keeping their
+        state; 0 is the value this library used before; ignored by VIN). It only sets the
+        initialisation, so it is not part of the architecture that ``init_from`` checks.
       connectivity: 4 or 8 moves (labels, masks and the policy head).
       corner_cutting: movement model of labels and rollouts.
       optimizer: one of ``adam, adamw, sgd, rmsprop``.
@@ -71,6 +75,7 @@ class TrainConfig:
     kernel: int = 3
     lstm_inputs: int = 1
     policy_kernel: int = 1
+    forget_bias: float = 1.0
     connectivity: int = 8
     corner_cutting: bool = False
     optimizer: str = "adam"
@@ -143,6 +148,8 @@ class TrainConfig:
             bad("shape", "two integers >= 2, (H, W)")
         if not self.families or any(not isinstance(x, str) for x in self.families):
             bad("families", "a non-empty list of family names")
+        if not math.isfinite(self.forget_bias):
+            bad("forget_bias", "a finite number")
         if not self.max_steps_factor > 0:
             bad("max_steps_factor", "a number > 0")
 

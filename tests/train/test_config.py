@@ -28,6 +28,7 @@ from pbjax.train.config import TrainConfig, load_config
         (dict(init_from=3), "'init_from'.*type str"),
         (dict(lstm_inputs=0), "'lstm_inputs'.*>= 1"),
         (dict(policy_kernel=2), "'policy_kernel'.*odd"),
+        (dict(forget_bias=float("nan")), "'forget_bias'.*finite"),
     ],
 )
 def test_bad_values_name_the_field(kw, match):

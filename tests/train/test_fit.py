@@ -59,6 +59,16 @@ def test_checkpoint_round_trip(tmp_path, model, kw):
         load_model(tmp_path / "missing")
 
 
+def test_forget_bias_reaches_the_initialisation():
+    # model_fns goes through the compile cache, so a field missing from its key would fall back
+    # to the default 1 here
+    for fb in (0.0, 2.5):
+        _, params = model_fns(TrainConfig(model="gppn", kernel=3, forget_bias=fb, **TINY), jax.random.key(0))
+        i, f, o, u = np.split(np.asarray(params["b_gates"]), 4)
+        np.testing.assert_array_equal(f, fb)
+        assert not (i.any() or o.any() or u.any())
+
+
 def test_resume_equals_uninterrupted(ds, tmp_path):
     cfg = TrainConfig(model="vin", epochs=2, **TINY)  # 4 steps per epoch
     full = fit(cfg, ds, tmp_path / "a", max_steps=6, progress=False, plot=False)  # into epoch 2
