@@ -85,12 +85,6 @@ CPU_PRETRAIN = {
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
 
 
-def with_decay(cfg: TrainConfig) -> TrainConfig:
-    """``cfg`` with ``decay_steps`` = its total number of train steps (see ``split_indices``)."""
-    n_train = int(round(cfg.split[0] * cfg.n_maps * len(cfg.families)))
-    return cfg.replace(decay_steps=(n_train // cfg.batch_size) * cfg.epochs)
-
-
 QUICK = dict(vin=dict(k=12, channels=16), gppn=dict(k=8, channels=16, kernel=5))
 TARGETS = {("64", "gppn"): {"success": 0.90}, ("64", "vin"): {"success": 0.80}, ("28", "gppn"): {"success": 0.979, "optimal": 0.965}}
 
@@ -168,12 +162,12 @@ def main(argv=None) -> int:
             elif a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
                 for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
                     pre = cfg.replace(n_maps=n_pre, **changes)
-                    pre = with_decay(pre) if decay else pre
+                    pre = pre.with_cosine_decay() if decay else pre
                     print(f"== {setup} {model}, stage {j}: {pre}", flush=True)
                     pre_seconds += train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"]
                     cfg = cfg.replace(init_from=str(wd / f"stage{j}" / "best"))
             if a.preset == "cpu" and not a.quick and (setup, model) in CPU_DECAY:
-                cfg = with_decay(cfg)
+                cfg = cfg.with_cosine_decay()
             print(f"== {setup} {model}: {cfg}", flush=True)
             out = train_and_evaluate(cfg, wd, progress=True)
             print(f"trained in {out['train_seconds']:.0f} s (+{pre_seconds:.0f} s before this stage)", flush=True)

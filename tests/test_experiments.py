@@ -4,6 +4,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -55,3 +57,19 @@ def test_portable_config_follows_a_chain_of_stage_folders(tmp_path):
     blob = json.loads(final.read_text())
     assert str(tmp_path) not in final.read_text() and blob["config"]["init_from"] == ""
     assert blob["curriculum"] == {"stage1": {"k": 64, "shape": [32, 32]}, "stage2": {"k": 128, "shape": [64, 64], "epochs": 8}}
+
+
+def test_gppn_ablation_quick(tmp_path, capsys):
+    mod = _load("gppn_ablation")
+    assert mod.main(["--quick", "--variants", "paper,both", "--workdir", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "summary.json").read_text())
+    assert [r["variant"] for r in rows] == ["paper", "both"]
+    assert rows[1]["changes"] == {"policy_kernel": 3, "forget_bias": 1.0}
+    for r in rows:
+        assert 0 <= r["accuracy"] <= 1 and r["mean"] == sum(r[f] for f in ("uniform", "block", "house")) / 3
+    both = json.loads((tmp_path / "both" / "results.json").read_text())["config"]
+    assert (both["policy_kernel"], both["forget_bias"], both["k"], both["epochs"]) == (3, 1.0, 4, 1)
+    assert "variant" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        mod.main(["--variants", "nope", "--workdir", str(tmp_path)])
+    assert "unknown ['nope']" in capsys.readouterr().err

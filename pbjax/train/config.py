@@ -157,6 +157,14 @@ class TrainConfig:
         """A copy with fields changed (validated)."""
         return dataclasses.replace(self, **kw)
 
+    def with_cosine_decay(self, n_maps_total: int | None = None) -> "TrainConfig":
+        """A copy whose learning rate decays along a cosine over the whole run: ``decay_steps``
+        = train steps per epoch x ``epochs``, for a dataset of ``n_maps_total`` maps (default:
+        the generated one, ``n_maps`` per family) split by ``split`` as
+        :func:`pbjax.train.split_indices` does."""
+        n = self.n_maps * len(self.families) if n_maps_total is None else int(n_maps_total)
+        return self.replace(decay_steps=(int(round(self.split[0] * n)) // self.batch_size) * self.epochs)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (tuples become lists)."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}

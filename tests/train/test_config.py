@@ -36,6 +36,13 @@ def test_bad_values_name_the_field(kw, match):
         TrainConfig(**kw)
 
 
+def test_cosine_decay_over_the_whole_run():
+    c = TrainConfig(n_maps=1000, families=("a", "b", "c"), batch_size=16, epochs=50)
+    assert c.with_cosine_decay().decay_steps == 5600  # 0.6 * 3000 = 1800 train maps, 112 steps per epoch
+    assert c.with_cosine_decay(101).decay_steps == 3 * 50  # round(60.6) = 61 maps, 3 full batches
+    assert c.with_cosine_decay().replace(decay_steps=0) == c
+
+
 def test_frozen_and_replace():
     c = TrainConfig()
     with pytest.raises(Exception):

@@ -1,0 +1,88 @@
+"""Short GPPN ablations on 28x28 maps: which change to the paper's GPPN helps, at equal training.
+
+Every variant trains for the same number of epochs on one generated dataset (28x28 maps of the
+three families, seeded 60/20/20 split) with the library's training loop, and is then rolled
+out on the test split (by the reference checker, as ``experiments/train_vin_gppn.py`` does).
+The base is the CPU GPPN of the 28x28 setup (16 hidden channels, F=5, k=16, one LSTM input)
+with the paper's per-cell policy head and forget bias 0; each variant changes a few fields.
+
+Examples::
+
+    python experiments/gppn_ablation.py                        # the four head / forget-bias variants
+    python experiments/gppn_ablation.py --variants both,k32,f9 --epochs 12
+    python experiments/gppn_ablation.py --quick                # seconds: a smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from pbjax.train import TrainConfig, generate_dataset, load_dataset, save_dataset, train_and_evaluate
+
+FAMILIES = ("uniform", "block", "house")
+BASE = TrainConfig(model="gppn", k=16, channels=16, kernel=5, lstm_inputs=1, policy_kernel=1, forget_bias=0.0, batch_size=16,
+                   epochs=12, learning_rate=3e-3, shape=(28, 28), families=FAMILIES)
+VARIANTS = {
+    "paper": {},
+    "head3": dict(policy_kernel=3),
+    "fb1": dict(forget_bias=1.0),
+    "both": dict(policy_kernel=3, forget_bias=1.0),
+    # reach: k * (F - 1) / 2 cells, 32 for the base; 28x28 house routes are often longer
+    "k32": dict(policy_kernel=3, forget_bias=1.0, k=32),
+    "f9": dict(policy_kernel=3, forget_bias=1.0, kernel=9),
+    "in4": dict(policy_kernel=3, forget_bias=1.0, lstm_inputs=4),
+}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--variants", default="paper,head3,fb1,both", help=f"comma list of {', '.join(VARIANTS)}")
+    ap.add_argument("--epochs", type=int, default=BASE.epochs)
+    ap.add_argument("--n-maps", type=int, default=1000, help="generated maps per family (60/20/20 split)")
+    ap.add_argument("--workdir", default="runs/gppn_ablation")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="tiny run: 20 maps per family, 1 epoch, k=4")
+    a = ap.parse_args(argv)
+    names = a.variants.split(",")
+    unknown = [n for n in names if n not in VARIANTS]
+    if unknown:
+        ap.error(f"--variants: unknown {unknown}; choose from {', '.join(VARIANTS)}")
+    root = Path(a.workdir)
+    root.mkdir(parents=True, exist_ok=True)
+    n_maps, epochs, extra = (20, 1, dict(k=4)) if a.quick else (a.n_maps, a.epochs, {})
+    data = root / f"dataset_{n_maps}_{a.seed}.npz"
+    if data.is_file():
+        ds = load_dataset(data)
+    else:
+        ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 28), families=FAMILIES, n_maps=n_maps, shape=BASE.shape,
+                              fields=("labels", "cost_to_go"))
+        save_dataset(data, ds)
+    rows = []
+    for name in names:
+        cfg = BASE.replace(epochs=epochs, n_maps=n_maps, seed=a.seed, **{**VARIANTS[name], **extra}).with_cosine_decay(len(ds))
+        print(f"== {name}: {cfg}", flush=True)
+        t0 = time.perf_counter()
+        out = train_and_evaluate(cfg, root / name, dataset=ds, resume=False, progress=False)
+        succ = [out["rollout"][f]["success"] for f in FAMILIES]
+        rows.append({"variant": name, "changes": VARIANTS[name], "accuracy": out["test"]["accuracy"],
+                     **{f: s for f, s in zip(FAMILIES, succ)}, "mean": float(np.mean(succ)),
+                     "optimal": float(np.mean([out["rollout"][f]["optimal"] for f in FAMILIES])),
+                     "train_seconds": out["train_seconds"], "n_test": out["rollout"][FAMILIES[0]]["n"]})
+        print(f"{name}: {time.perf_counter() - t0:.0f} s", flush=True)
+    print(f"\n{epochs} epochs, {n_maps} maps per family; rollout success on the test split ({rows[0]['n_test']} maps per family)")
+    print(f"{'variant':<8} {'cell acc':>8} " + " ".join(f"{f:>8}" for f in FAMILIES) + f" {'mean':>7} {'optimal':>8} {'train s':>8}  changes")
+    for r in rows:
+        print(f"{r['variant']:<8} {r['accuracy']:>8.3f} " + " ".join(f"{r[f]:>8.3f}" for f in FAMILIES)
+              + f" {r['mean']:>7.3f} {r['optimal']:>8.3f} {r['train_seconds']:>8.0f}  {r['changes']}")
+    (root / "summary.json").write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
