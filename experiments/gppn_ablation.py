@@ -9,7 +9,7 @@ with the paper's per-cell policy head and forget bias 0; each variant changes a 
 Examples::
 
     python experiments/gppn_ablation.py                        # the four head / forget-bias variants
-    python experiments/gppn_ablation.py --variants both,k32,f9 --epochs 12
+    python experiments/gppn_ablation.py --variants both,f7,f11 --epochs 12
     python experiments/gppn_ablation.py --quick                # seconds: a smoke run
 """
 
@@ -35,7 +35,9 @@ VARIANTS = {
     "both": dict(policy_kernel=3, forget_bias=1.0),
     # reach: k * (F - 1) / 2 cells, 32 for the base; 28x28 house routes are often longer
     "k32": dict(policy_kernel=3, forget_bias=1.0, k=32),
+    "f7": dict(policy_kernel=3, forget_bias=1.0, kernel=7),
     "f9": dict(policy_kernel=3, forget_bias=1.0, kernel=9),
+    "f11": dict(policy_kernel=3, forget_bias=1.0, kernel=11),
     "in4": dict(policy_kernel=3, forget_bias=1.0, lstm_inputs=4),
 }
 
@@ -73,9 +75,9 @@ def main(argv=None) -> int:
         rows.append({"variant": name, "changes": VARIANTS[name], "accuracy": out["test"]["accuracy"],
                      **{f: s for f, s in zip(FAMILIES, succ)}, "mean": float(np.mean(succ)),
                      "optimal": float(np.mean([out["rollout"][f]["optimal"] for f in FAMILIES])),
-                     "train_seconds": out["train_seconds"], "n_test": out["rollout"][FAMILIES[0]]["n"]})
+                     "train_seconds": out["train_seconds"], "n_test": sum(out["rollout"][f]["n"] for f in FAMILIES)})
         print(f"{name}: {time.perf_counter() - t0:.0f} s", flush=True)
-    print(f"\n{epochs} epochs, {n_maps} maps per family; rollout success on the test split ({rows[0]['n_test']} maps per family)")
+    print(f"\n{epochs} epochs, {n_maps} maps per family; rollout success on the test split ({rows[0]['n_test']} maps)")
     print(f"{'variant':<8} {'cell acc':>8} " + " ".join(f"{f:>8}" for f in FAMILIES) + f" {'mean':>7} {'optimal':>8} {'train s':>8}  changes")
     for r in rows:
         print(f"{r['variant']:<8} {r['accuracy']:>8.3f} " + " ".join(f"{r[f]:>8.3f}" for f in FAMILIES)
