@@ -28,7 +28,8 @@ mean rose from 25.3 to 34.1 % at the same training time.
 
 Neither more iterations nor a wider recurrence kernel paid for its cost (28x28, 3x3 head,
 forget bias 1): k=32 instead of 16 doubled the step and left 12-epoch success where it was
-(42.8 against 45.0 %); F=11 instead of 5 trained for the same 1100 s reached per-cell accuracy
+(54.1 against 55.0 %, per-cell accuracy 0.754 against 0.793: ``experiments/gppn_ablation.py
+--variants both,k32``); F=11 instead of 5 trained for the same 1100 s reached per-cell accuracy
 0.844 against 0.867 and success 65.3 / 91.7 / 31.1 % against 69.5 / 92.6 / 36.7 %.
 
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
