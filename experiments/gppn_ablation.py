@@ -1,10 +1,13 @@
-"""Short GPPN ablations on 28x28 maps: which change to the paper's GPPN helps, at equal training.
+"""Short GPPN ablations on 28x28 maps: which change to the paper's GPPN helps, at equal epochs.
 
 Every variant trains for the same number of epochs on one generated dataset (28x28 maps of the
 three families, seeded 60/20/20 split) with the library's training loop, and is then rolled
 out on the test split (by the reference checker, as ``experiments/train_vin_gppn.py`` does).
 The base is the CPU GPPN of the 28x28 setup (16 hidden channels, F=5, k=16, one LSTM input)
 with the paper's per-cell policy head and forget bias 0; each variant changes a few fields.
+Equal epochs are not equal time (the table prints the training seconds), and differences of a
+few points after 12 epochs were within the spread between two generated datasets: confirm a
+candidate with a full-length run of ``experiments/train_vin_gppn.py`` before adopting it.
 
 Examples::
 
@@ -28,17 +31,18 @@ from pbjax.train import TrainConfig, generate_dataset, load_dataset, save_datase
 FAMILIES = ("uniform", "block", "house")
 BASE = TrainConfig(model="gppn", k=16, channels=16, kernel=5, lstm_inputs=1, policy_kernel=1, forget_bias=0.0, batch_size=16,
                    epochs=12, learning_rate=3e-3, shape=(28, 28), families=FAMILIES)
+BOTH = dict(policy_kernel=3, forget_bias=1.0)
 VARIANTS = {
     "paper": {},
     "head3": dict(policy_kernel=3),
     "fb1": dict(forget_bias=1.0),
-    "both": dict(policy_kernel=3, forget_bias=1.0),
-    # reach: k * (F - 1) / 2 cells, 32 for the base; 28x28 house routes are often longer
-    "k32": dict(policy_kernel=3, forget_bias=1.0, k=32),
-    "f7": dict(policy_kernel=3, forget_bias=1.0, kernel=7),
-    "f9": dict(policy_kernel=3, forget_bias=1.0, kernel=9),
-    "f11": dict(policy_kernel=3, forget_bias=1.0, kernel=11),
-    "in4": dict(policy_kernel=3, forget_bias=1.0, lstm_inputs=4),
+    "both": BOTH,
+    # on top of both (the shipped 28x28 recipe); reach is k * (F - 1) / 2 cells, 32 for the base
+    "k32": dict(BOTH, k=32),
+    "f7": dict(BOTH, kernel=7),
+    "f9": dict(BOTH, kernel=9),
+    "f11": dict(BOTH, kernel=11),
+    "in4": dict(BOTH, lstm_inputs=4),
 }
 
 
