@@ -54,7 +54,12 @@ def _batch(key, b, shape, k_moves):
     goal = jnp.tile(jnp.asarray([[shape[0] // 2, shape[1] // 2]]), (b, 1))
     occ = occ.at[jnp.arange(b), goal[:, 0], goal[:, 1]].set(False)
     labels = jax.random.uniform(jax.random.fold_in(key, 1), (b,) + shape + (k_moves,)) < 0.3
-    return {"occupancy": occ, "goal": goal.astype(jnp.int32), "labels": labels & ~occ[..., None]}
+    # cost_to_go (read only by deep supervision): the Chebyshev distance to the goal, so each
+    # deep-supervised step scores a disc of the map that grows with the step, as on real maps
+    ii, jj = jnp.meshgrid(jnp.arange(shape[0]), jnp.arange(shape[1]), indexing="ij")
+    cost = jnp.maximum(jnp.abs(ii - shape[0] // 2), jnp.abs(jj - shape[1] // 2)).astype(jnp.float32)
+    return {"occupancy": occ, "goal": goal.astype(jnp.int32), "labels": labels & ~occ[..., None],
+            "cost_to_go": jnp.broadcast_to(cost, (b,) + shape)}
 
 
 def _time(step, params, opt_state, batch, repeats):
@@ -98,6 +103,12 @@ def main(argv=None):
         ("gppn K=16 16h F=5 4in", TrainConfig(model="gppn", k=16, channels=16, kernel=5, lstm_inputs=4)),
         ("gppn K=24 16h F=7 4in", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4)),
         ("gppn K=24 F=7 4in goal", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True)),
+        ("gppn ... goal head3", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
+                                            policy_kernel=3)),
+        ("gppn ... head3 deep4", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
+                                             policy_kernel=3, deep_every=4)),
+        ("gppn ... head3 deep2", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
+                                             policy_kernel=3, deep_every=2)),
     ]
     if a.full_gppn:
         configs.append(("gppn K=20 150h F=9", TrainConfig(model="gppn", k=20, channels=150, kernel=9)))

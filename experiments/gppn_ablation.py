@@ -55,6 +55,9 @@ VARIANTS = {
     # the goal one-hot re-read by the recurrence at every step (fixes the 64x64 GPPN's wrong
     # moves next to the goal; the 28x28 base has no such defect)
     "goal": dict(BOTH, goal_every_step=True),
+    # deep supervision (the policy after every 2nd step scored within cost 2 per step of the
+    # goal), to make the recurrence settle outward from the goal as a wavefront
+    "deep": dict(BOTH, goal_every_step=True, deep_every=2, deep_speed=2.0),
 }
 
 

@@ -88,6 +88,9 @@ class GPPN(nnx.Module):
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
     Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``.
+    With ``steps`` (a tuple of step numbers in ``1..k``), the policy head also reads the
+    state after each of those steps: ``model(occupancy, goal, steps=(8, 16)) ->
+    float32[len(steps), B, H, W, K_moves]`` (for deep supervision; the final step is ``k``).
     """
 
     def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, inputs: int = 1,
@@ -118,7 +121,9 @@ class GPPN(nnx.Module):
         self.policy = (nnx.Linear(hidden, self.n_actions, rngs=rngs) if policy_kernel == 1 else
                        nnx.Conv(hidden, self.n_actions, (policy_kernel, policy_kernel), rngs=rngs))
 
-    def __call__(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
+    def __call__(self, occupancy: jax.Array, goal: jax.Array, steps: tuple[int, ...] | None = None) -> jax.Array:
+        if steps is not None and (not steps or any(not 1 <= int(t) <= self.k for t in steps)):
+            raise ValueError(f"steps: expected step numbers in 1..{self.k}, got {steps}")
         x = grid_inputs(occupancy, goal)
         hid = self.hid(x)
         nchw = lambda a: jnp.transpose(a, (0, 3, 1, 2))  # noqa: E731
@@ -138,7 +143,11 @@ class GPPN(nnx.Module):
             i, f, o, u = (g[:, j * n : (j + 1) * n] for j in range(4))
             c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(u)
             h = jax.nn.sigmoid(o) * jnp.tanh(c)
-            return (h, c), None
+            return (h, c), (h if steps is not None else None)
 
-        (h, c), _ = jax.lax.scan(step, (h, c), None, length=self.k)
-        return self.policy(jnp.transpose(h, (0, 2, 3, 1)))
+        (h, c), hs = jax.lax.scan(step, (h, c), None, length=self.k)
+        if steps is None:
+            return self.policy(jnp.transpose(h, (0, 2, 3, 1)))
+        hs = hs[jnp.asarray(steps) - 1]  # [S, B, C, H, W]
+        out = self.policy(jnp.transpose(hs.reshape((-1,) + hs.shape[2:]), (0, 2, 3, 1)))
+        return out.reshape(hs.shape[:2] + out.shape[1:])

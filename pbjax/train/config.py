@@ -39,6 +39,14 @@ class TrainConfig:
         initialisation, so it is not part of the architecture that ``init_from`` checks.
       goal_every_step: GPPN recurrence conv also reads the goal at every step (the paper's
         does not; ignored by VIN).
+      deep_every: GPPN deep supervision: 0 off; n > 0 also scores the policy after every n-th
+        recurrence step before ``k`` (the mean of those losses is added to the final one). At
+        step ``s`` only the cells within cost ``deep_speed * s`` of the goal are scored, so the
+        recurrence learns to settle cells outward from the goal, as a wavefront, and to keep
+        them settled. A training setting: it does not change the architecture. The history's
+        train loss then includes the intermediate terms; validation scores the final step.
+      deep_speed: cost-to-goal added to the scored disc per step (> 0). It cannot usefully
+        exceed the recurrence's reach, ``(kernel - 1) / 2`` cells per step.
       connectivity: 4 or 8 moves (labels, masks and the policy head).
       corner_cutting: movement model of labels and rollouts.
       optimizer: one of ``adam, adamw, sgd, rmsprop``.
@@ -80,6 +88,8 @@ class TrainConfig:
     policy_kernel: int = 1
     forget_bias: float = 1.0
     goal_every_step: bool = False
+    deep_every: int = 0
+    deep_speed: float = 2.0
     connectivity: int = 8
     corner_cutting: bool = False
     optimizer: str = "adam"
@@ -154,6 +164,10 @@ class TrainConfig:
             bad("families", "a non-empty list of family names")
         if not math.isfinite(self.forget_bias):
             bad("forget_bias", "a finite number")
+        if self.deep_every < 0 or (self.deep_every and (self.model != "gppn" or self.deep_every >= self.k)):
+            bad("deep_every", f"0 (off), or for model 'gppn' an integer in 1..k-1 (k={self.k})")
+        if not (self.deep_speed > 0 and math.isfinite(self.deep_speed)):
+            bad("deep_speed", "a finite number > 0")
         if not self.max_steps_factor > 0:
             bad("max_steps_factor", "a number > 0")
 

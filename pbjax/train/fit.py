@@ -37,6 +37,7 @@ __all__ = [
     "make_optimizer",
     "model_fns",
     "loss_and_metrics",
+    "deep_steps",
     "make_train_step",
     "make_eval_step",
     "evaluate",
@@ -82,10 +83,10 @@ def pure_apply(model: nnx.Module) -> tuple[Callable, dict]:
     """Splits an nnx model into a pure apply function and its pure-dict parameters."""
     graphdef, state = nnx.split(model)
 
-    def apply(params, occupancy, goal):
+    def apply(params, occupancy, goal, **kw):
         st = jax.tree.map(lambda x: x, state)
         nnx.replace_by_pure_dict(st, params)
-        return nnx.merge(graphdef, st)(occupancy, goal)
+        return nnx.merge(graphdef, st)(occupancy, goal, **kw)
 
     return apply, nnx.to_pure_dict(state)
 
@@ -117,22 +118,40 @@ def loss_and_metrics(logits: jax.Array, labels: jax.Array, legal: jax.Array, wei
     }
 
 
-def _batch_terms(apply, cfg, params, batch, weight=None):
+def deep_steps(cfg: TrainConfig) -> tuple[int, ...]:
+    """The recurrence steps whose policy a deep-supervised run scores (every ``deep_every``-th
+    step before ``k``; ``()`` when deep supervision is off)."""
+    return tuple(range(cfg.deep_every, cfg.k, cfg.deep_every)) if cfg.deep_every else ()
+
+
+def _batch_terms(apply, cfg, params, batch, weight=None, deep=False):
     occ, goal, labels = batch["occupancy"], batch["goal"], batch["labels"]
     legal = legal_moves(occ, connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting)
-    logits = apply(params, occ, goal)
-    return loss_and_metrics(logits, labels, legal, weight)
+    steps = deep_steps(cfg) if deep else ()
+    if not steps:
+        return loss_and_metrics(apply(params, occ, goal), labels, legal, weight)
+    logits = apply(params, occ, goal, steps=steps + (cfg.k,))
+    t = loss_and_metrics(logits[-1], labels, legal, weight)
+    # step s scores only the cells within deep_speed * s of the goal: the goal's influence
+    # can have reached them, and once scored a cell is scored at every later step
+    inter = 0.0
+    for j, s in enumerate(steps):
+        near = (batch["cost_to_go"] <= cfg.deep_speed * s)[..., None]
+        inter += loss_and_metrics(logits[j], labels & near, legal, weight)["loss_sum"]
+    return {**t, "loss_sum": t["loss_sum"] + inter / len(steps)}
 
 
 def make_train_step(apply: Callable, tx: optax.GradientTransformation, cfg: TrainConfig) -> Callable:
     """The jitted ``step(params, opt_state, batch) -> (params, opt_state, metrics)``.
 
     ``batch`` holds ``occupancy: bool[B, H, W]``, ``goal: int32[B, 2]``,
-    ``labels: bool[B, H, W, K]``; ``metrics`` has ``loss`` and ``accuracy`` of the batch.
+    ``labels: bool[B, H, W, K]`` (and ``cost_to_go: float[B, H, W]`` with ``cfg.deep_every``);
+    ``metrics`` has ``loss`` and ``accuracy`` of the batch (the accuracy of the final step;
+    the loss adds the mean of the intermediate steps' losses under deep supervision).
     """
 
     def loss_fn(params, batch):
-        t = _batch_terms(apply, cfg, params, batch)
+        t = _batch_terms(apply, cfg, params, batch, deep=True)
         n = jnp.maximum(t["count"], 1.0)
         return t["loss_sum"] / n, t["correct"] / n
 
@@ -150,8 +169,8 @@ def make_eval_step(apply: Callable, cfg: TrainConfig) -> Callable:
     return jax.jit(lambda params, batch, weight: _batch_terms(apply, cfg, params, batch, weight))
 
 
-def _gather(ds: Dataset, idx: np.ndarray) -> dict:
-    return {k: jnp.asarray(ds[k][idx]) for k in ("occupancy", "goal", "labels")}
+def _gather(ds: Dataset, idx: np.ndarray, cost: bool = False) -> dict:
+    return {k: jnp.asarray(ds[k][idx]) for k in ("occupancy", "goal", "labels") + (("cost_to_go",) if cost else ())}
 
 
 def evaluate(eval_step: Callable, params, ds: Dataset, idx: np.ndarray, batch_size: int) -> dict:
@@ -203,7 +222,8 @@ def epochs_for_budget(cfg: TrainConfig, seconds: float, *, n_maps_total: int | N
         occ = jax.random.uniform(k_occ, (cfg.batch_size,) + tuple(cfg.shape)) < 0.2
         goal = jnp.zeros((cfg.batch_size, 2), jnp.int32)
         legal = legal_moves(occ, connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting)
-        batch = {"occupancy": occ, "goal": goal, "labels": legal & (jax.random.uniform(k_lab, legal.shape) < 0.3)}
+        batch = {"occupancy": occ, "goal": goal, "labels": legal & (jax.random.uniform(k_lab, legal.shape) < 0.3),
+                 "cost_to_go": jnp.zeros(occ.shape, jnp.float32)}
         params = init(jax.random.key(cfg.seed))
         opt_state = tx.init(params)
         weight = jnp.ones(cfg.batch_size, jnp.float32)
@@ -248,7 +268,7 @@ class FitResult:
 
 
 _COMPILE_FIELDS = ("model", "k", "channels", "q_channels", "kernel", "lstm_inputs", "policy_kernel", "forget_bias",
-                   "goal_every_step", "connectivity", "corner_cutting", "optimizer", "learning_rate", "decay_steps", "weight_decay", "momentum", "grad_clip")
+                   "goal_every_step", "deep_every", "deep_speed", "connectivity", "corner_cutting", "optimizer", "learning_rate", "decay_steps", "weight_decay", "momentum", "grad_clip")
 
 
 def _compile_key(cfg: TrainConfig) -> TrainConfig:
@@ -302,6 +322,8 @@ def fit(
     """
     if "labels" not in dataset:
         raise ValueError("dataset: needs the 'labels' field (pbjax.train.data.augment(ds, ['labels']))")
+    if cfg.deep_every and "cost_to_go" not in dataset:
+        raise ValueError("dataset: deep supervision (deep_every > 0) needs the 'cost_to_go' field")
     m = dataset.meta
     if m.get("connectivity") != cfg.connectivity or bool(m.get("corner_cutting")) != cfg.corner_cutting:
         raise ValueError(
@@ -366,7 +388,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
             perm = np.asarray(jax.random.permutation(jax.random.fold_in(k_shuffle, epoch), len(train_idx)))
             perm_epoch = epoch
         idx = train_idx[perm[i * cfg.batch_size : (i + 1) * cfg.batch_size]]
-        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx))
+        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx, cost=cfg.deep_every > 0))
         mt = jax.device_get(mt)
         running = [running[0] + float(mt["loss"]), running[1] + float(mt["accuracy"]), running[2] + 1]
         step += 1

@@ -195,14 +195,22 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
         return np.stack([[np.einsum("abc,abco->o", zp[i : i + 2 * r + 1, j : j + 2 * r + 1], w_hwio)
                           for j in range(z.shape[1])] for i in range(z.shape[0])])
 
+    wp = np.asarray(m.policy.kernel[...], np.float64)  # Linear [C, K] or Conv [P, P, C, K]
+    wp = wp.reshape((1, 1) + wp.shape) if wp.ndim == 2 else wp
+    assert wp.shape[0] == policy_kernel
+    want = []  # the policy read from h after each step
     for _ in range(3):
         inp = corr_same(np.concatenate([h, free], -1), w.transpose(2, 3, 1, 0)) + np.asarray(m.b_conv[...], np.float64)
         g = inp @ w_x.T + h @ w_h.T + b
         gi, gf, go, gu = np.split(g, 4, -1)
         c = sig(gf) * c + sig(gi) * np.tanh(gu)
         h = sig(go) * np.tanh(c)
-    wp = np.asarray(m.policy.kernel[...], np.float64)  # Linear [C, K] or Conv [P, P, C, K]
-    wp = wp.reshape((1, 1) + wp.shape) if wp.ndim == 2 else wp
-    assert wp.shape[0] == policy_kernel
-    want = corr_same(h, wp) + np.asarray(m.policy.bias[...], np.float64)
-    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+        want.append(corr_same(h, wp) + np.asarray(m.policy.bias[...], np.float64))
+    np.testing.assert_allclose(got, want[-1], rtol=1e-4, atol=1e-5)
+    # the intermediate policies of deep supervision
+    steps = nnx.jit(lambda m, o, g: m(o, g, steps=(1, 3, 2)))(m, occ, goal)
+    assert steps.shape == (3, 1, 6, 7, 8)
+    np.testing.assert_allclose(np.asarray(steps)[:, 0], np.stack([want[0], want[2], want[1]]), rtol=1e-4, atol=1e-5)
+    for bad in [(), (0,), (4,)]:
+        with pytest.raises(ValueError, match="steps: expected step numbers in 1..3"):
+            m(occ, goal, steps=bad)

@@ -8,7 +8,9 @@ from train_oracle import random_maps
 
 from pbjax import make_problems
 from pbjax.train import TrainConfig, fit, from_problems, load_model, save_model
-from pbjax.train.fit import loss_and_metrics, model_fns
+from pbjax.train.data import Dataset
+from pbjax.train.fit import _compile_key, _functions, _gather, loss_and_metrics, model_fns
+from pbjax.train.label import legal_moves
 
 TINY = dict(k=4, channels=8, batch_size=3, learning_rate=1e-2)
 
@@ -67,6 +69,40 @@ def test_forget_bias_reaches_the_initialisation():
         i, f, o, u = np.split(np.asarray(params["b_gates"]), 4)
         np.testing.assert_array_equal(f, fb)
         assert not (i.any() or o.any() or u.any())
+
+
+def test_deep_supervision_loss_by_hand(ds):
+    # k=4, every step: the policies after steps 1, 2, 3 each scored within cost 1.5 * s of the
+    # goal, beside the final one over every labelled cell
+    cfg = TrainConfig(model="gppn", kernel=3, deep_every=1, deep_speed=1.5, **TINY)
+    *_, tx, step, _ = _functions(_compile_key(cfg))
+    _, params = model_fns(cfg, jax.random.key(3))
+    batch = _gather(ds, np.arange(3), cost=True)
+    got = jax.device_get(step(params, tx.init(params), batch)[2])
+    legal = legal_moves(batch["occupancy"], connectivity=8)
+
+    def terms(k, near=None):  # the same weights run for k steps (their parameters do not depend on k)
+        apply, _ = model_fns(cfg.replace(k=k, deep_every=0), jax.random.key(0))
+        labels = batch["labels"] if near is None else batch["labels"] & (batch["cost_to_go"] <= near)[..., None]
+        return jax.device_get(loss_and_metrics(apply(params, batch["occupancy"], batch["goal"]), labels, legal))
+
+    final = terms(4)
+    inter = [terms(s, 1.5 * s) for s in (1, 2, 3)]
+    assert 0 < inter[0]["count"] < inter[2]["count"] < final["count"]  # the scored disc grows
+    want = (final["loss_sum"] + np.mean([t["loss_sum"] for t in inter])) / final["count"]
+    assert float(got["loss"]) == pytest.approx(float(want), rel=1e-5)
+    assert float(got["accuracy"]) == pytest.approx(float(final["correct"] / final["count"]), rel=1e-6)
+    assert float(want) > final["loss_sum"] / final["count"]
+
+
+def test_deep_supervision_trains_and_needs_cost_to_go(ds, tmp_path):
+    cfg = TrainConfig(model="gppn", kernel=3, deep_every=2, epochs=4, **TINY)
+    r = fit(cfg, ds, tmp_path / "a", progress=False)
+    loss = [h["train_loss"] for h in r.history]
+    assert loss[-1] < 0.97 * loss[0], loss
+    no_cost = Dataset({k: v for k, v in ds.arrays.items() if k != "cost_to_go"}, dict(ds.meta))
+    with pytest.raises(ValueError, match="deep supervision.*'cost_to_go'"):
+        fit(cfg, no_cost, tmp_path / "b", progress=False)
 
 
 def test_resume_equals_uninterrupted(ds, tmp_path):
