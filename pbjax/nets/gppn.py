@@ -50,6 +50,19 @@ the stage-1 model above is wrong at most cells next to the goal (accuracy 0.10 a
 64x64 maps the same weights get 0.70 there at k=24. VIN's max over moves propagates outward
 from the goal by construction; a GPPN has to learn it.
 
+Deep supervision (``TrainConfig.deep_every``, ``deep_speed``; ``steps`` below) teaches it: the
+policy after every n-th step is scored too, at the cells within cost ``deep_speed * step`` of
+the goal. The same stage trained so (every 2nd step, speed 2: 8 epochs, 1017 s against 1101 s)
+reached per-cell accuracy 0.803 against 0.765 and rollout success 60.6 / 92.1 / 19.2 % against
+53.7 / 86.9 / 20.2 %; run on 64x64 maps it never trained on (k=24, 100 maps per family), it got
+the goal's neighbours right at 0.98 against 0.70, and 48.3 % of rollouts against 27.7 %. It
+still does not settle beyond the k it trained at (at k=48: 36.7 %), so the 64x64 stage trains
+at the k it runs at: from those weights, one epoch at k=48 (1233 s, the time of the two epochs
+at k=24 it replaces) reached held-out success 39.9 / 87.8 / 18.5 % against 29.3 / 64.2 /
+12.1 %, optimal paths 32.2 % against 18.1 % on average, and per-cell accuracy 0.783 against
+0.698. Scoring every 2nd step cost 1.06x a step (32x32, F=7, 4 inputs) and up to 1.25x with
+F=5 and 1 input, where the policy head is a larger share of the step.
+
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
 ``hidden`` small (16-32) and on a GPU use the paper's 150.
