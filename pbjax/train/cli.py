@@ -47,6 +47,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     """Runs ``pbjax train`` with parsed ``args``; returns the exit status."""
+    import jax
+
     from pbjax.train.config import TrainConfig, load_config
     from pbjax.train.fit import train_and_evaluate
 
@@ -64,6 +66,14 @@ def run(args) -> int:
     log.addHandler(console)
     try:
         out = train_and_evaluate(cfg, workdir, max_steps=args.max_steps, resume=not args.no_resume, progress=not args.no_progress)
+    except jax.errors.JaxRuntimeError as e:
+        if "RESOURCE_EXHAUSTED" not in str(e):
+            raise
+        # the default config is the paper's size (a GPU's): say which fields set the memory
+        print(f"pbjax train: out of memory for {cfg.model} with batch_size={cfg.batch_size}, channels={cfg.channels}, "
+              f"k={cfg.k}, shape={list(cfg.shape)} ({str(e).splitlines()[0]}); lower them, e.g. --set batch_size=4 "
+              f"--set channels=16", file=sys.stderr)
+        return 1
     finally:
         log.removeHandler(console)
     print(f"trained {cfg.model} for {out['steps']} steps in {out['train_seconds']:.1f} s "

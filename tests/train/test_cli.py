@@ -1,6 +1,9 @@
 """``pbjax train``: argument parsing and clear errors for bad configs (no training here)."""
 
 import argparse
+import importlib
+
+import jax
 
 from pbjax.train import cli
 
@@ -26,3 +29,14 @@ def test_bad_config_is_a_clear_error(tmp_path, capsys):
     assert cli.run(_parse(["train", "vin", "--set", "epochs=0", "--workdir", str(tmp_path / "w")])) == 2
     assert "'epochs'" in capsys.readouterr().err
     assert not (tmp_path / "w").exists()
+
+
+def test_out_of_memory_names_the_fields_that_set_it(tmp_path, capsys, monkeypatch):
+    def oom(*a, **kw):  # what XLA raises when the default (paper-size) GPPN does not fit
+        raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: Out of memory allocating 49041244752 bytes.\nmore")
+
+    monkeypatch.setattr(importlib.import_module("pbjax.train.fit"), "train_and_evaluate", oom)  # the module, not pbjax.train.fit()
+    assert cli.run(_parse(["train", "gppn", "--workdir", str(tmp_path / "w")])) == 1
+    err = capsys.readouterr().err
+    assert "out of memory for gppn with batch_size=32, channels=150, k=40, shape=[64, 64]" in err
+    assert "Out of memory allocating 49041244752 bytes." in err and "more" not in err and "--set batch_size=" in err
