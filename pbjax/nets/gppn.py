@@ -63,6 +63,21 @@ at k=24 it replaces) reached held-out success 39.9 / 87.8 / 18.5 % against 29.3 
 0.698. Scoring every 2nd step cost 1.06x a step (32x32, F=7, 4 inputs) and up to 1.25x with
 F=5 and 1 input, where the policy head is a larger share of the step.
 
+``value_head`` replaces the policy head by the greedy step on a learned cost to go: a linear
+read of each cell's ``[h, c]`` gives ``d``, and the logit of move ``a`` at cell ``s`` is
+``-(beta * |a| + d(s + a))``, with ``|a|`` the move's Euclidean length and ``beta`` learned.
+The movement model's legal-move mask (applied by the loss and the rollout) does the rest, as
+in the Bellman step. While ``beta >= 0`` (the trained models have 2.2), every move from a cell
+``s`` that has a legal move with ``beta * |a| + d(s + a) < d(s)`` lowers ``d``, so a rollout
+can only loop through a cell where ``d`` has a local minimum; a conv head's choices at
+neighbouring cells need not agree, and most failed rollouts ended in loops. On the 28x28 maps
+(F=5, k=16, 1 input, goal re-read, deep supervision, 12 epochs: ``experiments/gppn_ablation.py
+--variants deep,value``) it raised per-cell accuracy from 0.813 to 0.854 and rollout success
+from 56.0 / 89.0 / 32.1 % to 78.7 / 96.3 / 40.4 %, at the same step time. The read must include
+the LSTM's cell state ``c``: from ``h`` alone (bounded by tanh) the same run reached 0.733 and
+47.7 / 72.3 / 31.1 %. ``c`` is unbounded and, with the forget gate near 1, can count the steps
+since the wavefront passed a cell, a distance.
+
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
 ``hidden`` small (16-32) and on a GPU use the paper's 150.
@@ -74,7 +89,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from pbjax.moves import moves
+from pbjax.moves import move_costs, moves
 from pbjax.nets.common import grid_inputs
 
 __all__ = ["GPPN"]
@@ -97,6 +112,9 @@ class GPPN(nnx.Module):
       goal_every_step: the recurrence conv also reads the goal one-hot at every step (the
         paper's reads only ``h``; this class adds the free map). Without it the goal reaches
         the recurrence only through ``h0, c0``, and a small LSTM may blur it over many steps.
+      value_head: the move logits are ``-(beta * |a| + d(s + a))`` for a learned cost to go
+        ``d``, read linearly from ``[h, c]`` (see above), instead of a conv of ``h``;
+        ``policy_kernel`` must then be 1.
       connectivity: 4 or 8, the number of policy outputs.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
@@ -107,7 +125,8 @@ class GPPN(nnx.Module):
     """
 
     def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, inputs: int = 1,
-                 policy_kernel: int = 1, forget_bias: float = 1.0, goal_every_step: bool = False, rngs: nnx.Rngs):
+                 policy_kernel: int = 1, forget_bias: float = 1.0, goal_every_step: bool = False, value_head: bool = False,
+                 rngs: nnx.Rngs):
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if inputs < 1:
@@ -116,8 +135,11 @@ class GPPN(nnx.Module):
             raise ValueError(f"kernel: must be a positive odd size, got {kernel}")
         if policy_kernel < 1 or policy_kernel % 2 == 0:
             raise ValueError(f"policy_kernel: must be a positive odd size, got {policy_kernel}")
+        if value_head and policy_kernel != 1:
+            raise ValueError(f"value_head: replaces the policy head, so policy_kernel must be 1, got {policy_kernel}")
         self.k = int(k)
         self.hidden = int(hidden)
+        self.value_head = bool(value_head)
         self.goal_every_step = bool(goal_every_step)
         self.n_actions = len(moves(2, connectivity))
         self.hid = nnx.Conv(2, hidden, (3, 3), rngs=rngs)
@@ -131,8 +153,25 @@ class GPPN(nnx.Module):
         self.w_h = nnx.Param(init(rngs.params(), (4 * hidden, hidden)))
         self.b_gates = nnx.Param(jnp.zeros((4 * hidden,)).at[hidden : 2 * hidden].set(forget_bias))  # gates i, f, o, u
         # 1x1: a Linear, as the checkpoints saved before policy_kernel existed
-        self.policy = (nnx.Linear(hidden, self.n_actions, rngs=rngs) if policy_kernel == 1 else
-                       nnx.Conv(hidden, self.n_actions, (policy_kernel, policy_kernel), rngs=rngs))
+        if value_head:
+            mv = moves(2, connectivity)
+            self.moves = tuple(map(tuple, mv.tolist()))
+            self.step_cost = tuple(float(x) for x in move_costs(2, connectivity))
+            self.value = nnx.Linear(2 * hidden, 1, rngs=rngs)
+            self.cost_scale = nnx.Param(jnp.ones(()))
+        else:
+            self.policy = (nnx.Linear(hidden, self.n_actions, rngs=rngs) if policy_kernel == 1 else
+                           nnx.Conv(hidden, self.n_actions, (policy_kernel, policy_kernel), rngs=rngs))
+
+    def _head(self, h: jax.Array, c: jax.Array) -> jax.Array:
+        """Move logits ``[N, H, W, K]`` from the states ``h, c: [N, C, H, W]``."""
+        if not self.value_head:
+            return self.policy(jnp.transpose(h, (0, 2, 3, 1)))
+        d = self.value(jnp.transpose(jnp.concatenate([h, c], 1), (0, 2, 3, 1)))[..., 0]  # [N, H, W] learned cost to go
+        hh, ww = d.shape[1:]
+        dp = jnp.pad(d, ((0, 0), (1, 1), (1, 1)))  # off-map moves are illegal: masked later
+        nb = jnp.stack([dp[:, 1 + dy : 1 + dy + hh, 1 + dx : 1 + dx + ww] for dy, dx in self.moves], -1)
+        return -(self.cost_scale[...] * jnp.asarray(self.step_cost, jnp.float32) + nb)
 
     def __call__(self, occupancy: jax.Array, goal: jax.Array, steps: tuple[int, ...] | None = None) -> jax.Array:
         if steps is not None and (not steps or any(not 1 <= int(t) <= self.k for t in steps)):
@@ -156,11 +195,14 @@ class GPPN(nnx.Module):
             i, f, o, u = (g[:, j * n : (j + 1) * n] for j in range(4))
             c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(u)
             h = jax.nn.sigmoid(o) * jnp.tanh(c)
-            return (h, c), (h if steps is not None else None)
+            keep = None if steps is None else (h, c) if self.value_head else (h, None)
+            return (h, c), keep
 
-        (h, c), hs = jax.lax.scan(step, (h, c), None, length=self.k)
+        (h, c), kept = jax.lax.scan(step, (h, c), None, length=self.k)
         if steps is None:
-            return self.policy(jnp.transpose(h, (0, 2, 3, 1)))
-        hs = hs[jnp.asarray(steps) - 1]  # [S, B, C, H, W]
-        out = self.policy(jnp.transpose(hs.reshape((-1,) + hs.shape[2:]), (0, 2, 3, 1)))
-        return out.reshape(hs.shape[:2] + out.shape[1:])
+            return self._head(h, c)
+        hs, cs = kept
+        idx = jnp.asarray(steps) - 1
+        flat = lambda a: None if a is None else a[idx].reshape((-1,) + a.shape[2:])  # noqa: E731  [S*B, C, H, W]
+        out = self._head(flat(hs), flat(cs))
+        return out.reshape((len(steps), h.shape[0]) + out.shape[1:])

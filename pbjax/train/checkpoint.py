@@ -24,7 +24,7 @@ __all__ = ["checkpoint_manager", "latest_step", "save_state", "restore_state", "
            "load_init_params", "model_dir", "ARCH_FIELDS"]
 
 # config fields that fix the parameter shapes (k and the map shape do not)
-ARCH_FIELDS = ("model", "channels", "q_channels", "kernel", "lstm_inputs", "policy_kernel", "goal_every_step", "connectivity")
+ARCH_FIELDS = ("model", "channels", "q_channels", "kernel", "lstm_inputs", "policy_kernel", "goal_every_step", "value_head", "connectivity")
 
 
 def checkpoint_manager(directory, *, max_to_keep: int = 2) -> ocp.CheckpointManager:
@@ -78,7 +78,8 @@ def build_model(cfg: TrainConfig, key: jax.Array) -> nnx.Module:
         return VIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, kernel=cfg.kernel, connectivity=cfg.connectivity, rngs=rngs)
     if cfg.model == "gppn":
         return GPPN(k=cfg.k, hidden=cfg.channels, kernel=cfg.kernel, connectivity=cfg.connectivity, inputs=cfg.lstm_inputs,
-                    policy_kernel=cfg.policy_kernel, forget_bias=cfg.forget_bias, goal_every_step=cfg.goal_every_step, rngs=rngs)
+                    policy_kernel=cfg.policy_kernel, forget_bias=cfg.forget_bias, goal_every_step=cfg.goal_every_step,
+                    value_head=cfg.value_head, rngs=rngs)
     raise ValueError(f"model: unknown model {cfg.model!r}")
 
 

@@ -39,6 +39,9 @@ class TrainConfig:
         initialisation, so it is not part of the architecture that ``init_from`` checks.
       goal_every_step: GPPN recurrence conv also reads the goal at every step (the paper's
         does not; ignored by VIN).
+      value_head: GPPN move logits from a learned cost to go read from each cell's LSTM state
+        ``[h, c]``: the greedy step ``-(beta * |a| + d(s + a))`` (``pbjax.nets.GPPN``), in
+        place of the policy conv (``policy_kernel`` must be 1; gppn only).
       deep_every: GPPN deep supervision: 0 off; n > 0 also scores the policy after every n-th
         recurrence step before ``k`` (the mean of those losses is added to the final one). At
         step ``s`` only the cells within cost ``deep_speed * s`` of the goal are scored, so the
@@ -75,7 +78,7 @@ class TrainConfig:
         workdir) whose parameters start this run instead of a random initialisation: fine-
         tuning, or a curriculum from small maps to large ones. Its architecture (model,
         channels, q_channels, kernel, lstm_inputs, policy_kernel, goal_every_step,
-        connectivity) must match;
+        value_head, connectivity) must match;
         ``k`` and ``shape`` may differ.
     """
 
@@ -88,6 +91,7 @@ class TrainConfig:
     policy_kernel: int = 1
     forget_bias: float = 1.0
     goal_every_step: bool = False
+    value_head: bool = False
     deep_every: int = 0
     deep_speed: float = 2.0
     connectivity: int = 8
@@ -162,6 +166,8 @@ class TrainConfig:
             bad("shape", "two integers >= 2, (H, W)")
         if not self.families or any(not isinstance(x, str) for x in self.families):
             bad("families", "a non-empty list of family names")
+        if self.value_head and (self.model != "gppn" or self.policy_kernel != 1):
+            bad("value_head", "False, or True for model 'gppn' with policy_kernel 1 (it replaces the policy head)")
         if not math.isfinite(self.forget_bias):
             bad("forget_bias", "a finite number")
         if self.deep_every < 0 or (self.deep_every and (self.model != "gppn" or self.deep_every >= self.k)):

@@ -164,6 +164,8 @@ def test_bad_options():
         GPPN(inputs=0, rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="policy_kernel:"):
         GPPN(policy_kernel=2, rngs=nnx.Rngs(0))
+    with pytest.raises(ValueError, match="value_head: replaces the policy head, so policy_kernel must be 1, got 3"):
+        GPPN(value_head=True, policy_kernel=3, rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="connectivity"):
         VIN(connectivity=6, rngs=nnx.Rngs(0))
 
@@ -175,9 +177,14 @@ def test_gppn_forget_gate_bias_starts_at_forget_bias():
         np.testing.assert_array_equal(np.stack(gates), [[0] * 4, [fb] * 4, [0] * 4, [0] * 4])
 
 
-@pytest.mark.parametrize("inputs,policy_kernel,goal_every_step", [(1, 1, False), (3, 1, False), (1, 3, False), (2, 3, True)])
-def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_step):
-    m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, policy_kernel=policy_kernel, goal_every_step=goal_every_step, rngs=rngs(4))
+MOVES8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]  # pbjax.moves order (row, col)
+
+
+@pytest.mark.parametrize("inputs,policy_kernel,goal_every_step,value_head",
+                         [(1, 1, False, False), (3, 1, False, False), (1, 3, False, False), (2, 3, True, False), (2, 1, True, True)])
+def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_step, value_head):
+    m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, policy_kernel=policy_kernel, goal_every_step=goal_every_step,
+             value_head=value_head, rngs=rngs(4))
     occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.3)
     goal = jnp.asarray([[2, 5]])
     got = np.asarray(forward(m, occ, goal))[0]
@@ -195,9 +202,28 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
         return np.stack([[np.einsum("abc,abco->o", zp[i : i + 2 * r + 1, j : j + 2 * r + 1], w_hwio)
                           for j in range(z.shape[1])] for i in range(z.shape[0])])
 
-    wp = np.asarray(m.policy.kernel[...], np.float64)  # Linear [C, K] or Conv [P, P, C, K]
-    wp = wp.reshape((1, 1) + wp.shape) if wp.ndim == 2 else wp
-    assert wp.shape[0] == policy_kernel
+    if value_head:
+        m.cost_scale[...] = jnp.asarray(0.7)
+        got = np.asarray(forward(m, occ, goal))[0]
+        wv, bv = np.asarray(m.value.kernel[...], np.float64)[:, 0], float(m.value.bias[...][0])
+
+        def head(h, c):  # logit of move a at s: -(0.7 |a| + d(s + a)), d a linear read of [h, c]
+            d = np.concatenate([h, c], -1) @ wv + bv
+            out = np.zeros(d.shape + (8,))
+            for i in range(d.shape[0]):
+                for j in range(d.shape[1]):
+                    for a, (dy, dx) in enumerate(MOVES8):
+                        y, x_ = i + dy, j + dx
+                        inside = 0 <= y < d.shape[0] and 0 <= x_ < d.shape[1]
+                        out[i, j, a] = -(0.7 * np.hypot(dy, dx) + (d[y, x_] if inside else 0.0))
+            return out
+    else:
+        wp = np.asarray(m.policy.kernel[...], np.float64)  # Linear [C, K] or Conv [P, P, C, K]
+        wp = wp.reshape((1, 1) + wp.shape) if wp.ndim == 2 else wp
+        assert wp.shape[0] == policy_kernel
+
+        def head(h, c):
+            return corr_same(h, wp) + np.asarray(m.policy.bias[...], np.float64)
     want = []  # the policy read from h after each step
     for _ in range(3):
         inp = corr_same(np.concatenate([h, free], -1), w.transpose(2, 3, 1, 0)) + np.asarray(m.b_conv[...], np.float64)
@@ -205,7 +231,7 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
         gi, gf, go, gu = np.split(g, 4, -1)
         c = sig(gf) * c + sig(gi) * np.tanh(gu)
         h = sig(go) * np.tanh(c)
-        want.append(corr_same(h, wp) + np.asarray(m.policy.bias[...], np.float64))
+        want.append(head(h, c))
     np.testing.assert_allclose(got, want[-1], rtol=1e-4, atol=1e-5)
     # the intermediate policies of deep supervision
     steps = nnx.jit(lambda m, o, g: m(o, g, steps=(1, 3, 2)))(m, occ, goal)

@@ -33,6 +33,9 @@ from pbjax.train.config import TrainConfig, load_config
         (dict(model="gppn", k=4, deep_every=4), "'deep_every'.*1..k-1 \\(k=4\\)"),
         (dict(model="gppn", deep_every=-1), "'deep_every'"),
         (dict(model="gppn", deep_every=2, deep_speed=0.0), "'deep_speed'.*> 0"),
+        (dict(value_head=True), "'value_head'.*model 'gppn'"),
+        (dict(model="gppn", value_head=True, policy_kernel=3), "'value_head'.*policy_kernel 1"),
+        (dict(model="gppn", value_head=1), "'value_head'.*type bool"),
     ],
 )
 def test_bad_values_name_the_field(kw, match):

@@ -95,8 +95,9 @@ def test_deep_supervision_loss_by_hand(ds):
     assert float(want) > final["loss_sum"] / final["count"]
 
 
-def test_deep_supervision_trains_and_needs_cost_to_go(ds, tmp_path):
-    cfg = TrainConfig(model="gppn", kernel=3, deep_every=2, epochs=4, **TINY)
+@pytest.mark.parametrize("value_head", [False, True])
+def test_deep_supervision_trains_and_needs_cost_to_go(ds, tmp_path, value_head):
+    cfg = TrainConfig(model="gppn", kernel=3, deep_every=2, value_head=value_head, epochs=4, **TINY)
     r = fit(cfg, ds, tmp_path / "a", progress=False)
     loss = [h["train_loss"] for h in r.history]
     assert loss[-1] < 0.97 * loss[0], loss
