@@ -64,13 +64,14 @@ GPU_CONFIGS = {
 # weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=20, learning_rate=1e-3, shape=(64, 64)),
-    # held-out success 39.9 / 87.8 / 18.5 %, optimal 10.6 / 74.5 / 11.4 %, per-cell accuracy
-    # 0.783, 2250 s. Deep supervision (deep_every) lets this stage run at twice the first
+    # held-out success 48.4 / 89.5 / 19.2 %, optimal 15.0 / 71.4 / 14.6 %, per-cell accuracy
+    # 0.769, 2133 s. With a 3x3 policy conv instead of value_head: 39.9 / 87.8 / 18.5 %,
+    # optimal 10.6 / 74.5 / 11.4 %, 0.783, 2250 s. Deep supervision (deep_every) lets this stage run at twice the first
     # stage's k: without it (k=24 in both stages, 2 epochs here) 29.3 / 64.2 / 12.1 %, optimal
     # 6.7 / 40.3 / 7.3 %, 0.698, 2167 s; without goal_every_step as well: 30.8 / 62.8 / 12.8 %,
     # 0.696, 1867 s. F=9 and 1 input instead of 4 (a step costs 0.6x; 32x32 10 epochs, then 5
     # epochs here, 2139 s): 0.650, 24.0 / 47.2 / 11.4 %
-    ("64", "gppn"): TrainConfig(model="gppn", k=48, channels=16, kernel=7, lstm_inputs=4, policy_kernel=3, goal_every_step=True,
+    ("64", "gppn"): TrainConfig(model="gppn", k=48, channels=16, kernel=7, lstm_inputs=4, value_head=True, goal_every_step=True,
                                 deep_every=2, deep_speed=2.0, batch_size=16, epochs=1, learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
     # held-out success 67.3 / 94.6 / 43.8 %, per-cell accuracy 0.878, 1105 s (from every free cell:
