@@ -109,6 +109,8 @@ def main(argv=None):
                                              policy_kernel=3, deep_every=4)),
         ("gppn ... head3 deep2", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
                                              policy_kernel=3, deep_every=2)),
+        ("gppn ... value deep2", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
+                                             value_head=True, deep_every=2)),
     ]
     if a.full_gppn:
         configs.append(("gppn K=20 150h F=9", TrainConfig(model="gppn", k=20, channels=150, kernel=9)))

@@ -58,6 +58,15 @@ VARIANTS = {
     # deep supervision (the policy after every 2nd step scored within cost 2 per step of the
     # goal), to make the recurrence settle outward from the goal as a wavefront
     "deep": dict(BOTH, goal_every_step=True, deep_every=2, deep_speed=2.0),
+    # on top of deep: the policy is the greedy step on a learned cost to go, read from the
+    # LSTM's h and c (pbjax.nets.GPPN, value_head). After 12 epochs: per-cell accuracy 0.854
+    # and mean success 71.8 % against deep's 0.813 and 59.0 % (323 against 330 s); read from h
+    # alone (tried, not kept): 0.733 and 50.3 %
+    "value": dict(BOTH, policy_kernel=1, goal_every_step=True, deep_every=2, deep_speed=2.0, value_head=True),
+    # on top of value: a 3x3 recurrence kernel (a step cannot reach across a wall), with twice
+    # the steps and deep supervision at the 1 cell per step it can reach. After 12 epochs: 0.884
+    # and 81.9 % (house maps 67.4 against 40.4 %), 560 s
+    "value_f3": dict(BOTH, policy_kernel=1, goal_every_step=True, deep_every=2, deep_speed=1.0, value_head=True, kernel=3, k=32),
 }
 
 

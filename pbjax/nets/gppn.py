@@ -78,6 +78,13 @@ the LSTM's cell state ``c``: from ``h`` alone (bounded by tanh) the same run rea
 47.7 / 72.3 / 31.1 %. ``c`` is unbounded and, with the forget gate near 1, can count the steps
 since the wavefront passed a cell, a distance.
 
+With the value head, a 3x3 recurrence kernel at twice the steps beat F=5 (same 28x28 run, k=32
+against 16, deep supervision at 1 cell per step, the reach of F=3): per-cell accuracy 0.884,
+success 80.6 / 97.9 / 67.4 % against 78.7 / 96.3 / 40.4 %, in 560 s against 323 s. A wider
+kernel lets a cell read cells behind a wall, which a step must then learn to ignore; F=3
+reads only the cells one move away, as the movement model does, and house maps (rooms, doors)
+gained most.
+
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
 ``hidden`` small (16-32) and on a GPU use the paper's 150.
