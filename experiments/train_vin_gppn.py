@@ -40,16 +40,17 @@ from pbjax.train import TrainConfig, epochs_for_budget, generate_dataset, load_m
 FAMILIES = ("uniform", "block", "house")
 # Full-size configs (``--preset gpu``): the papers' channel counts, sized for a GPU run (not yet
 # run: no session had a GPU). The 64x64 VIN keeps the CPU VIN's k=128, which covers the long
-# routes of house maps (90th percentile of the optimal path: 115). The GPPNs take the 3x3 policy
-# head that raised the CPU GPPN's rollout success, re-read the goal at every step, which
-# fixed the CPU GPPN's moves next to the goal, and train with deep supervision, which raised
-# the CPU GPPN's per-cell accuracy and success (``pbjax.nets.GPPN``).
+# routes of house maps (90th percentile of the optimal path: 115). The GPPNs take the value
+# head (moves scored by a learned cost to go) that raised the CPU GPPN's rollout success,
+# re-read the goal at every step, which fixed the CPU GPPN's moves next to the goal, and train
+# with deep supervision, which raised the CPU GPPN's per-cell accuracy and success
+# (``pbjax.nets.GPPN``).
 GPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(64, 64)),
-    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, policy_kernel=3, goal_every_step=True, deep_every=2,
+    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, value_head=True, goal_every_step=True, deep_every=2,
                                 deep_speed=2.0, batch_size=32, epochs=30, learning_rate=1e-3, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=28, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(28, 28)),
-    ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, policy_kernel=3, goal_every_step=True, deep_every=2,
+    ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, value_head=True, goal_every_step=True, deep_every=2,
                                 deep_speed=2.0, batch_size=32, epochs=30, learning_rate=1e-3, shape=(28, 28)),
 }
 # CPU-sized configs (``--preset cpu``, the default), sized so that both 64x64 models train in
@@ -64,15 +65,19 @@ GPU_CONFIGS = {
 # weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=20, learning_rate=1e-3, shape=(64, 64)),
-    # held-out success 48.4 / 89.5 / 19.2 %, optimal 15.0 / 71.4 / 14.6 %, per-cell accuracy
-    # 0.769, 2133 s. With a 3x3 policy conv instead of value_head: 39.9 / 87.8 / 18.5 %,
+    # held-out success 58.5 / 96.7 / 24.4 %, optimal 14.2 / 83.4 / 16.3 %, per-cell accuracy
+    # 0.808, 2363 s (1015 s of it stage 1, 32x32 at k=48). The 3x3 recurrence kernel reads only
+    # the cells one move away; with F=7 at k=48 (k=24 in stage 1, deep_speed 2): 48.4 / 89.5 /
+    # 19.2 %, optimal 15.0 / 71.4 / 14.6 %, 0.769, 2133 s. Here at learning rate 1e-3 it
+    # diverged (train loss 0.95 to 4.4 after 60 steps), so 3e-4.
+    # With a 3x3 policy conv instead of value_head (F=7): 39.9 / 87.8 / 18.5 %,
     # optimal 10.6 / 74.5 / 11.4 %, 0.783, 2250 s. Deep supervision (deep_every) lets this stage run at twice the first
     # stage's k: without it (k=24 in both stages, 2 epochs here) 29.3 / 64.2 / 12.1 %, optimal
     # 6.7 / 40.3 / 7.3 %, 0.698, 2167 s; without goal_every_step as well: 30.8 / 62.8 / 12.8 %,
     # 0.696, 1867 s. F=9 and 1 input instead of 4 (a step costs 0.6x; 32x32 10 epochs, then 5
     # epochs here, 2139 s): 0.650, 24.0 / 47.2 / 11.4 %
-    ("64", "gppn"): TrainConfig(model="gppn", k=48, channels=16, kernel=7, lstm_inputs=4, value_head=True, goal_every_step=True,
-                                deep_every=2, deep_speed=2.0, batch_size=16, epochs=1, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "gppn"): TrainConfig(model="gppn", k=96, channels=16, kernel=3, lstm_inputs=4, value_head=True, goal_every_step=True,
+                                deep_every=2, deep_speed=1.0, batch_size=16, epochs=1, learning_rate=3e-4, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
     # held-out success 67.3 / 94.6 / 43.8 %, per-cell accuracy 0.878, 1105 s (from every free cell:
     # 68.0 / 94.8 / 43.7 %). Without goal_every_step: 69.5 / 92.6 / 36.7 %, 0.867, 1025 s. With the 1x1 head and
@@ -89,15 +94,15 @@ CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 1000, ("28", "vin"): 1000
 # LSTM recurrence does not settle to a fixed point, so a GPPN trained at one k is worse at
 # another (a 28x28 GPPN trained at k=16, F=9: per-cell accuracy 0.768 at k=16, 0.660 at k=24,
 # 0.523 at k=32); without deep supervision both stages ran at k=24. With it, the first stage
-# settles the cells near the goal early and the second goes on at k=48 from its weights,
-# which k=24 on 64x64 maps could not reach. The VIN's value iteration does converge, so its
+# settles the cells near the goal early and the second goes on at twice its k (48 to 96 with
+# F=3, one cell per step) from its weights, a reach the first stage's k could not give. The VIN's value iteration does converge, so its
 # first stage may use fewer iterations on the smaller maps.
 # The VIN has two 64x64 stages (8 epochs, then the final 20), each with its own cosine: the
 # 8-epoch model reached 77.5 / 99.0 / 42.3 % success, and the shipped model is the one that went
 # on for 20 more epochs (one 28-epoch stage was not tried).
 CPU_PRETRAIN = {
     ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False), (dict(epochs=8), 1000, True)],
-    ("64", "gppn"): [(dict(shape=(32, 32), k=24, epochs=8, learning_rate=3e-3), 1000, True)],
+    ("64", "gppn"): [(dict(shape=(32, 32), k=48, epochs=8, learning_rate=3e-3), 1000, True)],
 }
 # CPU final stages whose learning rate decays along a cosine over the whole stage
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
@@ -182,9 +187,13 @@ def main(argv=None) -> int:
             if a.init_from:
                 cfg = cfg.replace(init_from=str(Path(a.init_from).resolve()))
                 init_blob = json.loads((Path(a.init_from) / "config.json").read_text())
-                # what the started-from model cost to train (recorded by this script when shipped)
+                # what the started-from model cost to train: recorded by this script when shipped,
+                # or by train_and_evaluate beside a training workdir's best/ (a stage of this script)
                 for r in init_blob.get("heldout", [])[:1]:
                     pre_seconds = float(r.get("train_seconds", 0.0))
+                stage = Path(a.init_from).resolve().parent / "results.json"
+                if not init_blob.get("heldout") and stage.is_file():
+                    pre_seconds = float(json.loads(stage.read_text()).get("train_seconds", 0.0))
             elif a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
                 for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
                     pre = cfg.replace(n_maps=n_pre, **changes)
