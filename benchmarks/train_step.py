@@ -92,6 +92,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--full-gppn", action="store_true", help="also time GPPN with 150 hidden channels (slow on a CPU)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the plain-flax VIN baseline")
+    ap.add_argument("--only", default="", help="time only the configs whose name contains this text")
     a = ap.parse_args(argv)
     shape = tuple(int(x) for x in a.shape.split("x"))
     configs = [
@@ -111,25 +112,29 @@ def main(argv=None):
                                              policy_kernel=3, deep_every=2)),
         ("gppn ... value deep2", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
                                              value_head=True, deep_every=2)),
+        ("gppn K=48 F=3 value deep2", TrainConfig(model="gppn", k=48, channels=16, kernel=3, lstm_inputs=4, goal_every_step=True,
+                                                  value_head=True, deep_every=2, deep_speed=1.0)),
     ]
+    if a.only:
+        configs = [c for c in configs if a.only in c[0]]
     if a.full_gppn:
         configs.append(("gppn K=20 150h F=9", TrainConfig(model="gppn", k=20, channels=150, kernel=9)))
     batch = _batch(jax.random.key(0), a.batch, shape, 8)
     print(f"device {jax.devices()[0].device_kind}; shape {shape}; batch {a.batch}; median of {a.repeats} steps")
-    print(f"{'config':<22} {'compile s':>9} {'ms/step':>9} {'ms/map':>8}")
+    print(f"{'config':<26} {'compile s':>9} {'ms/step':>9} {'ms/map':>8}")
     rows = []
     if not a.no_baseline:
         step, params, opt_state = _plain_step(configs[0][1], jax.random.key(0))
         c, t = _time(step, params, opt_state, batch, a.repeats)
         rows.append(("plain flax vin K=40 150ch", c, t))
-        print(f"{rows[-1][0]:<22} {c:>9.1f} {t * 1e3:>9.1f} {t * 1e3 / a.batch:>8.2f}", flush=True)
+        print(f"{rows[-1][0]:<26} {c:>9.1f} {t * 1e3:>9.1f} {t * 1e3 / a.batch:>8.2f}", flush=True)
     for name, cfg in configs:
         apply, init, tx, step, _ = _functions(_compile_key(cfg))
         params = init(jax.random.key(0))
         c, t = _time(step, params, tx.init(params), batch, a.repeats)
         rows.append((name, c, t))
-        print(f"{name:<22} {c:>9.1f} {t * 1e3:>9.1f} {t * 1e3 / a.batch:>8.2f}", flush=True)
-    if not a.no_baseline:
+        print(f"{name:<26} {c:>9.1f} {t * 1e3:>9.1f} {t * 1e3 / a.batch:>8.2f}", flush=True)
+    if not a.no_baseline and len(rows) > 1 and rows[1][0] == "vin K=40 150ch":
         print(f"speed-up of pbjax vin K=40 150ch over the plain flax baseline: {rows[0][2] / rows[1][2]:.2f}x")
 
 
