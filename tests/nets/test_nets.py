@@ -185,6 +185,8 @@ MOVES8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)] 
 def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_step, value_head):
     m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, policy_kernel=policy_kernel, goal_every_step=goal_every_step,
              value_head=value_head, rngs=rngs(4))
+    if value_head:
+        m.cost_scale[...] = jnp.asarray(0.7)  # not 1, so the reference must apply it
     occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.3)
     goal = jnp.asarray([[2, 5]])
     got = np.asarray(forward(m, occ, goal))[0]
@@ -203,8 +205,6 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
                           for j in range(z.shape[1])] for i in range(z.shape[0])])
 
     if value_head:
-        m.cost_scale[...] = jnp.asarray(0.7)
-        got = np.asarray(forward(m, occ, goal))[0]
         wv, bv = np.asarray(m.value.kernel[...], np.float64)[:, 0], float(m.value.bias[...][0])
 
         def head(h, c):  # logit of move a at s: -(0.7 |a| + d(s + a)), d a linear read of [h, c]
