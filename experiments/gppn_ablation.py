@@ -67,6 +67,9 @@ VARIANTS = {
     # the steps and deep supervision at the 1 cell per step it can reach. After 12 epochs: 0.884
     # and 81.9 % (house maps 67.4 against 40.4 %), 560 s
     "value_f3": dict(BOTH, policy_kernel=1, goal_every_step=True, deep_every=2, deep_speed=1.0, value_head=True, kernel=3, k=32),
+    # on top of value_f3: blocked cells hold a zero LSTM state, so nothing passes through walls
+    "value_f3_mask": dict(BOTH, policy_kernel=1, goal_every_step=True, deep_every=2, deep_speed=1.0, value_head=True, kernel=3, k=32,
+                          mask_blocked=True),
 }
 
 

@@ -122,6 +122,13 @@ class GPPN(nnx.Module):
       value_head: the move logits are ``-(beta * |a| + d(s + a))`` for a learned cost to go
         ``d``, read linearly from ``[h, c]`` (see above), instead of a conv of ``h``;
         ``policy_kernel`` must then be 1.
+      mask_blocked: blocked cells hold a zero LSTM state at every step, so the recurrence
+        carries nothing through a wall: with ``kernel`` 3, information moves only between
+        cells one move apart. Otherwise a cell reads the state of the cells behind a thin
+        wall, and has to learn to ignore it. On 28x28 maps (the ``value_f3`` ablation, 4
+        epochs: ``experiments/gppn_ablation.py --variants value_f3_mask,value_f3 --epochs 4``)
+        it raised per-cell accuracy from 0.743 to 0.809 and mean success from 48.0 to 63.1 %
+        (house maps 25.9 to 46.1 %) for 1.06x the training time.
       connectivity: 4 or 8, the number of policy outputs.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
@@ -133,7 +140,7 @@ class GPPN(nnx.Module):
 
     def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, inputs: int = 1,
                  policy_kernel: int = 1, forget_bias: float = 1.0, goal_every_step: bool = False, value_head: bool = False,
-                 rngs: nnx.Rngs):
+                 mask_blocked: bool = False, rngs: nnx.Rngs):
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if inputs < 1:
@@ -148,6 +155,7 @@ class GPPN(nnx.Module):
         self.hidden = int(hidden)
         self.value_head = bool(value_head)
         self.goal_every_step = bool(goal_every_step)
+        self.mask_blocked = bool(mask_blocked)
         self.n_actions = len(moves(2, connectivity))
         self.hid = nnx.Conv(2, hidden, (3, 3), rngs=rngs)
         self.h0 = nnx.Conv(hidden, hidden, (3, 3), rngs=rngs)
@@ -188,6 +196,9 @@ class GPPN(nnx.Module):
         nchw = lambda a: jnp.transpose(a, (0, 3, 1, 2))  # noqa: E731
         h, c = nchw(self.h0(hid)), nchw(self.c0(hid))
         free = nchw(x if self.goal_every_step else x[..., :1])  # the map channels the recurrence reads
+        keep_state = free[:, :1] if self.mask_blocked else None  # 1 on free cells, 0 on blocked ones
+        if self.mask_blocked:
+            h, c = h * keep_state, c * keep_state
         w_conv, b_conv = self.w_conv[...], self.b_conv[...]
         w_x = self.w_x[...]  # [4h, inputs]
         w_h, b = self.w_h[...], self.b_gates[...][None, :, None, None]
@@ -201,6 +212,8 @@ class GPPN(nnx.Module):
             g = jnp.einsum("oi,bihw->bohw", w_x, inp) + jnp.einsum("oi,bihw->bohw", w_h, h) + b
             i, f, o, u = (g[:, j * n : (j + 1) * n] for j in range(4))
             c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(u)
+            if keep_state is not None:
+                c = c * keep_state
             h = jax.nn.sigmoid(o) * jnp.tanh(c)
             keep = None if steps is None else (h, c) if self.value_head else (h, None)
             return (h, c), keep

@@ -19,6 +19,8 @@ accuracy with zero padding and 0.99 with the ring.
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 from flax import nnx
@@ -26,7 +28,9 @@ from flax import nnx
 from pbjax.moves import moves
 from pbjax.nets.common import grid_inputs
 
-__all__ = ["VIN"]
+__all__ = ["VIN", "INITS"]
+
+INITS = ("bellman", "shift", "random")
 
 
 def _conv_nchw(x: jax.Array, w: jax.Array) -> jax.Array:
@@ -44,9 +48,15 @@ class VIN(nnx.Module):
       kernel: odd side of the ``q`` convolution.
       connectivity: 4 or 8, the number of policy outputs.
       w_init: standard deviation of the random part of the initial ``q`` kernels.
-      init: ``"shift"`` (default) starts the ``q`` kernels and the policy head at the value
+      init: ``"shift"`` starts the ``q`` kernels on ``v`` and the policy head at the value
         iteration structure (q channel a = v at the neighbour of move a, plus a "stay"
-        channel; policy a = q_a) plus noise; ``"random"`` is the textbook random start.
+        channel; policy a = q_a) plus noise; ``"bellman"`` (default) also starts the rewards
+        there: blocked cells cost ``wall_cost`` and q channel a adds the reward of the cell
+        move a enters; ``"random"`` is the textbook random start. After 4 epochs on 32x32
+        maps (k=64, 32 channels): per-cell accuracy 0.905 and mean success 86.1 % with
+        ``"bellman"`` against 0.790 and 63.6 % with ``"shift"`` (house maps 63.7 against
+        23.8 %); walls at 8 / 50 / 150: 0.898 / 0.877 / 0.731.
+      wall_cost: ``"bellman"``'s initial cost of a blocked cell (a free step costs about 1).
       reward_scale: fixed factor on ``r``. Walls must cost far more than steps; with Adam the
         reward's range grows by about the learning rate per step, so a factor of 30 reaches
         it some hundred steps sooner (per-cell accuracy 0.77 against 0.71 after 360 steps
@@ -58,9 +68,12 @@ class VIN(nnx.Module):
     """
 
     def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8,
-                 w_init: float = 0.1, init: str = "shift", reward_scale: float = 30.0, rngs: nnx.Rngs):
-        if init not in ("shift", "random"):
-            raise ValueError(f"init: must be 'shift' or 'random', got {init!r}")
+                 w_init: float = 0.1, init: str = "bellman", reward_scale: float = 30.0, wall_cost: float = 20.0,
+                 rngs: nnx.Rngs):
+        if init not in INITS:
+            raise ValueError(f"init: must be one of {', '.join(map(repr, INITS))}, got {init!r}")
+        if not (wall_cost >= 0 and math.isfinite(wall_cost)):
+            raise ValueError(f"wall_cost: must be a finite number >= 0, got {wall_cost}")
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if kernel < 1 or kernel % 2 == 0:
@@ -75,7 +88,7 @@ class VIN(nnx.Module):
         w_r = normal(rngs.params(), (kernel, kernel, q_channels))
         w_v = normal(rngs.params(), (kernel, kernel, q_channels))
         self.policy = nnx.Linear(q_channels, self.n_actions, rngs=rngs)
-        if init == "shift":
+        if init in ("shift", "bellman"):
             # Start at the structure of value iteration: q channel a reads v at the neighbour
             # of move a with weight 1 (one more channel "stays"), and the policy reads q_a
             # for move a. Values then propagate from the goal without decay over k steps and
@@ -84,13 +97,26 @@ class VIN(nnx.Module):
             # a per-cell accuracy of 0.30 after 66 steps, against 0.46 from this start.
             c = kernel // 2
             if q_channels < self.n_actions + 1 or kernel < 3:
-                raise ValueError(f"init='shift' needs q_channels >= {self.n_actions + 1} and kernel >= 3")
+                raise ValueError(f"init={init!r} needs q_channels >= {self.n_actions + 1} and kernel >= 3")
             # exact shifts (noise here would grow v like (1 + noise)^k); extra channels small
             w_v = jnp.zeros_like(w_v).at[..., self.n_actions + 1 :].set(0.01 * w_v[..., self.n_actions + 1 :])
             for a, (dy, dx) in enumerate(mv):
                 w_v = w_v.at[c + dy, c + dx, a].set(1.0)
             w_v = w_v.at[c, c, self.n_actions].set(1.0)
             self.policy.kernel[...] = self.policy.kernel[...] * w_init + jnp.eye(q_channels, self.n_actions)
+        if init == "bellman":
+            # The rewards start where the Bellman update needs them: h channel 0 is free - 1
+            # (0 on free cells, -1 on blocked ones), r reads it as a cost of wall_cost per
+            # blocked cell, and q channel a adds the reward of the cell that move a enters.
+            # From random rewards, walls stayed cheap (r -1.7 on blocked cells against -0.6
+            # on free ones after 4 epochs on 32x32 maps) and values leaked through them into
+            # the next room; cells beside walls took the cost instead.
+            hk = self.h.kernel[...].at[..., 0].set(0.0).at[1, 1, 0, 0].set(1.0)
+            self.h.kernel[...] = hk
+            self.h.bias[...] = self.h.bias[...].at[0].set(-1.0)
+            self.r.kernel[...] = self.r.kernel[...].at[0, 0, 0, 0].set(wall_cost / self.reward_scale)
+            for a, (dy, dx) in enumerate(mv):
+                w_r = w_r.at[c + dy, c + dx, a].add(1.0)
         self.w_r = nnx.Param(w_r)
         self.w_v = nnx.Param(w_v)
 

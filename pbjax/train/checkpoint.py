@@ -24,7 +24,8 @@ __all__ = ["checkpoint_manager", "latest_step", "save_state", "restore_state", "
            "load_init_params", "model_dir", "ARCH_FIELDS"]
 
 # config fields that fix the parameter shapes (k and the map shape do not)
-ARCH_FIELDS = ("model", "channels", "q_channels", "kernel", "lstm_inputs", "policy_kernel", "goal_every_step", "value_head", "connectivity")
+ARCH_FIELDS = ("model", "channels", "q_channels", "kernel", "lstm_inputs", "policy_kernel", "goal_every_step", "value_head", "mask_blocked",
+               "connectivity")
 
 
 def checkpoint_manager(directory, *, max_to_keep: int = 2) -> ocp.CheckpointManager:
@@ -75,11 +76,12 @@ def build_model(cfg: TrainConfig, key: jax.Array) -> nnx.Module:
         key = jax.random.wrap_key_data(jnp.tile(jax.random.key_data(key), 2), impl="rbg")
     rngs = nnx.Rngs(params=key)
     if cfg.model == "vin":
-        return VIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, kernel=cfg.kernel, connectivity=cfg.connectivity, rngs=rngs)
+        return VIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, kernel=cfg.kernel, connectivity=cfg.connectivity,
+                   init=cfg.vin_init, rngs=rngs)
     if cfg.model == "gppn":
         return GPPN(k=cfg.k, hidden=cfg.channels, kernel=cfg.kernel, connectivity=cfg.connectivity, inputs=cfg.lstm_inputs,
                     policy_kernel=cfg.policy_kernel, forget_bias=cfg.forget_bias, goal_every_step=cfg.goal_every_step,
-                    value_head=cfg.value_head, rngs=rngs)
+                    value_head=cfg.value_head, mask_blocked=cfg.mask_blocked, rngs=rngs)
     raise ValueError(f"model: unknown model {cfg.model!r}")
 
 

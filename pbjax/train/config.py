@@ -18,6 +18,7 @@ __all__ = ["TrainConfig", "load_config", "MODELS", "OPTIMIZERS", "VAL_METRICS"]
 MODELS = ("vin", "gppn")
 OPTIMIZERS = ("adam", "adamw", "sgd", "rmsprop")
 VAL_METRICS = ("accuracy", "loss")
+VIN_INITS = ("bellman", "shift", "random")  # pbjax.nets.vin.INITS (kept light: no jax import here)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,6 +31,11 @@ class TrainConfig:
       channels: VIN ``h`` channels / GPPN hidden channels.
       q_channels: VIN ``q`` channels (ignored by GPPN).
       kernel: VIN ``q`` kernel / GPPN recurrence kernel ``F`` (odd).
+      vin_init: VIN initialisation, one of ``pbjax.nets.vin.INITS`` (``"bellman"``: the value
+        iteration structure including the rewards, walls cost ``wall_cost``; ``"shift"``:
+        the structure without the rewards, this library's default before; ``"random"``: the
+        textbook start; see ``pbjax.nets.VIN``). It only sets the initialisation, so it is
+        not part of the architecture that ``init_from`` checks (ignored by GPPN).
       lstm_inputs: GPPN recurrence-conv channels, the LSTM's input (the paper: 1; ignored by
         VIN).
       policy_kernel: GPPN policy-head conv side, odd (the paper: 1, per cell; 3 also reads
@@ -42,6 +48,8 @@ class TrainConfig:
       value_head: GPPN move logits from a learned cost to go read from each cell's LSTM state
         ``[h, c]``: the greedy step ``-(beta * |a| + d(s + a))`` (``pbjax.nets.GPPN``), in
         place of the policy conv (``policy_kernel`` must be 1; gppn only).
+      mask_blocked: GPPN blocked cells hold a zero LSTM state at every step, so nothing
+        passes through walls (``pbjax.nets.GPPN``; gppn only).
       deep_every: GPPN deep supervision: 0 off; n > 0 also scores the policy after every n-th
         recurrence step before ``k`` (the mean of those losses is added to the final one). At
         step ``s`` only the cells within cost ``deep_speed * s`` of the goal are scored, so the
@@ -78,7 +86,7 @@ class TrainConfig:
         workdir) whose parameters start this run instead of a random initialisation: fine-
         tuning, or a curriculum from small maps to large ones. Its architecture (model,
         channels, q_channels, kernel, lstm_inputs, policy_kernel, goal_every_step,
-        value_head, connectivity) must match;
+        value_head, mask_blocked, connectivity) must match;
         ``k`` and ``shape`` may differ.
     """
 
@@ -87,11 +95,13 @@ class TrainConfig:
     channels: int = 150
     q_channels: int = 10
     kernel: int = 3
+    vin_init: str = "bellman"
     lstm_inputs: int = 1
     policy_kernel: int = 1
     forget_bias: float = 1.0
     goal_every_step: bool = False
     value_head: bool = False
+    mask_blocked: bool = False
     deep_every: int = 0
     deep_speed: float = 2.0
     connectivity: int = 8
@@ -168,6 +178,10 @@ class TrainConfig:
             bad("families", "a non-empty list of family names")
         if self.value_head and (self.model != "gppn" or self.policy_kernel != 1):
             bad("value_head", "False, or True for model 'gppn' with policy_kernel 1 (it replaces the policy head)")
+        if self.mask_blocked and self.model != "gppn":
+            bad("mask_blocked", "False, or True for model 'gppn'")
+        if self.vin_init not in VIN_INITS:
+            bad("vin_init", f"one of {', '.join(map(repr, VIN_INITS))}")
         if not math.isfinite(self.forget_bias):
             bad("forget_bias", "a finite number")
         if self.deep_every < 0 or (self.deep_every and (self.model != "gppn" or self.deep_every >= self.k)):

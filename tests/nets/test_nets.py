@@ -71,6 +71,28 @@ def test_vin_shift_init_reads_each_moves_neighbour(conn, kernel):
         VIN(init="zeros", rngs=rngs(0))
 
 
+def test_vin_bellman_init_starts_walls_at_wall_cost_and_q_at_the_entered_cells_reward():
+    from pbjax.moves import moves
+    from pbjax.nets.vin import INITS
+    from pbjax.train.config import VIN_INITS
+
+    assert INITS == VIN_INITS
+    m = VIN(k=2, h_channels=4, kernel=3, w_init=0.0, wall_cost=7.0, rngs=rngs(3))
+    m.r.kernel[...] = m.r.kernel[...].at[0, 0, 1:].set(0.0)  # keep only the reward's initial structure
+    occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.4)
+    goal = jnp.asarray([[2, 3]])
+    r = m.reward_scale * np.asarray(m.r(m.h(grid_inputs(occ, goal))))[0, ..., 0]
+    np.testing.assert_allclose(r, np.where(np.asarray(occ[0]), -7.0, 0.0), atol=1e-5)
+    w_r = np.asarray(m.w_r[...])
+    for a, (dy, dx) in enumerate(moves(2, 8)):  # q channel a adds r at the cell move a enters
+        want = np.zeros((3, 3))
+        want[1 + dy, 1 + dx] = 1.0
+        np.testing.assert_array_equal(w_r[..., a], want)
+    assert not np.any(w_r[..., 8:])
+    with pytest.raises(ValueError, match="wall_cost"):
+        VIN(wall_cost=-1.0, rngs=rngs(0))
+
+
 def _hand_set_vin(k):
     """A VIN whose weights are the Bellman update of the movement model, written by hand:
     r = -1 on free cells, -M on blocked ones, 0 at the goal; q_a reads v at the neighbour of
@@ -155,6 +177,21 @@ def test_gppn_receptive_field_is_k_iterations():
     _reach(GPPN(k=k, hidden=4, kernel=f, policy_kernel=3, rngs=rngs(1)), 3 + k * (f // 2), 4 + k * (f // 2))
 
 
+def test_gppn_mask_blocked_carries_nothing_through_a_wall():
+    """Column 1 is blocked in rows 0..7. A goal at (0, 4) or (0, 5) is 4 or 5 cells from (0, 0)
+    through that wall, and over 14 moves around it. The input convs (hid, h0) reach 2 cells and
+    k=3 steps of F=3 three more, so (0, 0) sees either goal through the wall, unless blocked
+    cells hold no state."""
+    occ = np.zeros((1, 12, 12), bool)
+    occ[0, :8, 1] = True
+    at = lambda m, o, g: np.asarray(forward(m, jnp.asarray(o), jnp.asarray([g])))[0, 0, 0]  # noqa: E731
+    for mask in (False, True):
+        m = GPPN(k=3, hidden=4, kernel=3, mask_blocked=mask, rngs=rngs(1))
+        assert np.array_equal(at(m, occ, [0, 4]), at(m, occ, [0, 5])) == mask, f"mask_blocked={mask}"
+        # with no wall, both goals are within reach either way
+        assert not np.array_equal(at(m, np.zeros_like(occ), [0, 4]), at(m, np.zeros_like(occ), [0, 5])), f"mask_blocked={mask}"
+
+
 def test_bad_options():
     with pytest.raises(ValueError, match="k:"):
         VIN(k=0, rngs=nnx.Rngs(0))
@@ -180,11 +217,12 @@ def test_gppn_forget_gate_bias_starts_at_forget_bias():
 MOVES8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]  # pbjax.moves order (row, col)
 
 
-@pytest.mark.parametrize("inputs,policy_kernel,goal_every_step,value_head",
-                         [(1, 1, False, False), (3, 1, False, False), (1, 3, False, False), (2, 3, True, False), (2, 1, True, True)])
-def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_step, value_head):
+@pytest.mark.parametrize("inputs,policy_kernel,goal_every_step,value_head,mask",
+                         [(1, 1, False, False, False), (3, 1, False, False, False), (1, 3, False, False, False),
+                          (2, 3, True, False, False), (2, 1, True, True, False), (2, 1, True, True, True)])
+def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_step, value_head, mask):
     m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, policy_kernel=policy_kernel, goal_every_step=goal_every_step,
-             value_head=value_head, rngs=rngs(4))
+             value_head=value_head, mask_blocked=mask, rngs=rngs(4))
     if value_head:
         m.cost_scale[...] = jnp.asarray(0.7)  # not 1, so the reference must apply it
     occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.3)
@@ -194,6 +232,8 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
     hid = m.hid(x)
     h, c = np.asarray(m.h0(hid))[0].astype(np.float64), np.asarray(m.c0(hid))[0].astype(np.float64)
     free = np.asarray(x)[0, ..., : 2 if goal_every_step else 1]  # [free, goal] / [free] beside h
+    keep = (~np.asarray(occ[0]))[..., None] if mask else np.ones(h.shape[:2] + (1,))  # mask: blocked cells hold 0
+    h, c = h * keep, c * keep
     w = np.asarray(m.w_conv[...], np.float64)  # [inputs, C_in, F, F]
     assert w.shape[1] == 4 + free.shape[-1]
     w_x, w_h, b = (np.asarray(a[...], np.float64) for a in (m.w_x, m.w_h, m.b_gates))
@@ -229,7 +269,7 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
         inp = corr_same(np.concatenate([h, free], -1), w.transpose(2, 3, 1, 0)) + np.asarray(m.b_conv[...], np.float64)
         g = inp @ w_x.T + h @ w_h.T + b
         gi, gf, go, gu = np.split(g, 4, -1)
-        c = sig(gf) * c + sig(gi) * np.tanh(gu)
+        c = (sig(gf) * c + sig(gi) * np.tanh(gu)) * keep
         h = sig(go) * np.tanh(c)
         want.append(head(h, c))
     np.testing.assert_allclose(got, want[-1], rtol=1e-4, atol=1e-5)

@@ -29,6 +29,8 @@ from pbjax.train.config import TrainConfig, load_config
         (dict(lstm_inputs=0), "'lstm_inputs'.*>= 1"),
         (dict(policy_kernel=2), "'policy_kernel'.*odd"),
         (dict(forget_bias=float("nan")), "'forget_bias'.*finite"),
+        (dict(vin_init="zeros"), "'vin_init'.*'bellman', 'shift', 'random'"),
+        (dict(mask_blocked=True), "'mask_blocked'.*model 'gppn'"),
         (dict(deep_every=2), "'deep_every'.*model 'gppn'"),
         (dict(model="gppn", k=4, deep_every=4), "'deep_every'.*1..k-1 \\(k=4\\)"),
         (dict(model="gppn", deep_every=-1), "'deep_every'"),

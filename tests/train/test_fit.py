@@ -71,6 +71,16 @@ def test_forget_bias_reaches_the_initialisation():
         assert not (i.any() or o.any() or u.any())
 
 
+def test_vin_init_reaches_the_initialisation():
+    # "bellman" starts the r conv's weight on h channel 0 at wall_cost / reward_scale (20 / 30);
+    # "shift" leaves it random
+    w = {}
+    for init in ("bellman", "shift"):
+        _, params = model_fns(TrainConfig(model="vin", vin_init=init, **TINY), jax.random.key(0))
+        w[init] = float(np.asarray(params["r"]["kernel"])[0, 0, 0, 0])
+    assert w["bellman"] == pytest.approx(20.0 / 30.0) and w["shift"] != pytest.approx(20.0 / 30.0)
+
+
 def test_deep_supervision_loss_by_hand(ds):
     # k=4, every step: the policies after steps 1, 2, 3 each scored within cost 1.5 * s of the
     # goal, beside the final one over every labelled cell
