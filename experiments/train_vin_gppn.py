@@ -64,7 +64,11 @@ GPU_CONFIGS = {
 # fully convolutional, and a 32x32 step costs about 1/6 of a 64x64 one), then go on from those
 # weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
-    ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=20, learning_rate=1e-3, shape=(64, 64)),
+    # held-out success 99.6 / 99.9 / 88.8 %, optimal 57.2 / 97.5 / 82.7 %, per-cell accuracy
+    # 0.952, 861 s (stage 1 included). The 'bellman' start of the rewards (vin_init) made the
+    # difference: from the 'shift' start, two 64x64 stages (8 then 20 epochs, 2574 s) reached
+    # 85.0 / 99.5 / 62.2 %, optimal 38.4 / 67.2 / 38.8 %, 0.886.
+    ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
     # held-out success 58.5 / 96.7 / 24.4 %, optimal 14.2 / 83.4 / 16.3 %, per-cell accuracy
     # 0.808, 2363 s (1015 s of it stage 1, 32x32 at k=48). The 3x3 recurrence kernel reads only
     # the cells one move away; with F=7 at k=48 (k=24 in stage 1, deep_speed 2): 48.4 / 89.5 /
@@ -97,11 +101,10 @@ CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 1000, ("28", "vin"): 1000
 # settles the cells near the goal early and the second goes on at twice its k (48 to 96 with
 # F=3, one cell per step) from its weights, a reach the first stage's k could not give. The VIN's value iteration does converge, so its
 # first stage may use fewer iterations on the smaller maps.
-# The VIN has two 64x64 stages (8 epochs, then the final 20), each with its own cosine: the
-# 8-epoch model reached 77.5 / 99.0 / 42.3 % success, and the shipped model is the one that went
-# on for 20 more epochs (one 28-epoch stage was not tried).
+# The VIN's 64x64 stage is 8 epochs with a cosine (from the 'shift' start it took two, 8 and
+# then 20 epochs, for less: see its config).
 CPU_PRETRAIN = {
-    ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False), (dict(epochs=8), 1000, True)],
+    ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False)],
     ("64", "gppn"): [(dict(shape=(32, 32), k=48, epochs=8, learning_rate=3e-3), 1000, True)],
 }
 # CPU final stages whose learning rate decays along a cosine over the whole stage
