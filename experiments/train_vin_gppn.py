@@ -79,7 +79,10 @@ CPU_CONFIGS = {
     # stage's k: without it (k=24 in both stages, 2 epochs here) 29.3 / 64.2 / 12.1 %, optimal
     # 6.7 / 40.3 / 7.3 %, 0.698, 2167 s; without goal_every_step as well: 30.8 / 62.8 / 12.8 %,
     # 0.696, 1867 s. F=9 and 1 input instead of 4 (a step costs 0.6x; 32x32 10 epochs, then 5
-    # epochs here, 2139 s): 0.650, 24.0 / 47.2 / 11.4 %
+    # epochs here, 2139 s): 0.650, 24.0 / 47.2 / 11.4 %. With mask_blocked (not shipped): stage 1
+    # reached 0.920 and 83.8 / 97.9 / 63.2 % on its test split (without: 0.815, 71.3 / 94.8 /
+    # 25.9 %), but this stage at k=96 diverged at learning rate 3e-4 (train loss 1.8 to 10 in 6
+    # steps) and at 1e-4 ended at 0.758, test split 40.3 / 64.4 / 32.6 % (1178 s)
     ("64", "gppn"): TrainConfig(model="gppn", k=96, channels=16, kernel=3, lstm_inputs=4, value_head=True, goal_every_step=True,
                                 deep_every=2, deep_speed=1.0, batch_size=16, epochs=1, learning_rate=3e-4, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
