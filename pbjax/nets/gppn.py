@@ -197,7 +197,7 @@ class GPPN(nnx.Module):
         h, c = nchw(self.h0(hid)), nchw(self.c0(hid))
         free = nchw(x if self.goal_every_step else x[..., :1])  # the map channels the recurrence reads
         keep_state = free[:, :1] if self.mask_blocked else None  # 1 on free cells, 0 on blocked ones
-        if self.mask_blocked:
+        if keep_state is not None:
             h, c = h * keep_state, c * keep_state
         w_conv, b_conv = self.w_conv[...], self.b_conv[...]
         w_x = self.w_x[...]  # [4h, inputs]

@@ -55,7 +55,8 @@ class VIN(nnx.Module):
         move a enters; ``"random"`` is the textbook random start. After 4 epochs on 32x32
         maps (k=64, 32 channels): per-cell accuracy 0.905 and mean success 86.1 % with
         ``"bellman"`` against 0.790 and 63.6 % with ``"shift"`` (house maps 63.7 against
-        23.8 %); walls at 8 / 50 / 150: 0.898 / 0.877 / 0.731.
+        23.8 %). A first form of this start, which also set r's weight on the other h
+        channels, gave 0.912 with walls at 20 and 0.898 / 0.877 / 0.731 at 8 / 50 / 150.
       wall_cost: ``"bellman"``'s initial cost of a blocked cell (a free step costs about 1).
       reward_scale: fixed factor on ``r``. Walls must cost far more than steps; with Adam the
         reward's range grows by about the learning rate per step, so a factor of 30 reaches
