@@ -86,14 +86,18 @@ CPU_CONFIGS = {
     ("64", "gppn"): TrainConfig(model="gppn", k=96, channels=16, kernel=3, lstm_inputs=4, value_head=True, goal_every_step=True,
                                 deep_every=2, deep_speed=1.0, batch_size=16, epochs=1, learning_rate=3e-4, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
+    # held-out success 97.6 / 99.2 / 82.1 %, optimal 88.9 / 97.7 / 79.6 %, per-cell accuracy
+    # 0.961, 1179 s (from every free cell: success 97.5 / 99.4 / 80.5 %, optimal 88.9 / 98.1 /
+    # 77.2 %): the value head, F=3 at k=32 with deep supervision at speed 1, and mask_blocked.
+    # The config before (k=16, F=5, 3x3 policy head, 50 epochs):
     # held-out success 67.3 / 94.6 / 43.8 %, per-cell accuracy 0.878, 1105 s (from every free cell:
     # 68.0 / 94.8 / 43.7 %). Without goal_every_step: 69.5 / 92.6 / 36.7 %, 0.867, 1025 s. With the 1x1 head and
     # forget bias 0: 1 input, 50 epochs: 0.775, 60.6 / 85.7 / 27.5 % in 1253 s; 4 inputs, 24 epochs:
     # 0.816, but 58.6 / 82.3 / 24.2 % in 973 s. F=11 for 24 epochs (same time, 1143 s): 0.844,
     # 65.3 / 91.7 / 31.1 %; after 12 epochs F=5 / 7 / 11 were within 3 points of each other
     # (`experiments/gppn_ablation.py --variants both,f7,f11`: mean success 55.0 / 56.9 / 52.1 %)
-    ("28", "gppn"): TrainConfig(model="gppn", k=16, channels=16, kernel=5, policy_kernel=3, goal_every_step=True, batch_size=16, epochs=50,
-                                learning_rate=3e-3, shape=(28, 28)),
+    ("28", "gppn"): TrainConfig(model="gppn", k=32, channels=16, kernel=3, value_head=True, mask_blocked=True, goal_every_step=True,
+                                deep_every=2, deep_speed=1.0, batch_size=16, epochs=24, learning_rate=3e-3, shape=(28, 28)),
 }
 CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 1000, ("28", "vin"): 1000, ("28", "gppn"): 1000}
 # the stages of the CPU curriculum before the final config: (config changes, maps per family,
