@@ -69,11 +69,18 @@ CPU_CONFIGS = {
     # difference: from the 'shift' start, two 64x64 stages (8 then 20 epochs, 2574 s) reached
     # 85.0 / 99.5 / 62.2 %, optimal 38.4 / 67.2 / 38.8 %, 0.886.
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
-    # held-out success 58.5 / 96.7 / 24.4 %, optimal 14.2 / 83.4 / 16.3 %, per-cell accuracy
-    # 0.808, 2363 s (1015 s of it stage 1, 32x32 at k=48). The 3x3 recurrence kernel reads only
+    # held-out success 78.6 / 98.2 / 82.8 %, optimal 42.0 / 87.6 / 76.4 %, per-cell accuracy
+    # 0.946, 2786 s: mask_blocked, and k raised in stages on 32x32 maps (48, 96, 128, 160: 1027,
+    # 277, 377, 481 s) before this short stage at k=160 on 64x64 maps (624 s). A GPPN does not
+    # settle past the k it trained at (see pbjax.nets.GPPN), so each stage runs at the k the
+    # next starts from. The stage-2 loss spiked (to 10, steps 4-28) and recovered. This 64x64
+    # stage did not pay: on the first 200 held-out maps per family, stage 4 alone succeeded on
+    # 83.0 / 97.0 / 82.5 % and this stage's model on 77.5 / 97.0 / 83.5 %. Before it
+    # (no mask, 32x32 at k=48, then 64x64 at k=96, 2363 s): 58.5 / 96.7 / 24.4 %, optimal 14.2 /
+    # 83.4 / 16.3 %, 0.808. The 3x3 recurrence kernel reads only
     # the cells one move away; with F=7 at k=48 (k=24 in stage 1, deep_speed 2): 48.4 / 89.5 /
     # 19.2 %, optimal 15.0 / 71.4 / 14.6 %, 0.769, 2133 s. Here at learning rate 1e-3 it
-    # diverged (train loss 0.95 to 4.4 after 60 steps), so 3e-4.
+    # diverged (train loss 0.95 to 4.4 after 60 steps), so 3e-4 then.
     # With a 3x3 policy conv instead of value_head (F=7): 39.9 / 87.8 / 18.5 %,
     # optimal 10.6 / 74.5 / 11.4 %, 0.783, 2250 s. Deep supervision (deep_every) lets this stage run at twice the first
     # stage's k: without it (k=24 in both stages, 2 epochs here) 29.3 / 64.2 / 12.1 %, optimal
@@ -81,10 +88,12 @@ CPU_CONFIGS = {
     # 0.696, 1867 s. F=9 and 1 input instead of 4 (a step costs 0.6x; 32x32 10 epochs, then 5
     # epochs here, 2139 s): 0.650, 24.0 / 47.2 / 11.4 %. With mask_blocked (not shipped): stage 1
     # reached 0.920 and 83.8 / 97.9 / 63.2 % on its test split (without: 0.815, 71.3 / 94.8 /
-    # 25.9 %), but this stage at k=96 diverged at learning rate 3e-4 (train loss 1.8 to 10 in 6
-    # steps) and at 1e-4 ended at 0.758, test split 40.3 / 64.4 / 32.6 % (1178 s)
-    ("64", "gppn"): TrainConfig(model="gppn", k=96, channels=16, kernel=3, lstm_inputs=4, value_head=True, goal_every_step=True,
-                                deep_every=2, deep_speed=1.0, batch_size=16, epochs=1, learning_rate=3e-4, shape=(64, 64)),
+    # 25.9 %), but a 64x64 stage at k=96 straight from it diverged at learning rate 3e-4 (train
+    # loss 1.8 to 10 in 6 steps) and at 1e-4 ended at 0.758, test split 40.3 / 64.4 / 32.6 %
+    # (1178 s); the 32x32 stages at k=96..160 in between fixed that
+    ("64", "gppn"): TrainConfig(model="gppn", k=160, channels=16, kernel=3, lstm_inputs=4, value_head=True, goal_every_step=True,
+                                mask_blocked=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=1e-4,
+                                shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
     # held-out success 97.6 / 99.2 / 82.1 %, optimal 88.9 / 97.7 / 79.6 %, per-cell accuracy
     # 0.961, 1179 s (from every free cell: success 97.5 / 99.4 / 80.5 %, optimal 88.9 / 98.1 /
@@ -99,20 +108,24 @@ CPU_CONFIGS = {
     ("28", "gppn"): TrainConfig(model="gppn", k=32, channels=16, kernel=3, value_head=True, mask_blocked=True, goal_every_step=True,
                                 deep_every=2, deep_speed=1.0, batch_size=16, epochs=24, learning_rate=3e-3, shape=(28, 28)),
 }
-CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 1000, ("28", "vin"): 1000, ("28", "gppn"): 1000}
+CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 150, ("28", "vin"): 1000, ("28", "gppn"): 1000}
 # the stages of the CPU curriculum before the final config: (config changes, maps per family,
 # learning rate decays along a cosine over the stage). The first runs on 32x32 maps. A GPPN's
 # LSTM recurrence does not settle to a fixed point, so a GPPN trained at one k is worse at
 # another (a 28x28 GPPN trained at k=16, F=9: per-cell accuracy 0.768 at k=16, 0.660 at k=24,
 # 0.523 at k=32); without deep supervision both stages ran at k=24. With it, the first stage
-# settles the cells near the goal early and the second goes on at twice its k (48 to 96 with
-# F=3, one cell per step) from its weights, a reach the first stage's k could not give. The VIN's value iteration does converge, so its
+# settles the cells near the goal early and later stages go on at larger k (48 up to 160 with
+# F=3, one cell per step) from its weights, a reach the first stage's k could not give: up in k
+# on the 32x32 maps (cheap steps), then a few steps on 64x64 maps at the k the GPPN runs at. The VIN's value iteration does converge, so its
 # first stage may use fewer iterations on the smaller maps.
 # The VIN's 64x64 stage is 8 epochs with a cosine (from the 'shift' start it took two, 8 and
 # then 20 epochs, for less: see its config).
 CPU_PRETRAIN = {
     ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False)],
-    ("64", "gppn"): [(dict(shape=(32, 32), k=48, epochs=8, learning_rate=3e-3), 1000, True)],
+    ("64", "gppn"): [(dict(shape=(32, 32), k=48, epochs=8, learning_rate=3e-3), 1000, True),
+                     (dict(shape=(32, 32), k=96, epochs=1, learning_rate=1e-3), 1000, True),
+                     (dict(shape=(32, 32), k=128, epochs=1, learning_rate=3e-4), 1000, True),
+                     (dict(shape=(32, 32), k=160, epochs=1, learning_rate=3e-4), 1000, True)],
 }
 # CPU final stages whose learning rate decays along a cosine over the whole stage
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}

@@ -85,6 +85,20 @@ kernel lets a cell read cells behind a wall, which a step must then learn to ign
 reads only the cells one move away, as the movement model does, and house maps (rooms, doors)
 gained most.
 
+The recurrence does not settle to a fixed point: most channels of ``c`` keep counting, by
+about 1 per step, at every cell the goal's influence has reached, and the cost to go is read
+from those counts. Run for more steps than it trained for, the counts drift apart and every
+cell gets worse, the goal's neighbours too. The masked GPPN of the 64x64 recipe's first stage
+(32x32 maps, k=48) rolled out on 32x32 maps at k=48 / 64 / 96 succeeded on 80.3 / 74.0 /
+49.0 % of them (mean of the families, 100 maps each); trained on at k=96, it got 89.3 / 76.0 /
+44.7 % at k=96 / 128 / 192, and its per-cell accuracy at k=192 fell to 0.87-0.89 at every
+cost to goal. So the shipped recipe raises k in stages (48, 96, 128, 160) and runs at the k it
+trained last. An LSTM cell without a forget gate (``c`` never decays, so a count could not
+leak) learned far worse: 28x28, 4 epochs, per-cell accuracy 0.648 and mean success 36.8 %
+against 0.809 and 63.1 % (not kept). Training at these k is also fragile: a 32x32 stage at k=96
+that reached validation accuracy 0.974 after one epoch fell to 0.544 in its second, with the
+train loss going from 0.3 to 9 within 10 steps, while no parameter moved by more than 0.02.
+The best epoch by validation is what a stage keeps.
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
 ``hidden`` small (16-32) and on a GPU use the paper's 150.
