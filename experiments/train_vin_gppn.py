@@ -79,8 +79,8 @@ CPU_CONFIGS = {
     # (no mask, 32x32 at k=48, then 64x64 at k=96, 2363 s): 58.5 / 96.7 / 24.4 %, optimal 14.2 /
     # 83.4 / 16.3 %, 0.808. The 3x3 recurrence kernel reads only
     # the cells one move away; with F=7 at k=48 (k=24 in stage 1, deep_speed 2): 48.4 / 89.5 /
-    # 19.2 %, optimal 15.0 / 71.4 / 14.6 %, 0.769, 2133 s. Here at learning rate 1e-3 it
-    # diverged (train loss 0.95 to 4.4 after 60 steps), so 3e-4 then.
+    # 19.2 %, optimal 15.0 / 71.4 / 14.6 %, 0.769, 2133 s. That 64x64 stage (F=3, k=96)
+    # diverged at learning rate 1e-3 (train loss 0.95 to 4.4 after 60 steps), so it ran at 3e-4.
     # With a 3x3 policy conv instead of value_head (F=7): 39.9 / 87.8 / 18.5 %,
     # optimal 10.6 / 74.5 / 11.4 %, 0.783, 2250 s. Deep supervision (deep_every) lets this stage run at twice the first
     # stage's k: without it (k=24 in both stages, 2 epochs here) 29.3 / 64.2 / 12.1 %, optimal

@@ -524,7 +524,8 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
       key: generation key; default ``fold_in(key(cfg.seed), 1)``.
 
     Returns:
-      dict with ``config``, ``train_seconds``, ``history``, ``test`` (per-cell loss/accuracy of
+      dict with ``config``, ``train_seconds`` (of the whole run: a resumed run counts the
+      epochs trained before it stopped, from their recorded seconds), ``history``, ``test`` (per-cell loss/accuracy of
       the best model), ``rollout`` (per family: success, optimal, deviation, n) and
       ``best_epoch``.
     """
@@ -570,7 +571,7 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     out = {
         "config": cfg.to_dict(),
         "data_seconds": t_data,
-        "train_seconds": t_train,
+        "train_seconds": max(t_train, sum(h["seconds"] for h in r.history)),
         "steps": r.step,
         "finished": r.finished,
         "history": r.history,

@@ -131,6 +131,21 @@ def test_resume_equals_uninterrupted(ds, tmp_path):
         fit(cfg.replace(learning_rate=0.5), ds, tmp_path / "b", progress=False)
 
 
+def test_resumed_run_counts_the_time_trained_before(ds, tmp_path):
+    """A finished run resumed (as a curriculum script does for a stage it already trained)
+    reports the training time of its epochs, not the moment the resume took."""
+    from pbjax.train import train_and_evaluate
+
+    cfg = TrainConfig(model="vin", epochs=2, **TINY)
+    first = train_and_evaluate(cfg, tmp_path / "run", dataset=ds, progress=False)
+    epochs = sum(h["seconds"] for h in first["history"])
+    assert len(first["history"]) == 2 and first["train_seconds"] >= epochs > 0
+    # no epoch runs again: a resume that counted only itself would report about 0 s
+    again = train_and_evaluate(cfg, tmp_path / "run", dataset=ds, progress=False)
+    assert again["history"] == first["history"]
+    assert again["train_seconds"] == pytest.approx(epochs)
+
+
 def test_fit_checks_dataset(ds, tmp_path):
     with pytest.raises(ValueError, match="connectivity=8.*connectivity=4"):
         fit(TrainConfig(connectivity=4, **TINY), ds, tmp_path, progress=False)
