@@ -95,9 +95,16 @@ CPU_CONFIGS = {
                                 mask_blocked=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=1e-4,
                                 shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
-    # held-out success 97.6 / 99.2 / 82.1 %, optimal 88.9 / 97.7 / 79.6 %, per-cell accuracy
-    # 0.961, 1179 s (from every free cell: success 97.5 / 99.4 / 80.5 %, optimal 88.9 / 98.1 /
-    # 77.2 %): the value head, F=3 at k=32 with deep supervision at speed 1, and mask_blocked.
+    # held-out success 96.1 / 100.0 / 100.0 %, optimal 87.7 / 99.6 / 100.0 %, per-cell accuracy
+    # 0.993, 1767 s (from every free cell: success 96.1 / 100.0 / 100.0 %, optimal 88.5 / 99.3
+    # / 100.0 %): the first stage's k=32 (1179 s) raised to 64 (295 s; epochs 2 and 3 at the
+    # higher learning rate collapsed, val accuracy 0.991 -> 0.797 -> 0.681, best-by-validation
+    # kept epoch 1) and to 96 here (293 s). With k=32 only, cells beyond cost 32 of the goal were
+    # out of reach (per-cell accuracy 0.72-0.81 there), so house maps failed: success 97.6 / 99.2
+    # / 82.1 %, optimal 88.9 / 97.7 / 79.6 %, 0.961 (every free cell: 97.5 / 99.4 / 80.5 %,
+    # 88.9 / 98.1 / 77.2 %): the value head, F=3 with deep supervision at speed 1, mask_blocked.
+    # Uniform maps now miss: accuracy 0.97-0.99 in every cost band, and 84 % of the wrong moves
+    # cost 2 - sqrt(2) more than an optimal one (on 100 generated maps).
     # The config before (k=16, F=5, 3x3 policy head, 50 epochs):
     # held-out success 67.3 / 94.6 / 43.8 %, per-cell accuracy 0.878, 1105 s (from every free cell:
     # 68.0 / 94.8 / 43.7 %). Without goal_every_step: 69.5 / 92.6 / 36.7 %, 0.867, 1025 s. With the 1x1 head and
@@ -105,8 +112,8 @@ CPU_CONFIGS = {
     # 0.816, but 58.6 / 82.3 / 24.2 % in 973 s. F=11 for 24 epochs (same time, 1143 s): 0.844,
     # 65.3 / 91.7 / 31.1 %; after 12 epochs F=5 / 7 / 11 were within 3 points of each other
     # (`experiments/gppn_ablation.py --variants both,f7,f11`: mean success 55.0 / 56.9 / 52.1 %)
-    ("28", "gppn"): TrainConfig(model="gppn", k=32, channels=16, kernel=3, value_head=True, mask_blocked=True, goal_every_step=True,
-                                deep_every=2, deep_speed=1.0, batch_size=16, epochs=24, learning_rate=3e-3, shape=(28, 28)),
+    ("28", "gppn"): TrainConfig(model="gppn", k=96, channels=16, kernel=3, value_head=True, mask_blocked=True, goal_every_step=True,
+                                deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=3e-4, shape=(28, 28)),
 }
 CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 150, ("28", "vin"): 1000, ("28", "gppn"): 1000}
 # the stages of the CPU curriculum before the final config: (config changes, maps per family,
@@ -126,6 +133,8 @@ CPU_PRETRAIN = {
                      (dict(shape=(32, 32), k=96, epochs=1, learning_rate=1e-3), 1000, True),
                      (dict(shape=(32, 32), k=128, epochs=1, learning_rate=3e-4), 1000, True),
                      (dict(shape=(32, 32), k=160, epochs=1, learning_rate=3e-4), 1000, True)],
+    ("28", "gppn"): [(dict(k=32, epochs=24, learning_rate=3e-3), 1000, True),
+                     (dict(k=64, epochs=3, learning_rate=1e-3), 1000, True)],
 }
 # CPU final stages whose learning rate decays along a cosine over the whole stage
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
