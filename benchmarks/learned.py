@@ -62,6 +62,7 @@ def main(argv=None) -> int:
         def roll():
             return rollout(logits, legal, problems.start, problems.goal, max_steps=cap, connectivity=p.config.connectivity)
 
+        jax.block_until_ready(roll())  # its own compile (a call outside plan's batching)
         t_roll = median_seconds(roll, args.repeats)
         m = ev.metrics(problems, res)
         fam = np.asarray(problems.family_id)
