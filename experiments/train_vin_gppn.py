@@ -12,7 +12,8 @@ Setups (the issue's targets):
 
 Each model is trained on ``--n-train`` generated maps per family (seeded 60/20/20 split for
 train / validation / internal test) and then rolled out on ``--n-test`` *separately generated*
-maps per family (a different key: held out by construction). Results, training time and the
+maps per family (a different key: held out by construction) of the setup's size, whatever
+size the last stage trained on (the networks are fully convolutional). Results, training time and the
 best model go to ``--workdir/<setup>_<model>/``; ``--ship`` copies the best models into
 ``pbjax/nets/weights/<model>/`` (what ``pbjax.planners.make("vin")`` loads).
 
@@ -57,26 +58,26 @@ GPU_CONFIGS = {
 # well under an hour on the 2-core CPU. VIN's cost is its k value-iteration steps (h channels
 # barely matter) and k must cover the longest path in steps (~130 on 64x64 house maps), so it
 # keeps k and drops channels. GPPN's per-cell LSTM costs ~4 hidden^2 per step, so the CPU GPPN
-# is small, with a 3x3 policy head instead of the paper's 1x1 (and on 64x64 maps 4 LSTM inputs
-# instead of its 1; see ``pbjax.nets.GPPN``), and few iterations: with 16 hidden channels, k=48
-# stalled at per-cell accuracy 0.50 on 32x32 maps after 8 epochs, where k=16 reaches 0.78 on
-# 28x28. Both first train on 32x32 maps of the same families (a curriculum: the networks are
-# fully convolutional, and a 32x32 step costs about 1/6 of a 64x64 one), then go on from those
-# weights on 64x64 maps (``init_from``).
+# is small (16 hidden channels), with a value head instead of the paper's 1x1 policy conv (see
+# ``pbjax.nets.GPPN``). Both first train on smaller maps of the same families (a curriculum:
+# the networks are fully convolutional; the VIN on 32x32 maps, the GPPN on 28x28 ones, as the
+# 28x28 setup's model), then go on from those weights on 64x64 maps (``init_from``).
 CPU_CONFIGS = {
     # held-out success 99.6 / 99.9 / 88.8 %, optimal 57.2 / 97.5 / 82.7 %, per-cell accuracy
     # 0.952, 861 s (stage 1 included). The 'bellman' start of the rewards (vin_init) made the
     # difference: from the 'shift' start, two 64x64 stages (8 then 20 epochs, 2574 s) reached
     # 85.0 / 99.5 / 62.2 %, optimal 38.4 / 67.2 / 38.8 %, 0.886.
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
-    # held-out success 78.6 / 98.2 / 82.8 %, optimal 42.0 / 87.6 / 76.4 %, per-cell accuracy
-    # 0.946, 2786 s: mask_blocked, and k raised in stages on 32x32 maps (48, 96, 128, 160: 1027,
-    # 277, 377, 481 s) before this short stage at k=160 on 64x64 maps (624 s). A GPPN does not
-    # settle past the k it trained at (see pbjax.nets.GPPN), so each stage runs at the k the
-    # next starts from. The stage-2 loss spiked (to 10, steps 4-28) and recovered. This 64x64
-    # stage did not pay: on the first 200 held-out maps per family, stage 4 alone succeeded on
-    # 83.0 / 97.0 / 82.5 % and this stage's model on 77.5 / 97.0 / 83.5 %. Before it
-    # (no mask, 32x32 at k=48, then 64x64 at k=96, 2363 s): 58.5 / 96.7 / 24.4 %, optimal 14.2 /
+    # held-out success 96.7 / 100.0 / 99.7 %, optimal 60.9 / 95.2 / 96.9 %, per-cell accuracy
+    # 0.985, 2273 s: the 28x28 GPPN (its three stages, k=32 / 64 / 96 on 28x28 maps, 1767 s),
+    # then this stage at k=160 (506 s). A GPPN does not settle past the k it trained at (see
+    # pbjax.nets.GPPN), so each stage starts from a model trained at a k not far below its own.
+    # The recipe before (4 LSTM inputs; 32x32 stages at k=48 for 8 epochs, then 96, 128, 160;
+    # then this stage, 2786 s): 78.6 / 98.2 / 82.8 %, optimal 42.0 / 87.6 / 76.4 %, 0.946; with
+    # one more 32x32 stage at k=192 instead of the 64x64 one (2730 s): 83.2 / 98.2 / 84.8 %. Its
+    # per-cell accuracy on uniform maps was 0.95-0.96 at every cost to goal (0.94-0.97 on 32x32
+    # maps), where the 28x28 model's is 0.97-0.99. Before (no mask, 32x32 at k=48, then 64x64 at k=96,
+    # 2363 s): 58.5 / 96.7 / 24.4 %, optimal 14.2 /
     # 83.4 / 16.3 %, 0.808. The 3x3 recurrence kernel reads only
     # the cells one move away; with F=7 at k=48 (k=24 in stage 1, deep_speed 2): 48.4 / 89.5 /
     # 19.2 %, optimal 15.0 / 71.4 / 14.6 %, 0.769, 2133 s. That 64x64 stage (F=3, k=96)
@@ -91,7 +92,7 @@ CPU_CONFIGS = {
     # 25.9 %), but a 64x64 stage at k=96 straight from it diverged at learning rate 3e-4 (train
     # loss 1.8 to 10 in 6 steps) and at 1e-4 ended at 0.758, test split 40.3 / 64.4 / 32.6 %
     # (1178 s); the 32x32 stages at k=96..160 in between fixed that
-    ("64", "gppn"): TrainConfig(model="gppn", k=160, channels=16, kernel=3, lstm_inputs=4, value_head=True, goal_every_step=True,
+    ("64", "gppn"): TrainConfig(model="gppn", k=160, channels=16, kernel=3, value_head=True, goal_every_step=True,
                                 mask_blocked=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=1e-4,
                                 shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
@@ -117,25 +118,25 @@ CPU_CONFIGS = {
 }
 CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 150, ("28", "vin"): 1000, ("28", "gppn"): 1000}
 # the stages of the CPU curriculum before the final config: (config changes, maps per family,
-# learning rate decays along a cosine over the stage). The first runs on 32x32 maps. A GPPN's
+# learning rate decays along a cosine over the stage), on smaller maps. A GPPN's
 # LSTM recurrence does not settle to a fixed point, so a GPPN trained at one k is worse at
 # another (a 28x28 GPPN trained at k=16, F=9: per-cell accuracy 0.768 at k=16, 0.660 at k=24,
 # 0.523 at k=32); without deep supervision both stages ran at k=24. With it, the first stage
-# settles the cells near the goal early and later stages go on at larger k (48 up to 160 with
+# settles the cells near the goal early and later stages go on at larger k (32 up to 160 with
 # F=3, one cell per step) from its weights, a reach the first stage's k could not give: up in k
-# on the 32x32 maps (cheap steps), then a few steps on 64x64 maps at the k the GPPN runs at. The VIN's value iteration does converge, so its
-# first stage may use fewer iterations on the smaller maps.
+# on 28x28 maps (cheap steps), then a few steps on 64x64 maps at the k the GPPN runs at. The
+# VIN's value iteration does converge, so its first stage may use fewer iterations on the
+# smaller maps.
 # The VIN's 64x64 stage is 8 epochs with a cosine (from the 'shift' start it took two, 8 and
 # then 20 epochs, for less: see its config).
 CPU_PRETRAIN = {
     ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False)],
-    ("64", "gppn"): [(dict(shape=(32, 32), k=48, epochs=8, learning_rate=3e-3), 1000, True),
-                     (dict(shape=(32, 32), k=96, epochs=1, learning_rate=1e-3), 1000, True),
-                     (dict(shape=(32, 32), k=128, epochs=1, learning_rate=3e-4), 1000, True),
-                     (dict(shape=(32, 32), k=160, epochs=1, learning_rate=3e-4), 1000, True)],
     ("28", "gppn"): [(dict(k=32, epochs=24, learning_rate=3e-3), 1000, True),
                      (dict(k=64, epochs=3, learning_rate=1e-3), 1000, True)],
 }
+# the 64x64 GPPN is the 28x28 one (its stages, then its final stage at k=96) run on at k=160
+CPU_PRETRAIN[("64", "gppn")] = [(dict(shape=(28, 28), **c), n, d) for c, n, d in CPU_PRETRAIN[("28", "gppn")]] + [
+    (dict(shape=(28, 28), k=96, epochs=2, learning_rate=3e-4), 1000, True)]
 # CPU final stages whose learning rate decays along a cosine over the whole stage
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
 
@@ -168,6 +169,20 @@ def portable_config(path: Path, heldout=None, init=None) -> None:
     if heldout is not None:
         blob["heldout"] = heldout
     path.write_text(json.dumps(blob, indent=1))
+
+
+def trained_seconds(model_dir: Path, blob: dict) -> float:
+    """What the saved model in ``model_dir`` (its ``config.json`` contents: ``blob``) cost to
+    train, all its stages: recorded by this script in a shipped config or beside a run's
+    ``best/`` (``heldout.json``); else by ``train_and_evaluate`` beside a workdir's ``best/``
+    (``results.json``: that stage alone); else 0."""
+    run = Path(model_dir).resolve().parent
+    heldout = blob.get("heldout") or (json.loads((run / "heldout.json").read_text()) if (run / "heldout.json").is_file() else [])
+    if heldout:
+        return float(heldout[0].get("train_seconds", 0.0))
+    if (run / "results.json").is_file():
+        return float(json.loads((run / "results.json").read_text()).get("train_seconds", 0.0))
+    return 0.0
 
 
 def main(argv=None) -> int:
@@ -219,13 +234,7 @@ def main(argv=None) -> int:
             if a.init_from:
                 cfg = cfg.replace(init_from=str(Path(a.init_from).resolve()))
                 init_blob = json.loads((Path(a.init_from) / "config.json").read_text())
-                # what the started-from model cost to train: recorded by this script when shipped,
-                # or by train_and_evaluate beside a training workdir's best/ (a stage of this script)
-                for r in init_blob.get("heldout", [])[:1]:
-                    pre_seconds = float(r.get("train_seconds", 0.0))
-                stage = Path(a.init_from).resolve().parent / "results.json"
-                if not init_blob.get("heldout") and stage.is_file():
-                    pre_seconds = float(json.loads(stage.read_text()).get("train_seconds", 0.0))
+                pre_seconds = trained_seconds(Path(a.init_from), init_blob)
             elif a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
                 for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
                     pre = cfg.replace(n_maps=n_pre, **changes)
@@ -242,7 +251,8 @@ def main(argv=None) -> int:
             net, cfg_best, _ = load_model(wd / "best")
             planner = LearnedPlanner(model, net, cfg_best, batch_size=cfg.batch_size)
             test_ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 1000 + int(setup)), families=FAMILIES,
-                                       n_maps=n_test, shape=cfg.shape, connectivity=cfg.connectivity,
+                                       n_maps=n_test, shape=cfg.shape if a.quick else (int(setup),) * 2,
+                                       connectivity=cfg.connectivity,
                                        corner_cutting=cfg.corner_cutting, fields=("cost_to_go",))
             for f, fam in enumerate(FAMILIES):
                 idx = (test_ds["family_id"] == f).nonzero()[0]

@@ -96,3 +96,17 @@ def test_learned_diagnostics_quick(capsys):
     with pytest.raises(SystemExit):
         mod.main(["--quick", "--k", "0"])
     assert "--k: iteration counts must be >= 1" in capsys.readouterr().err
+
+
+def test_trained_seconds_counts_every_stage_of_the_started_from_run(tmp_path):
+    """Continuing a run of the script counts all its stages (its heldout.json), not only its
+    last stage's results.json; a shipped config's record comes first."""
+    mod = _load("train_vin_gppn")
+    best = tmp_path / "run" / "best"
+    best.mkdir(parents=True)
+    assert mod.trained_seconds(best, {}) == 0.0
+    (best.parent / "results.json").write_text(json.dumps({"train_seconds": 293.0}))
+    assert mod.trained_seconds(best, {}) == 293.0
+    (best.parent / "heldout.json").write_text(json.dumps([{"family": "uniform", "train_seconds": 1767.0}]))
+    assert mod.trained_seconds(best, {}) == 1767.0
+    assert mod.trained_seconds(best, {"heldout": [{"train_seconds": 2730.0}]}) == 2730.0

@@ -23,7 +23,7 @@ own 16 channels must spell out the direction. On the same 28x28 maps (F=5, k=16,
 12 epochs, 245 s either way) it raised per-cell accuracy from 0.603 to 0.728 and rollout
 success on 200 validation maps per family from 24.7 to 44.3 % (mean of uniform / block /
 house). With both the 3x3 head and ``forget_bias=1`` (50 epochs, 1025 s), held-out success
-rose from 60.6 / 85.7 / 27.5 % to 69.5 / 92.6 / 36.7 %; on 64x64 maps (the shipped config) the
+rose from 60.6 / 85.7 / 27.5 % to 69.5 / 92.6 / 36.7 %; on 64x64 maps (the shipped config then) the
 mean rose from 25.3 to 34.1 % at the same training time.
 
 Neither more iterations nor a wider recurrence kernel paid for its cost (28x28, 3x3 head,
@@ -88,12 +88,12 @@ gained most.
 The recurrence does not settle to a fixed point: most channels of ``c`` keep counting, by
 about 1 per step, at every cell the goal's influence has reached, and the cost to go is read
 from those counts. Run for more steps than it trained for, the counts drift apart and every
-cell gets worse, the goal's neighbours too. The masked GPPN of the 64x64 recipe's first stage
+cell gets worse, the goal's neighbours too. The masked GPPN of an earlier 64x64 recipe's first stage
 (32x32 maps, k=48) rolled out on 32x32 maps at k=48 / 64 / 96 succeeded on 80.3 / 74.0 /
 49.0 % of them (mean of the families, 100 maps each); trained on at k=96, it got 89.3 / 76.0 /
 44.7 % at k=96 / 128 / 192, and its per-cell accuracy at k=192 fell to 0.87-0.89 at every
-cost to goal. So the shipped recipe raises k in stages (48, 96, 128, 160) and runs at the k it
-trained last. An LSTM cell without a forget gate (``c`` never decays, so a count could not
+cost to goal. So the shipped recipe raises k in stages (32, 64, 96 on 28x28 maps, then 160 on
+64x64 maps) and runs at the k it trained last. An LSTM cell without a forget gate (``c`` never decays, so a count could not
 leak) learned far worse: 28x28, 4 epochs, per-cell accuracy 0.648 and mean success 36.8 %
 against 0.809 and 63.1 % (not kept). Training at these k is also fragile: a 32x32 stage at k=96
 that reached validation accuracy 0.974 after one epoch fell to 0.544 in its second, with the
