@@ -134,9 +134,10 @@ CPU_PRETRAIN = {
     ("28", "gppn"): [(dict(k=32, epochs=24, learning_rate=3e-3), 1000, True),
                      (dict(k=64, epochs=3, learning_rate=1e-3), 1000, True)],
 }
-# the 64x64 GPPN is the 28x28 one (its stages, then its final stage at k=96) run on at k=160
-CPU_PRETRAIN[("64", "gppn")] = [(dict(shape=(28, 28), **c), n, d) for c, n, d in CPU_PRETRAIN[("28", "gppn")]] + [
-    (dict(shape=(28, 28), k=96, epochs=2, learning_rate=3e-4), 1000, True)]
+# CPU setups whose model goes on from another setup's trained model (its whole recipe, trained
+# or resumed in <workdir>/<that setup>_<model>/, where that setup's own run finds it): the
+# 64x64 GPPN is the 28x28 one run on at k=160
+CPU_CONTINUES = {("64", "gppn"): "28"}
 # CPU final stages whose learning rate decays along a cosine over the whole stage
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
 
@@ -185,6 +186,51 @@ def trained_seconds(model_dir: Path, blob: dict) -> float:
     return 0.0
 
 
+def train_setup(setup: str, model: str, a, configs: dict, root: Path):
+    """Trains one setup's model, all its stages, in ``root/<setup>_<model>/`` (or resumes it);
+    returns the folder, the final stage's config, ``train_and_evaluate``'s results with
+    ``train_seconds`` summed over the stages, and the ``--init-from`` model's config.json
+    contents (None without it)."""
+    n_train = a.n_train or (CPU_TRAIN_MAPS[(setup, model)] if a.preset == "cpu" else 3000)
+    if a.quick:
+        n_train = 40
+    cfg = configs[(setup, model)].replace(families=FAMILIES, n_maps=n_train, seed=a.seed)
+    if a.quick:
+        cfg = cfg.replace(shape=(16, 16) if setup == "64" else (28, 28), epochs=2, batch_size=8, **QUICK[model])
+    if a.epochs is not None:
+        cfg = cfg.replace(epochs=a.epochs)
+    elif a.time_budget is not None:
+        cfg = cfg.replace(epochs=epochs_for_budget(cfg, a.time_budget))
+    wd = root / f"{setup}_{model}"
+    pre_seconds = 0.0
+    init_blob = None  # the started-from model's config.json (read before --ship replaces it)
+    curriculum = a.preset == "cpu" and not a.quick
+    if a.init_from:
+        cfg = cfg.replace(init_from=str(Path(a.init_from).resolve()))
+        init_blob = json.loads((Path(a.init_from) / "config.json").read_text())
+        pre_seconds = trained_seconds(Path(a.init_from), init_blob)
+    elif curriculum and (setup, model) in CPU_CONTINUES:
+        base = CPU_CONTINUES[(setup, model)]
+        print(f"== {setup} {model} continues the {base} setup's model", flush=True)
+        base_wd, _, base_out, _ = train_setup(base, model, a, configs, root)
+        pre_seconds = base_out["train_seconds"]
+        cfg = cfg.replace(init_from=str(base_wd / "best"))
+    elif curriculum and (setup, model) in CPU_PRETRAIN:
+        for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
+            pre = cfg.replace(n_maps=n_pre, **changes)
+            pre = pre.with_cosine_decay() if decay else pre
+            print(f"== {setup} {model}, stage {j}: {pre}", flush=True)
+            pre_seconds += train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"]
+            cfg = cfg.replace(init_from=str(wd / f"stage{j}" / "best"))
+    if curriculum and (setup, model) in CPU_DECAY:
+        cfg = cfg.with_cosine_decay()
+    print(f"== {setup} {model}: {cfg}", flush=True)
+    out = train_and_evaluate(cfg, wd, progress=True)
+    print(f"trained in {out['train_seconds']:.0f} s (+{pre_seconds:.0f} s before this stage)", flush=True)
+    out["train_seconds"] += pre_seconds
+    return wd, cfg, out, init_blob
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--setups", default="64,28", help="comma list of 64, 28")
@@ -217,43 +263,12 @@ def main(argv=None) -> int:
     t_all = time.perf_counter()
     for setup in setups:
         for model in models:
-            n_train = a.n_train or (CPU_TRAIN_MAPS[(setup, model)] if a.preset == "cpu" else 3000)
-            n_test = a.n_test
-            if a.quick:
-                n_train, n_test = 40, 16
-            cfg = configs[(setup, model)].replace(families=FAMILIES, n_maps=n_train, seed=a.seed)
-            if a.quick:
-                cfg = cfg.replace(shape=(16, 16) if setup == "64" else (28, 28), epochs=2, batch_size=8, **QUICK[model])
-            if a.epochs is not None:
-                cfg = cfg.replace(epochs=a.epochs)
-            elif a.time_budget is not None:
-                cfg = cfg.replace(epochs=epochs_for_budget(cfg, a.time_budget))
-            wd = root / f"{setup}_{model}"
-            pre_seconds = 0.0
-            init_blob = None  # the started-from model's config.json (read before --ship replaces it)
-            if a.init_from:
-                cfg = cfg.replace(init_from=str(Path(a.init_from).resolve()))
-                init_blob = json.loads((Path(a.init_from) / "config.json").read_text())
-                pre_seconds = trained_seconds(Path(a.init_from), init_blob)
-            elif a.preset == "cpu" and not a.quick and (setup, model) in CPU_PRETRAIN:
-                for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
-                    pre = cfg.replace(n_maps=n_pre, **changes)
-                    pre = pre.with_cosine_decay() if decay else pre
-                    print(f"== {setup} {model}, stage {j}: {pre}", flush=True)
-                    pre_seconds += train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"]
-                    cfg = cfg.replace(init_from=str(wd / f"stage{j}" / "best"))
-            if a.preset == "cpu" and not a.quick and (setup, model) in CPU_DECAY:
-                cfg = cfg.with_cosine_decay()
-            print(f"== {setup} {model}: {cfg}", flush=True)
-            out = train_and_evaluate(cfg, wd, progress=True)
-            print(f"trained in {out['train_seconds']:.0f} s (+{pre_seconds:.0f} s before this stage)", flush=True)
-            out["train_seconds"] += pre_seconds
+            wd, cfg, out, init_blob = train_setup(setup, model, a, configs, root)
             net, cfg_best, _ = load_model(wd / "best")
             planner = LearnedPlanner(model, net, cfg_best, batch_size=cfg.batch_size)
             test_ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 1000 + int(setup)), families=FAMILIES,
-                                       n_maps=n_test, shape=cfg.shape if a.quick else (int(setup),) * 2,
-                                       connectivity=cfg.connectivity,
-                                       corner_cutting=cfg.corner_cutting, fields=("cost_to_go",))
+                                       n_maps=16 if a.quick else a.n_test, shape=cfg.shape if a.quick else (int(setup),) * 2,
+                                       connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, fields=("cost_to_go",))
             for f, fam in enumerate(FAMILIES):
                 idx = (test_ds["family_id"] == f).nonzero()[0]
                 m = rollout_metrics(planner, test_ds, idx, all_states=True)
