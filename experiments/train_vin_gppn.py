@@ -186,11 +186,14 @@ def trained_seconds(model_dir: Path, blob: dict) -> float:
     return 0.0
 
 
-def train_setup(setup: str, model: str, a, configs: dict, root: Path):
+def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict):
     """Trains one setup's model, all its stages, in ``root/<setup>_<model>/`` (or resumes it);
     returns the folder, the final stage's config, ``train_and_evaluate``'s results with
     ``train_seconds`` summed over the stages, and the ``--init-from`` model's config.json
-    contents (None without it)."""
+    contents (None without it). ``done`` holds what this process has trained already, by
+    ``(setup, model)``: a setup another one continued from is not resumed a second time."""
+    if (setup, model) in done:
+        return done[(setup, model)]
     n_train = a.n_train or (CPU_TRAIN_MAPS[(setup, model)] if a.preset == "cpu" else 3000)
     if a.quick:
         n_train = 40
@@ -212,7 +215,7 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path):
     elif curriculum and (setup, model) in CPU_CONTINUES:
         base = CPU_CONTINUES[(setup, model)]
         print(f"== {setup} {model} continues the {base} setup's model", flush=True)
-        base_wd, _, base_out, _ = train_setup(base, model, a, configs, root)
+        base_wd, _, base_out, _ = train_setup(base, model, a, configs, root, done)
         pre_seconds = base_out["train_seconds"]
         cfg = cfg.replace(init_from=str(base_wd / "best"))
     elif curriculum and (setup, model) in CPU_PRETRAIN:
@@ -228,7 +231,8 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path):
     out = train_and_evaluate(cfg, wd, progress=True)
     print(f"trained in {out['train_seconds']:.0f} s (+{pre_seconds:.0f} s before this stage)", flush=True)
     out["train_seconds"] += pre_seconds
-    return wd, cfg, out, init_blob
+    done[(setup, model)] = (wd, cfg, out, init_blob)
+    return done[(setup, model)]
 
 
 def main(argv=None) -> int:
@@ -259,11 +263,11 @@ def main(argv=None) -> int:
         ap.error(f"--time-budget: expected seconds > 0 and no --epochs, got {a.time_budget}")
     if a.init_from and len(setups) * len(models) != 1:
         ap.error("--init-from: give exactly one --setups and one --models")
-    rows = []
+    rows, done = [], {}
     t_all = time.perf_counter()
     for setup in setups:
         for model in models:
-            wd, cfg, out, init_blob = train_setup(setup, model, a, configs, root)
+            wd, cfg, out, init_blob = train_setup(setup, model, a, configs, root, done)
             net, cfg_best, _ = load_model(wd / "best")
             planner = LearnedPlanner(model, net, cfg_best, batch_size=cfg.batch_size)
             test_ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 1000 + int(setup)), families=FAMILIES,

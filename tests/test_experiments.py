@@ -132,3 +132,11 @@ def test_a_continued_setup_trains_its_base_in_the_base_setups_folder(tmp_path, m
     assert row["train_seconds"] == pytest.approx(sum(stages))
     assert mod.main(["--setups", "28", "--models", "gppn", "--n-test", "1", "--workdir", str(tmp_path)]) == 0
     assert (tmp_path / "28_gppn" / "train.log").read_text().count(" epoch 1 ") == 1  # resumed, not trained again
+    # both setups in one process: the 28 setup's stages are trained once, not resumed again
+    calls = []
+    train = mod.train_and_evaluate
+    monkeypatch.setattr(mod, "train_and_evaluate", lambda cfg, wd, **kw: calls.append(Path(wd).name) or train(cfg, wd, **kw))
+    assert mod.main(["--setups", "64,28", "--models", "gppn", "--n-test", "1", "--workdir", str(tmp_path / "both")]) == 0
+    assert calls == ["stage1", "28_gppn", "64_gppn"]
+    rows = json.loads((tmp_path / "both" / "summary.json").read_text())
+    assert [r["setup"] for r in rows] == ["64"] * 3 + ["28"] * 3
