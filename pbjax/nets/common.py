@@ -5,7 +5,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["grid_inputs"]
+__all__ = ["grid_inputs", "neighbours", "take_goal_step", "GOAL_LOGIT"]
+
+# the logit a legal move into the goal gets under ``goal_step``: above any score a network gives
+GOAL_LOGIT = 1e6
 
 
 def grid_inputs(occupancy: jax.Array, goal: jax.Array) -> jax.Array:
@@ -21,3 +24,29 @@ def grid_inputs(occupancy: jax.Array, goal: jax.Array) -> jax.Array:
     b = occupancy.shape[0]
     g = jnp.zeros(occupancy.shape, jnp.float32).at[jnp.arange(b), goal[:, 0], goal[:, 1]].set(1.0)
     return jnp.stack([(~occupancy).astype(jnp.float32), g], -1)
+
+
+def neighbours(x: jax.Array, moves, fill=0.0) -> jax.Array:
+    """``out[b, i, j, m] = x[b, i + dy_m, j + dx_m]`` for the moves ``(dy, dx)`` (each in -1..1),
+    ``fill`` off the map: ``x: [B, H, W] -> [B, H, W, len(moves)]``."""
+    hh, ww = x.shape[1:]
+    xp = jnp.pad(x, ((0, 0), (1, 1), (1, 1)), constant_values=fill)
+    return jnp.stack([xp[:, 1 + int(dy) : 1 + int(dy) + hh, 1 + int(dx) : 1 + int(dx) + ww] for dy, dx in moves], -1)
+
+
+def take_goal_step(logits: jax.Array, goal: jax.Array, moves) -> jax.Array:
+    """``logits`` with every move into the goal raised to :data:`GOAL_LOGIT`.
+
+    Under the movement model a legal move into the goal is always optimal (no path between
+    two cells is shorter than the straight segment), so a policy loses nothing by taking
+    it; the legal-move mask, applied after, drops the illegal ones. Without it, a GPPN's
+    learned cost to go may put the goal above its neighbours, and where a single legal
+    move enters the goal every path may end in a loop beside it.
+
+    Args:
+      logits: ``float[..., B, H, W, K]`` over ``moves`` (leading axes: deep-supervision steps).
+      goal: ``int[B, 2]``.
+    """
+    b, hh, ww = logits.shape[-4:-1]
+    at_goal = jnp.zeros((b, hh, ww), bool).at[jnp.arange(b), goal[:, 0], goal[:, 1]].set(True)
+    return jnp.where(neighbours(at_goal, moves, False), jnp.asarray(GOAL_LOGIT, logits.dtype), logits)

@@ -111,7 +111,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pbjax.moves import move_costs, moves
-from pbjax.nets.common import grid_inputs
+from pbjax.nets.common import grid_inputs, neighbours, take_goal_step
 
 __all__ = ["GPPN"]
 
@@ -143,6 +143,8 @@ class GPPN(nnx.Module):
         epochs: ``experiments/gppn_ablation.py --variants value_f3_mask,value_f3 --epochs 4``)
         it raised per-cell accuracy from 0.743 to 0.809 and mean success from 48.0 to 63.1 %
         (house maps 25.9 to 46.1 %) for 1.06x the training time.
+      goal_step: a legal move into the goal wins at every cell next to it
+        (:func:`pbjax.nets.common.take_goal_step`): a rule of the movement model, no parameters.
       connectivity: 4 or 8, the number of policy outputs.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
@@ -154,7 +156,7 @@ class GPPN(nnx.Module):
 
     def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, inputs: int = 1,
                  policy_kernel: int = 1, forget_bias: float = 1.0, goal_every_step: bool = False, value_head: bool = False,
-                 mask_blocked: bool = False, rngs: nnx.Rngs):
+                 mask_blocked: bool = False, goal_step: bool = False, rngs: nnx.Rngs):
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if inputs < 1:
@@ -181,10 +183,10 @@ class GPPN(nnx.Module):
         self.w_x = nnx.Param(init(rngs.params(), (4 * hidden, inputs)))
         self.w_h = nnx.Param(init(rngs.params(), (4 * hidden, hidden)))
         self.b_gates = nnx.Param(jnp.zeros((4 * hidden,)).at[hidden : 2 * hidden].set(forget_bias))  # gates i, f, o, u
+        self.moves = tuple(map(tuple, moves(2, connectivity).tolist()))
+        self.goal_step = bool(goal_step)
         # 1x1: a Linear, as the checkpoints saved before policy_kernel existed
         if value_head:
-            mv = moves(2, connectivity)
-            self.moves = tuple(map(tuple, mv.tolist()))
             self.step_cost = tuple(float(x) for x in move_costs(2, connectivity))
             self.value = nnx.Linear(2 * hidden, 1, rngs=rngs)
             self.cost_scale = nnx.Param(jnp.ones(()))
@@ -197,9 +199,7 @@ class GPPN(nnx.Module):
         if not self.value_head:
             return self.policy(jnp.transpose(h, (0, 2, 3, 1)))
         d = self.value(jnp.transpose(jnp.concatenate([h, c], 1), (0, 2, 3, 1)))[..., 0]  # [N, H, W] learned cost to go
-        hh, ww = d.shape[1:]
-        dp = jnp.pad(d, ((0, 0), (1, 1), (1, 1)))  # off-map moves are illegal: masked later
-        nb = jnp.stack([dp[:, 1 + dy : 1 + dy + hh, 1 + dx : 1 + dx + ww] for dy, dx in self.moves], -1)
+        nb = neighbours(d, self.moves)  # off-map moves are illegal: masked later
         return -(self.cost_scale[...] * jnp.asarray(self.step_cost, jnp.float32) + nb)
 
     def __call__(self, occupancy: jax.Array, goal: jax.Array, steps: tuple[int, ...] | None = None) -> jax.Array:
@@ -234,9 +234,11 @@ class GPPN(nnx.Module):
 
         (h, c), kept = jax.lax.scan(step, (h, c), None, length=self.k)
         if steps is None:
-            return self._head(h, c)
-        hs, cs = kept
-        idx = jnp.asarray(steps) - 1
-        flat = lambda a: None if a is None else a[idx].reshape((-1,) + a.shape[2:])  # noqa: E731  [S*B, C, H, W]
-        out = self._head(flat(hs), flat(cs))
-        return out.reshape((len(steps), h.shape[0]) + out.shape[1:])
+            out = self._head(h, c)
+        else:
+            hs, cs = kept
+            idx = jnp.asarray(steps) - 1
+            flat = lambda a: None if a is None else a[idx].reshape((-1,) + a.shape[2:])  # noqa: E731  [S*B, C, H, W]
+            out = self._head(flat(hs), flat(cs))
+            out = out.reshape((len(steps), h.shape[0]) + out.shape[1:])
+        return take_goal_step(out, goal, self.moves) if self.goal_step else out

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pbjax.moves import moves
-from pbjax.nets.common import grid_inputs
+from pbjax.nets.common import grid_inputs, take_goal_step
 
 __all__ = ["VIN", "INITS"]
 
@@ -62,6 +62,8 @@ class VIN(nnx.Module):
         reward's range grows by about the learning rate per step, so a factor of 30 reaches
         it some hundred steps sooner (per-cell accuracy 0.77 against 0.71 after 360 steps
         on 32x32 maps; 10: 0.75).
+      goal_step: a legal move into the goal wins at every cell next to it
+        (:func:`pbjax.nets.common.take_goal_step`): a rule of the movement model, no parameters.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
     Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``
@@ -70,7 +72,7 @@ class VIN(nnx.Module):
 
     def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8,
                  w_init: float = 0.1, init: str = "bellman", reward_scale: float = 30.0, wall_cost: float = 20.0,
-                 rngs: nnx.Rngs):
+                 goal_step: bool = False, rngs: nnx.Rngs):
         if init not in INITS:
             raise ValueError(f"init: must be one of {', '.join(map(repr, INITS))}, got {init!r}")
         if not (wall_cost >= 0 and math.isfinite(wall_cost)):
@@ -82,6 +84,8 @@ class VIN(nnx.Module):
         self.k = int(k)
         self.reward_scale = float(reward_scale)
         mv = moves(2, connectivity)
+        self.moves = tuple(map(tuple, mv.tolist()))
+        self.goal_step = bool(goal_step)
         self.n_actions = len(mv)
         self.h = nnx.Conv(2, h_channels, (3, 3), rngs=rngs)
         self.r = nnx.Conv(h_channels, 1, (1, 1), use_bias=False, rngs=rngs)
@@ -148,4 +152,5 @@ class VIN(nnx.Module):
 
     def __call__(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
         q, _ = self.values(occupancy, goal)
-        return self.policy(q)
+        out = self.policy(q)
+        return take_goal_step(out, goal, self.moves) if self.goal_step else out

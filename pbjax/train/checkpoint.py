@@ -77,11 +77,11 @@ def build_model(cfg: TrainConfig, key: jax.Array) -> nnx.Module:
     rngs = nnx.Rngs(params=key)
     if cfg.model == "vin":
         return VIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, kernel=cfg.kernel, connectivity=cfg.connectivity,
-                   init=cfg.vin_init, rngs=rngs)
+                   init=cfg.vin_init, goal_step=cfg.goal_step, rngs=rngs)
     if cfg.model == "gppn":
         return GPPN(k=cfg.k, hidden=cfg.channels, kernel=cfg.kernel, connectivity=cfg.connectivity, inputs=cfg.lstm_inputs,
                     policy_kernel=cfg.policy_kernel, forget_bias=cfg.forget_bias, goal_every_step=cfg.goal_every_step,
-                    value_head=cfg.value_head, mask_blocked=cfg.mask_blocked, rngs=rngs)
+                    value_head=cfg.value_head, mask_blocked=cfg.mask_blocked, goal_step=cfg.goal_step, rngs=rngs)
     raise ValueError(f"model: unknown model {cfg.model!r}")
 
 

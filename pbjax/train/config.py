@@ -50,6 +50,12 @@ class TrainConfig:
         place of the policy conv (``policy_kernel`` must be 1; gppn only).
       mask_blocked: GPPN blocked cells hold a zero LSTM state at every step, so nothing
         passes through walls (``pbjax.nets.GPPN``; gppn only).
+      goal_step: a legal move into the goal wins at every cell next to it (always optimal
+        under the movement model; ``pbjax.nets.common.take_goal_step``). It has no
+        parameters, so it is not part of the architecture that ``init_from`` checks: a model
+        trained without it may go on with it. A GPPN's learned cost to go can put the goal
+        above its neighbours; on 28x28 uniform maps where the goal has one free neighbour,
+        every path of such a model looped beside it (3.7 % of the maps).
       deep_every: GPPN deep supervision: 0 off; n > 0 also scores the policy after every n-th
         recurrence step before ``k`` (the mean of those losses is added to the final one). At
         step ``s`` only the cells within cost ``deep_speed * s`` of the goal are scored, so the
@@ -102,6 +108,7 @@ class TrainConfig:
     goal_every_step: bool = False
     value_head: bool = False
     mask_blocked: bool = False
+    goal_step: bool = False
     deep_every: int = 0
     deep_speed: float = 2.0
     connectivity: int = 8
