@@ -288,6 +288,14 @@ def _functions(cfg: TrainConfig):
     return apply, init, tx, make_train_step(apply, tx, cfg), make_eval_step(apply, cfg)
 
 
+def _saved_config(d: dict) -> TrainConfig | None:
+    """The config a checkpoint recorded (None when it no longer parses)."""
+    try:
+        return TrainConfig.from_dict(d)
+    except (TypeError, ValueError):
+        return None
+
+
 def _better(metric: str, new: float, old: float | None) -> bool:
     if old is None:
         return True
@@ -363,7 +371,8 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
     if resuming:
         state, meta, _ = ckpt.restore_state(manager, state)
-        if meta["config"] != cfg.to_dict():
+        # fields added since the checkpoint was made take their defaults, which keep the old behaviour
+        if _saved_config(meta["config"]) != cfg:
             raise ValueError(f"{workdir}: its checkpoints were made with a different config; use a new workdir or resume=False")
         log.info("resumed at step %d", int(state["step"]))
     step = int(state["step"])

@@ -131,6 +131,20 @@ def test_resume_equals_uninterrupted(ds, tmp_path):
         fit(cfg.replace(learning_rate=0.5), ds, tmp_path / "b", progress=False)
 
 
+def test_resume_reads_a_checkpoint_made_before_a_config_field_existed(ds, tmp_path, monkeypatch):
+    """A field added later (here goal_step) is missing from older checkpoints; its default
+    keeps the old behaviour, so the run resumes. Set to anything else, it is a different run."""
+    cfg = TrainConfig(model="vin", epochs=2, **TINY)
+    real = TrainConfig.to_dict
+    monkeypatch.setattr(TrainConfig, "to_dict", lambda self: {k: v for k, v in real(self).items() if k != "goal_step"})
+    fit(cfg, ds, tmp_path, max_steps=2, progress=False, plot=False)
+    monkeypatch.setattr(TrainConfig, "to_dict", real)
+    with pytest.raises(ValueError, match="different config"):
+        fit(cfg.replace(goal_step=True), ds, tmp_path, progress=False, plot=False)
+    rest = fit(cfg, ds, tmp_path, max_steps=6, progress=False, plot=False)
+    assert rest.step == 6 and len(rest.history) == 1  # steps 3-6 only: epoch 1 ended at step 4
+
+
 def test_resumed_run_counts_the_time_trained_before(ds, tmp_path):
     """A finished run resumed (as a curriculum script does for a stage it already trained)
     reports the training time of its epochs, not the moment the resume took."""
