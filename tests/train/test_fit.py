@@ -71,6 +71,18 @@ def test_forget_bias_reaches_the_initialisation():
         assert not (i.any() or o.any() or u.any())
 
 
+@pytest.mark.parametrize("model", ["vin", "gppn"])
+def test_goal_step_reaches_the_model(model):
+    # through the compile cache too: a field missing from its key would build the model without it
+    occ, _, g = random_maps(2, 1, (9, 9), 0.0)
+    for goal_step in (False, True):
+        apply, params = model_fns(TrainConfig(model=model, kernel=3, goal_step=goal_step, **TINY), jax.random.key(0))
+        raised = int(np.sum(np.asarray(apply(params, occ, g)) == 1e6))
+        gy, gx = np.asarray(g)[0]
+        in_map = sum(0 <= gy + dy < 9 and 0 <= gx + dx < 9 for dy in (-1, 0, 1) for dx in (-1, 0, 1)) - 1
+        assert raised == (in_map if goal_step else 0)
+
+
 def test_vin_init_reaches_the_initialisation():
     # "bellman" starts the r conv's weight on h channel 0 at wall_cost / reward_scale (20 / 30);
     # "shift" leaves it random
