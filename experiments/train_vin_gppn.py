@@ -96,16 +96,25 @@ CPU_CONFIGS = {
                                 mask_blocked=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=1e-4,
                                 shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
-    # held-out success 96.1 / 100.0 / 100.0 %, optimal 87.7 / 99.6 / 100.0 %, per-cell accuracy
-    # 0.993, 1767 s (from every free cell: success 96.1 / 100.0 / 100.0 %, optimal 88.5 / 99.3
-    # / 100.0 %): the first stage's k=32 (1179 s) raised to 64 (295 s; epochs 2 and 3 at the
-    # higher learning rate collapsed, val accuracy 0.991 -> 0.797 -> 0.681, best-by-validation
-    # kept epoch 1) and to 96 here (293 s). With k=32 only, cells beyond cost 32 of the goal were
-    # out of reach (per-cell accuracy 0.72-0.81 there), so house maps failed: success 97.6 / 99.2
-    # / 82.1 %, optimal 88.9 / 97.7 / 79.6 %, 0.961 (every free cell: 97.5 / 99.4 / 80.5 %,
-    # 88.9 / 98.1 / 77.2 %): the value head, F=3 with deep supervision at speed 1, mask_blocked.
-    # Uniform maps now miss: accuracy 0.97-0.99 in every cost band, and 84 % of the wrong moves
-    # cost 2 - sqrt(2) more than an optimal one (on 100 generated maps).
+    # held-out success 99.8 / 100.0 / 100.0 %, optimal 91.3 / 99.5 / 100.0 %, per-cell accuracy
+    # 0.993, 2221 s (from every free cell: success 99.8 / 100.0 / 100.0 %, optimal 92.3 / 99.3
+    # / 100.0 %): the stages at k=32 (1179 s), 64 (295 s; epochs 2 and 3 at the higher learning
+    # rate collapsed, val accuracy 0.991 -> 0.797 -> 0.681, best-by-validation kept epoch 1) and
+    # 96 (293 s), then these 2 epochs with goal_step (456 s). Stage 3 alone (the model before):
+    # 96.1 / 100.0 / 100.0 % success, optimal 87.7 / 99.6 / 100.0 % (every free cell: 96.1 /
+    # 100.0 / 100.0 %, 88.5 / 99.3 / 100.0 %). Its failed uniform maps were the ones whose goal
+    # has a single legal move into it (11 of the 14 such maps among 300): its learned cost to go
+    # put the goal above that neighbour, and every path looped beside the goal; with goal_step
+    # at test time alone, 100 % success and 91.7 % optimal on those 300 maps. With k=32 only,
+    # cells beyond cost 32 of the goal were out of reach (per-cell accuracy 0.72-0.81 there), so
+    # house maps failed: success 97.6 / 99.2 / 82.1 %, optimal 88.9 / 97.7 / 79.6 %. The uniform
+    # maps' optimal rate misses: 1.4 % of their cells pick a wrong move, most often one worth
+    # 2 - sqrt(2) more, and 64 % of those moves would be optimal if paths could cut corners.
+    # Two more fixes did not help, each tried as 4 epochs with goal_step from stage 3 on uniform
+    # maps only and judged from every free cell of 300 other maps (goal_step alone: 93.4 %
+    # optimal): a recurrence conv that reads a neighbour only through a legal move, 92.9 % (and
+    # from scratch, k=32, 5 epochs: val accuracy 0.719 against 0.863 without it); a second loss
+    # fitting each map's logits to the exact Q-values up to a scale, 93.2 %. Neither is kept.
     # The config before (k=16, F=5, 3x3 policy head, 50 epochs):
     # held-out success 67.3 / 94.6 / 43.8 %, per-cell accuracy 0.878, 1105 s (from every free cell:
     # 68.0 / 94.8 / 43.7 %). Without goal_every_step: 69.5 / 92.6 / 36.7 %, 0.867, 1025 s. With the 1x1 head and
@@ -114,7 +123,8 @@ CPU_CONFIGS = {
     # 65.3 / 91.7 / 31.1 %; after 12 epochs F=5 / 7 / 11 were within 3 points of each other
     # (`experiments/gppn_ablation.py --variants both,f7,f11`: mean success 55.0 / 56.9 / 52.1 %)
     ("28", "gppn"): TrainConfig(model="gppn", k=96, channels=16, kernel=3, value_head=True, mask_blocked=True, goal_every_step=True,
-                                deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=3e-4, shape=(28, 28)),
+                                goal_step=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=3e-4,
+                                shape=(28, 28)),
 }
 CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 150, ("28", "vin"): 1000, ("28", "gppn"): 1000}
 # the stages of the CPU curriculum before the final config: (config changes, maps per family,
@@ -131,13 +141,16 @@ CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 150, ("28", "vin"): 1000,
 # then 20 epochs, for less: see its config).
 CPU_PRETRAIN = {
     ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False)],
-    ("28", "gppn"): [(dict(k=32, epochs=24, learning_rate=3e-3), 1000, True),
-                     (dict(k=64, epochs=3, learning_rate=1e-3), 1000, True)],
+    # without goal_step: the 64x64 GPPN goes on from stage 3, trained before goal_step existed
+    ("28", "gppn"): [(dict(k=32, epochs=24, learning_rate=3e-3, goal_step=False), 1000, True),
+                     (dict(k=64, epochs=3, learning_rate=1e-3, goal_step=False), 1000, True),
+                     (dict(k=96, epochs=2, learning_rate=3e-4, goal_step=False), 1000, True)],
 }
-# CPU setups whose model goes on from another setup's trained model (its whole recipe, trained
-# or resumed in <workdir>/<that setup>_<model>/, where that setup's own run finds it): the
-# 64x64 GPPN is the 28x28 one run on at k=160
-CPU_CONTINUES = {("64", "gppn"): "28"}
+# CPU setups whose model goes on from another setup's trained model, (that setup, its stage;
+# the stage after its CPU_PRETRAIN ones is its final config): that setup's whole recipe is
+# trained or resumed in <workdir>/<that setup>_<model>/, where its own run finds it. The
+# 64x64 GPPN is the 28x28 one after k=96 (stage 3) run on at k=160
+CPU_CONTINUES = {("64", "gppn"): ("28", 3)}
 # CPU final stages whose learning rate decays along a cosine over the whole stage
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
 
@@ -189,7 +202,8 @@ def trained_seconds(model_dir: Path, blob: dict) -> float:
 def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict):
     """Trains one setup's model, all its stages, in ``root/<setup>_<model>/`` (or resumes it);
     returns the folder, the final stage's config, ``train_and_evaluate``'s results with
-    ``train_seconds`` summed over the stages, and the ``--init-from`` model's config.json
+    ``train_seconds`` summed over the stages (and ``stage_seconds``, the setup's own stages',
+    final last), and the ``--init-from`` model's config.json
     contents (None without it). ``done`` holds what this process has trained already, by
     ``(setup, model)``: a setup another one continued from is not resumed a second time."""
     if (setup, model) in done:
@@ -206,6 +220,7 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict
         cfg = cfg.replace(epochs=epochs_for_budget(cfg, a.time_budget))
     wd = root / f"{setup}_{model}"
     pre_seconds = 0.0
+    stage_seconds = []  # this setup's own stages before the final one
     init_blob = None  # the started-from model's config.json (read before --ship replaces it)
     curriculum = a.preset == "cpu" and not a.quick
     if a.init_from:
@@ -213,23 +228,25 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict
         init_blob = json.loads((Path(a.init_from) / "config.json").read_text())
         pre_seconds = trained_seconds(Path(a.init_from), init_blob)
     elif curriculum and (setup, model) in CPU_CONTINUES:
-        base = CPU_CONTINUES[(setup, model)]
-        print(f"== {setup} {model} continues the {base} setup's model", flush=True)
+        base, j = CPU_CONTINUES[(setup, model)]
+        print(f"== {setup} {model} continues the {base} setup's stage {j}", flush=True)
         base_wd, _, base_out, _ = train_setup(base, model, a, configs, root, done)
-        pre_seconds = base_out["train_seconds"]
-        cfg = cfg.replace(init_from=str(base_wd / "best"))
+        pre_seconds = sum(base_out["stage_seconds"][:j])
+        cfg = cfg.replace(init_from=str(base_wd / (f"stage{j}" if j < len(base_out["stage_seconds"]) else "") / "best"))
     elif curriculum and (setup, model) in CPU_PRETRAIN:
         for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
             pre = cfg.replace(n_maps=n_pre, **changes)
             pre = pre.with_cosine_decay() if decay else pre
             print(f"== {setup} {model}, stage {j}: {pre}", flush=True)
-            pre_seconds += train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"]
+            stage_seconds.append(train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"])
+            pre_seconds += stage_seconds[-1]
             cfg = cfg.replace(init_from=str(wd / f"stage{j}" / "best"))
     if curriculum and (setup, model) in CPU_DECAY:
         cfg = cfg.with_cosine_decay()
     print(f"== {setup} {model}: {cfg}", flush=True)
     out = train_and_evaluate(cfg, wd, progress=True)
     print(f"trained in {out['train_seconds']:.0f} s (+{pre_seconds:.0f} s before this stage)", flush=True)
+    out["stage_seconds"] = stage_seconds + [out["train_seconds"]]
     out["train_seconds"] += pre_seconds
     done[(setup, model)] = (wd, cfg, out, init_blob)
     return done[(setup, model)]
