@@ -54,8 +54,9 @@ class TrainConfig:
         under the movement model; ``pbjax.nets.common.take_goal_step``). It has no
         parameters, so it is not part of the architecture that ``init_from`` checks: a model
         trained without it may go on with it. A GPPN's learned cost to go can put the goal
-        above its neighbours; on 28x28 uniform maps where the goal has one free neighbour,
-        every path of such a model looped beside it (3.7 % of the maps).
+        above its neighbours: on 28x28 uniform maps whose goal has a single legal move into
+        it, every path of such a model looped beside the goal (11 of the 14 such maps among
+        300, and no other map failed).
       deep_every: GPPN deep supervision: 0 off; n > 0 also scores the policy after every n-th
         recurrence step before ``k`` (the mean of those losses is added to the final one). At
         step ``s`` only the cells within cost ``deep_speed * s`` of the goal are scored, so the
