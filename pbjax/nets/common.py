@@ -7,7 +7,8 @@ import jax.numpy as jnp
 
 __all__ = ["grid_inputs", "neighbours", "take_goal_step", "GOAL_LOGIT"]
 
-# the logit a legal move into the goal gets under ``goal_step``: above any score a network gives
+# the logit a legal move into the goal gets under ``goal_step`` (about; a GPPN value head's
+# goal cost to go is its negative): above any score a network gives
 GOAL_LOGIT = 1e6
 
 

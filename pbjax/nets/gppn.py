@@ -111,7 +111,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pbjax.moves import move_costs, moves
-from pbjax.nets.common import grid_inputs, neighbours, take_goal_step
+from pbjax.nets.common import GOAL_LOGIT, grid_inputs, neighbours, take_goal_step
 
 __all__ = ["GPPN"]
 
@@ -144,7 +144,9 @@ class GPPN(nnx.Module):
         it raised per-cell accuracy from 0.743 to 0.809 and mean success from 48.0 to 63.1 %
         (house maps 25.9 to 46.1 %) for 1.06x the training time.
       goal_step: a legal move into the goal wins at every cell next to it
-        (:func:`pbjax.nets.common.take_goal_step`): a rule of the movement model, no parameters.
+        (:func:`pbjax.nets.common.take_goal_step`): a rule of the movement model, no
+        parameters. With ``value_head``, the goal's cost to go is set to ``-GOAL_LOGIT``
+        instead, so those moves score ``GOAL_LOGIT - beta * |a|``.
       connectivity: 4 or 8, the number of policy outputs.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
@@ -194,11 +196,18 @@ class GPPN(nnx.Module):
             self.policy = (nnx.Linear(hidden, self.n_actions, rngs=rngs) if policy_kernel == 1 else
                            nnx.Conv(hidden, self.n_actions, (policy_kernel, policy_kernel), rngs=rngs))
 
-    def _head(self, h: jax.Array, c: jax.Array) -> jax.Array:
-        """Move logits ``[N, H, W, K]`` from the states ``h, c: [N, C, H, W]``."""
+    def _head(self, h: jax.Array, c: jax.Array, goal: jax.Array) -> jax.Array:
+        """Move logits ``[N, H, W, K]`` from the states ``h, c: [N, C, H, W]`` (goals ``[N, 2]``)."""
         if not self.value_head:
-            return self.policy(jnp.transpose(h, (0, 2, 3, 1)))
+            out = self.policy(jnp.transpose(h, (0, 2, 3, 1)))
+            return take_goal_step(out, goal, self.moves) if self.goal_step else out
         d = self.value(jnp.transpose(jnp.concatenate([h, c], 1), (0, 2, 3, 1)))[..., 0]  # [N, H, W] learned cost to go
+        if self.goal_step:
+            # the goal's cost to go far below any other, so a move into it wins: the same rule as
+            # take_goal_step on the logits, on an array K times smaller (on the logits of every
+            # deep-supervised step it doubled the 64x64 train step's memory, to 25 GB)
+            n = jnp.arange(d.shape[0])
+            d = d.at[n, goal[:, 0], goal[:, 1]].set(-GOAL_LOGIT)
         nb = neighbours(d, self.moves)  # off-map moves are illegal: masked later
         return -(self.cost_scale[...] * jnp.asarray(self.step_cost, jnp.float32) + nb)
 
@@ -234,11 +243,9 @@ class GPPN(nnx.Module):
 
         (h, c), kept = jax.lax.scan(step, (h, c), None, length=self.k)
         if steps is None:
-            out = self._head(h, c)
-        else:
-            hs, cs = kept
-            idx = jnp.asarray(steps) - 1
-            flat = lambda a: None if a is None else a[idx].reshape((-1,) + a.shape[2:])  # noqa: E731  [S*B, C, H, W]
-            out = self._head(flat(hs), flat(cs))
-            out = out.reshape((len(steps), h.shape[0]) + out.shape[1:])
-        return take_goal_step(out, goal, self.moves) if self.goal_step else out
+            return self._head(h, c, goal)
+        hs, cs = kept
+        idx = jnp.asarray(steps) - 1
+        flat = lambda a: None if a is None else a[idx].reshape((-1,) + a.shape[2:])  # noqa: E731  [S*B, C, H, W]
+        out = self._head(flat(hs), flat(cs), jnp.tile(goal, (len(steps), 1)))
+        return out.reshape((len(steps), h.shape[0]) + out.shape[1:])

@@ -283,13 +283,17 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
 
 
 @pytest.mark.parametrize("make", [lambda gs: VIN(k=3, h_channels=6, goal_step=gs, rngs=rngs(5)),
+                                  lambda gs: GPPN(k=3, hidden=4, kernel=3, policy_kernel=3, goal_step=gs, rngs=rngs(5)),
                                   lambda gs: GPPN(k=3, hidden=4, kernel=3, value_head=True, goal_step=gs, rngs=rngs(5))])
 def test_goal_step_raises_exactly_the_moves_into_the_goal(make):
     # goal (0, 3) on the top edge, (2, 0) on the left one: the moves into it come from its 5
-    # in-map neighbours, each by the move pointing at the goal; off-map neighbours get nothing
+    # in-map neighbours, each by the move pointing at the goal; off-map neighbours get nothing.
+    # A value head sets the goal's cost to go to -1e6, so those logits are 1e6 - beta |a|
+    # (beta starts at 1); the other heads set them to 1e6.
     occ = jnp.zeros((2, 5, 6), bool).at[0, 1, 3].set(True)  # a blocked neighbour is raised too: legality masks it later
     goal = jnp.asarray([[0, 3], [2, 0]])
     plain, ruled = make(False), make(True)
+    value_head = getattr(ruled, "value_head", False)
     base = np.asarray(forward(plain, occ, goal))
     got = np.asarray(forward(ruled, occ, goal))
     want = base.copy()
@@ -297,10 +301,10 @@ def test_goal_step_raises_exactly_the_moves_into_the_goal(make):
         for a, (dy, dx) in enumerate(MOVES8):
             y, x = gy - dy, gx - dx  # the cell whose move a enters the goal
             if 0 <= y < 5 and 0 <= x < 6:
-                want[b, y, x, a] = 1e6
+                want[b, y, x, a] = 1e6 - (np.hypot(dy, dx) if value_head else 0.0)
     assert (got != base).sum() == 10  # 5 neighbours of each goal
-    np.testing.assert_array_equal(got, want)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
     if isinstance(ruled, GPPN):  # the deep-supervision outputs follow the same rule
         steps = np.asarray(nnx.jit(lambda m, o, g: m(o, g, steps=(1, 3)))(ruled, occ, goal))
         np.testing.assert_allclose(steps[1], want, rtol=1e-5, atol=1e-5)
-        assert (steps[0] == 1e6).sum() == 10
+        assert (steps[0] > 1e5).sum() == 10

@@ -77,7 +77,7 @@ def test_goal_step_reaches_the_model(model):
     occ, _, g = random_maps(2, 1, (9, 9), 0.0)
     for goal_step in (False, True):
         apply, params = model_fns(TrainConfig(model=model, kernel=3, goal_step=goal_step, **TINY), jax.random.key(0))
-        raised = int(np.sum(np.asarray(apply(params, occ, g)) == 1e6))
+        raised = int(np.sum(np.asarray(apply(params, occ, g)) > 1e5))
         gy, gx = np.asarray(g)[0]
         in_map = sum(0 <= gy + dy < 9 and 0 <= gx + dx < 9 for dy in (-1, 0, 1) for dx in (-1, 0, 1)) - 1
         assert raised == (in_map if goal_step else 0)
