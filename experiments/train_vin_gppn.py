@@ -68,10 +68,12 @@ CPU_CONFIGS = {
     # difference: from the 'shift' start, two 64x64 stages (8 then 20 epochs, 2574 s) reached
     # 85.0 / 99.5 / 62.2 %, optimal 38.4 / 67.2 / 38.8 %, 0.886.
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
-    # held-out success 96.7 / 100.0 / 99.7 %, optimal 60.9 / 95.2 / 96.9 %, per-cell accuracy
-    # 0.985, 2273 s: the 28x28 GPPN (its three stages, k=32 / 64 / 96 on 28x28 maps, 1767 s),
-    # then this stage at k=160 (506 s). A GPPN does not settle past the k it trained at (see
-    # pbjax.nets.GPPN), so each stage starts from a model trained at a k not far below its own.
+    # held-out success 99.9 / 100.0 / 99.4 %, optimal 67.1 / 95.9 / 98.0 %, per-cell accuracy
+    # 0.986, 2720 s: the 28x28 GPPN (its four stages, k=32 / 64 / 96 on 28x28 maps, then
+    # goal_step, 2221 s), then this stage at k=160 (499 s). Without goal_step (from the 28x28
+    # k=96 stage, 2273 s): 96.7 / 100.0 / 99.7 %, optimal 60.9 / 95.2 / 96.9 %, 0.985. A GPPN
+    # does not settle past the k it trained at (see pbjax.nets.GPPN), so each stage starts from
+    # a model trained at a k not far below its own.
     # The recipe before (4 LSTM inputs; 32x32 stages at k=48 for 8 epochs, then 96, 128, 160;
     # then this stage, 2786 s): 78.6 / 98.2 / 82.8 %, optimal 42.0 / 87.6 / 76.4 %, 0.946; with
     # one more 32x32 stage at k=192 instead of the 64x64 one (2730 s): 83.2 / 98.2 / 84.8 %. Its
@@ -93,8 +95,8 @@ CPU_CONFIGS = {
     # loss 1.8 to 10 in 6 steps) and at 1e-4 ended at 0.758, test split 40.3 / 64.4 / 32.6 %
     # (1178 s); the 32x32 stages at k=96..160 in between fixed that
     ("64", "gppn"): TrainConfig(model="gppn", k=160, channels=16, kernel=3, value_head=True, goal_every_step=True,
-                                mask_blocked=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=1e-4,
-                                shape=(64, 64)),
+                                mask_blocked=True, goal_step=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2,
+                                learning_rate=1e-4, shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
     # held-out success 99.8 / 100.0 / 100.0 %, optimal 91.3 / 99.5 / 100.0 %, per-cell accuracy
     # 0.993, 2221 s (from every free cell: success 99.8 / 100.0 / 100.0 %, optimal 92.3 / 99.3
@@ -141,16 +143,15 @@ CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 150, ("28", "vin"): 1000,
 # then 20 epochs, for less: see its config).
 CPU_PRETRAIN = {
     ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False)],
-    # without goal_step: the 64x64 GPPN goes on from stage 3, trained before goal_step existed
+    # without goal_step: trained before it existed
     ("28", "gppn"): [(dict(k=32, epochs=24, learning_rate=3e-3, goal_step=False), 1000, True),
                      (dict(k=64, epochs=3, learning_rate=1e-3, goal_step=False), 1000, True),
                      (dict(k=96, epochs=2, learning_rate=3e-4, goal_step=False), 1000, True)],
 }
-# CPU setups whose model goes on from another setup's trained model, (that setup, its stage;
-# the stage after its CPU_PRETRAIN ones is its final config): that setup's whole recipe is
-# trained or resumed in <workdir>/<that setup>_<model>/, where its own run finds it. The
-# 64x64 GPPN is the 28x28 one after k=96 (stage 3) run on at k=160
-CPU_CONTINUES = {("64", "gppn"): ("28", 3)}
+# CPU setups whose model goes on from another setup's trained model (its whole recipe, trained
+# or resumed in <workdir>/<that setup>_<model>/, where that setup's own run finds it): the
+# 64x64 GPPN is the 28x28 one run on at k=160
+CPU_CONTINUES = {("64", "gppn"): "28"}
 # CPU final stages whose learning rate decays along a cosine over the whole stage
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
 
@@ -202,8 +203,7 @@ def trained_seconds(model_dir: Path, blob: dict) -> float:
 def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict):
     """Trains one setup's model, all its stages, in ``root/<setup>_<model>/`` (or resumes it);
     returns the folder, the final stage's config, ``train_and_evaluate``'s results with
-    ``train_seconds`` summed over the stages (and ``stage_seconds``, the setup's own stages',
-    final last), and the ``--init-from`` model's config.json
+    ``train_seconds`` summed over the stages, and the ``--init-from`` model's config.json
     contents (None without it). ``done`` holds what this process has trained already, by
     ``(setup, model)``: a setup another one continued from is not resumed a second time."""
     if (setup, model) in done:
@@ -220,7 +220,6 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict
         cfg = cfg.replace(epochs=epochs_for_budget(cfg, a.time_budget))
     wd = root / f"{setup}_{model}"
     pre_seconds = 0.0
-    stage_seconds = []  # this setup's own stages before the final one
     init_blob = None  # the started-from model's config.json (read before --ship replaces it)
     curriculum = a.preset == "cpu" and not a.quick
     if a.init_from:
@@ -228,25 +227,23 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict
         init_blob = json.loads((Path(a.init_from) / "config.json").read_text())
         pre_seconds = trained_seconds(Path(a.init_from), init_blob)
     elif curriculum and (setup, model) in CPU_CONTINUES:
-        base, j = CPU_CONTINUES[(setup, model)]
-        print(f"== {setup} {model} continues the {base} setup's stage {j}", flush=True)
+        base = CPU_CONTINUES[(setup, model)]
+        print(f"== {setup} {model} continues the {base} setup's model", flush=True)
         base_wd, _, base_out, _ = train_setup(base, model, a, configs, root, done)
-        pre_seconds = sum(base_out["stage_seconds"][:j])
-        cfg = cfg.replace(init_from=str(base_wd / (f"stage{j}" if j < len(base_out["stage_seconds"]) else "") / "best"))
+        pre_seconds = base_out["train_seconds"]
+        cfg = cfg.replace(init_from=str(base_wd / "best"))
     elif curriculum and (setup, model) in CPU_PRETRAIN:
         for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
             pre = cfg.replace(n_maps=n_pre, **changes)
             pre = pre.with_cosine_decay() if decay else pre
             print(f"== {setup} {model}, stage {j}: {pre}", flush=True)
-            stage_seconds.append(train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"])
-            pre_seconds += stage_seconds[-1]
+            pre_seconds += train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"]
             cfg = cfg.replace(init_from=str(wd / f"stage{j}" / "best"))
     if curriculum and (setup, model) in CPU_DECAY:
         cfg = cfg.with_cosine_decay()
     print(f"== {setup} {model}: {cfg}", flush=True)
     out = train_and_evaluate(cfg, wd, progress=True)
     print(f"trained in {out['train_seconds']:.0f} s (+{pre_seconds:.0f} s before this stage)", flush=True)
-    out["stage_seconds"] = stage_seconds + [out["train_seconds"]]
     out["train_seconds"] += pre_seconds
     done[(setup, model)] = (wd, cfg, out, init_blob)
     return done[(setup, model)]

@@ -113,25 +113,23 @@ def test_trained_seconds_counts_every_stage_of_the_started_from_run(tmp_path):
 
 
 def test_a_continued_setup_trains_its_base_in_the_base_setups_folder(tmp_path, monkeypatch):
-    """The 64x64 GPPN recipe goes on from a stage of the 28x28 setup: that setup is trained in
-    28_gppn/ (all its stages), the 64x64 stage starts from the stage's best/ and counts the
-    time of the stages up to it, and a later run of the 28 setup resumes it instead of
-    training it again."""
+    """The 64x64 GPPN recipe goes on from the 28x28 setup's model: that model is trained in
+    28_gppn/ (all its stages), the 64x64 stage starts from its best/ and counts its time, and a
+    later run of the 28 setup resumes it instead of training it again."""
     mod = _load("train_vin_gppn")
     tiny = dict(model="gppn", channels=4, batch_size=4, epochs=1, shape=(8, 8), learning_rate=1e-3)
     monkeypatch.setattr(mod, "CPU_CONFIGS", {("64", "gppn"): mod.TrainConfig(k=4, **tiny), ("28", "gppn"): mod.TrainConfig(k=3, **tiny)})
     monkeypatch.setattr(mod, "CPU_PRETRAIN", {("28", "gppn"): [(dict(k=2), 10, False)]})
     monkeypatch.setattr(mod, "CPU_TRAIN_MAPS", {("64", "gppn"): 10, ("28", "gppn"): 10})
-    monkeypatch.setattr(mod, "CPU_CONTINUES", {("64", "gppn"): ("28", 1)})
     assert mod.main(["--setups", "64", "--models", "gppn", "--n-test", "1", "--workdir", str(tmp_path)]) == 0
     cfg64 = json.loads((tmp_path / "64_gppn" / "best" / "config.json").read_text())["config"]
-    assert cfg64["k"] == 4 and cfg64["init_from"] == str(tmp_path / "28_gppn" / "stage1" / "best")
+    assert cfg64["k"] == 4 and cfg64["init_from"] == str(tmp_path / "28_gppn" / "best")
     cfg28 = json.loads((tmp_path / "28_gppn" / "best" / "config.json").read_text())["config"]
     assert cfg28["k"] == 3 and cfg28["init_from"] == str(tmp_path / "28_gppn" / "stage1" / "best")
     assert not (tmp_path / "64_gppn" / "stage1").exists()
     stages = [json.loads((tmp_path / d / "results.json").read_text())["train_seconds"] for d in ("28_gppn/stage1", "28_gppn", "64_gppn")]
     row = json.loads((tmp_path / "64_gppn" / "heldout.json").read_text())[0]
-    assert row["train_seconds"] == pytest.approx(stages[0] + stages[2])  # the 28 setup's final stage is not its base
+    assert row["train_seconds"] == pytest.approx(sum(stages))
     assert mod.main(["--setups", "28", "--models", "gppn", "--n-test", "1", "--workdir", str(tmp_path)]) == 0
     assert (tmp_path / "28_gppn" / "train.log").read_text().count(" epoch 1 ") == 1  # resumed, not trained again
     # both setups in one process: the 28 setup's stages are trained once, not resumed again
