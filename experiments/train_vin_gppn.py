@@ -43,16 +43,19 @@ FAMILIES = ("uniform", "block", "house")
 # run: no session had a GPU). The 64x64 VIN keeps the CPU VIN's k=128, which covers the long
 # routes of house maps (90th percentile of the optimal path: 115). The GPPNs take the value
 # head (moves scored by a learned cost to go) that raised the CPU GPPN's rollout success,
-# re-read the goal at every step, which fixed the CPU GPPN's moves next to the goal, and train
+# re-read the goal at every step, which fixed the CPU GPPN's moves next to the goal, train
 # with deep supervision, which raised the CPU GPPN's per-cell accuracy and success
-# (``pbjax.nets.GPPN``).
+# (``pbjax.nets.GPPN``), and, like the shipped CPU GPPNs, zero the state of blocked cells
+# (mask_blocked) and take a legal move into the goal (goal_step, parameter-free).
 GPU_CONFIGS = {
     ("64", "vin"): TrainConfig(model="vin", k=128, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(64, 64)),
-    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, value_head=True, goal_every_step=True, deep_every=2,
-                                deep_speed=2.0, batch_size=32, epochs=30, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, value_head=True, goal_every_step=True, mask_blocked=True,
+                                goal_step=True, deep_every=2, deep_speed=2.0, batch_size=32, epochs=30, learning_rate=1e-3,
+                                shape=(64, 64)),
     ("28", "vin"): TrainConfig(model="vin", k=28, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(28, 28)),
-    ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, value_head=True, goal_every_step=True, deep_every=2,
-                                deep_speed=2.0, batch_size=32, epochs=30, learning_rate=1e-3, shape=(28, 28)),
+    ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, value_head=True, goal_every_step=True, mask_blocked=True,
+                                goal_step=True, deep_every=2, deep_speed=2.0, batch_size=32, epochs=30, learning_rate=1e-3,
+                                shape=(28, 28)),
 }
 # CPU-sized configs (``--preset cpu``, the default), sized so that both 64x64 models train in
 # well under an hour on the 2-core CPU. VIN's cost is its k value-iteration steps (h channels
