@@ -120,6 +120,12 @@ CPU_CONFIGS = {
     # optimal): a recurrence conv that reads a neighbour only through a legal move, 92.9 % (and
     # from scratch, k=32, 5 epochs: val accuracy 0.719 against 0.863 without it); a second loss
     # fitting each map's logits to the exact Q-values up to a scale, 93.2 %. Neither is kept.
+    # Nor is a wider LSTM: the same four stages at 32 hidden channels (3918 s: 2249 / 560 / 585
+    # / 525 s) reached held-out success 100.0 / 100.0 / 100.0 %, optimal 93.3 / 99.4 / 100.0 %,
+    # per-cell accuracy 0.994 (every free cell: optimal 94.0 / 99.1 / 100.0 %), still short
+    # of 96.5 % on uniform maps, for 1.8x the time (past an hour). On 100 other uniform maps
+    # it picked a wrong move at 830 of 61631 cells (16 channels: 893), 510 of them optimal if
+    # paths could cut corners (602).
     # The config before (k=16, F=5, 3x3 policy head, 50 epochs):
     # held-out success 67.3 / 94.6 / 43.8 %, per-cell accuracy 0.878, 1105 s (from every free cell:
     # 68.0 / 94.8 / 43.7 %). Without goal_every_step: 69.5 / 92.6 / 36.7 %, 0.867, 1025 s. With the 1x1 head and
