@@ -118,7 +118,8 @@ CPU_CONFIGS = {
     # Two more fixes did not help, each tried as 4 epochs with goal_step from stage 3 on uniform
     # maps only and judged from every free cell of 300 other maps (goal_step alone: 93.4 %
     # optimal): a recurrence conv that reads a neighbour only through a legal move, 92.9 % (and
-    # from scratch, k=32, 5 epochs: val accuracy 0.719 against 0.863 without it); a second loss
+    # from scratch, k=32, 5 epochs: val accuracy 0.719 against 0.863 without it; as the whole
+    # first stage, 24 epochs: 0.949 against 0.964); a second loss
     # fitting each map's logits to the exact Q-values up to a scale, 93.2 %. Neither is kept.
     # Nor is a wider LSTM: the same four stages at 32 hidden channels (3918 s: 2249 / 560 / 585
     # / 525 s) reached held-out success 100.0 / 100.0 / 100.0 %, optimal 93.3 / 99.4 / 100.0 %,
