@@ -307,7 +307,8 @@ def main(argv=None) -> int:
                 dst = shipped_weights(model)
                 if dst.exists():
                     shutil.rmtree(dst)
-                shutil.copytree(wd / "best", dst)
+                # orbax's commit marker names the training machine's checkpoint path; loading does not need it
+                shutil.copytree(wd / "best", dst, ignore=shutil.ignore_patterns("commit_success.txt"))
                 portable_config(dst / "config.json", heldout=[r for r in rows if r["setup"] == setup and r["model"] == model], init=init_blob)
                 print(f"shipped {wd / 'best'} -> {dst}")
     print(f"\nheld-out rollouts ({rows[0]['n'] if rows else 0} maps per family), total time {time.perf_counter() - t_all:.0f} s")

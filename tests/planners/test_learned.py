@@ -134,3 +134,17 @@ def test_shipped_weights_load_and_plan():
         ok = [path_is_legal(np.asarray(probs.occupancy[i]), np.asarray(res.path[i]), int(res.path_len[i]),
                             start=np.asarray(probs.start[i]), goal=np.asarray(probs.goal[i])) for i in range(24)]
         assert sum(ok) >= 22, (name, sum(ok))
+
+
+def test_shipped_weights_name_no_path_of_the_training_machine():
+    """Shipped files are package data: no orbax commit marker (it records the folder the
+    checkpoint was written to) and no ``init_from`` folder in the config."""
+    import json
+    from pathlib import Path
+
+    from pbjax.planners.learned import shipped_weights
+
+    for name in ("vin", "gppn"):
+        root = Path(shipped_weights(name))
+        assert not list(root.rglob("commit_success.txt")), name
+        assert json.loads((root / "config.json").read_text())["config"]["init_from"] == ""
