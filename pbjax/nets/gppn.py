@@ -115,6 +115,15 @@ from pbjax.nets.common import GOAL_LOGIT, grid_inputs, neighbours, take_goal_ste
 
 __all__ = ["GPPN"]
 
+DIAGONALS = ((-1, -1), (-1, 1), (1, -1), (1, 1))  # (row, col) steps
+
+
+def _shift(a: jax.Array, m) -> jax.Array:
+    """``out[..., i, j] = a[..., i + m[0], j + m[1]]`` (steps in -1..1), 0 off the map."""
+    hh, ww = a.shape[-2:]
+    ap = jnp.pad(a, [(0, 0)] * (a.ndim - 2) + [(1, 1), (1, 1)])
+    return ap[..., 1 + m[0] : 1 + m[0] + hh, 1 + m[1] : 1 + m[1] + ww]
+
 
 class GPPN(nnx.Module):
     """GPPN for 2D grids.
@@ -147,6 +156,17 @@ class GPPN(nnx.Module):
         (:func:`pbjax.nets.common.take_goal_step`): a rule of the movement model, no
         parameters. With ``value_head``, the goal's cost to go is set to ``-GOAL_LOGIT``
         instead, so those moves score ``GOAL_LOGIT - beta * |a|``.
+      legal_reads: a cell reads a diagonal neighbour's state only where the diagonal move
+        between them is legal under the movement model without corner cutting (both cells
+        beside the diagonal free; with ``connectivity`` 4, never). Needs ``kernel`` 3 (each
+        tap one move) and ``mask_blocked`` (which already zeroes what a blocked neighbour
+        gives), so every read follows a legal move. A plain conv reads a diagonal neighbour
+        past a blocked corner, and a linear read cannot drop it only when the corner is
+        blocked: most wrong moves of the 28x28 GPPN without it were ones that would be
+        optimal if paths could cut corners. No parameters: a model trained without it may
+        go on with it.
+      unit_cost: the value head's step costs ``|a|`` are 1 for every move (the movement model
+        that counts moves) instead of the moves' Euclidean lengths.
       connectivity: 4 or 8, the number of policy outputs.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
@@ -158,7 +178,8 @@ class GPPN(nnx.Module):
 
     def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, inputs: int = 1,
                  policy_kernel: int = 1, forget_bias: float = 1.0, goal_every_step: bool = False, value_head: bool = False,
-                 mask_blocked: bool = False, goal_step: bool = False, rngs: nnx.Rngs):
+                 mask_blocked: bool = False, goal_step: bool = False, legal_reads: bool = False, unit_cost: bool = False,
+                 rngs: nnx.Rngs):
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if inputs < 1:
@@ -169,7 +190,11 @@ class GPPN(nnx.Module):
             raise ValueError(f"policy_kernel: must be a positive odd size, got {policy_kernel}")
         if value_head and policy_kernel != 1:
             raise ValueError(f"value_head: replaces the policy head, so policy_kernel must be 1, got {policy_kernel}")
+        if legal_reads and (kernel != 3 or not mask_blocked):
+            raise ValueError(f"legal_reads: needs kernel 3 and mask_blocked, got kernel {kernel}, mask_blocked {mask_blocked}")
         self.k = int(k)
+        self.legal_reads = bool(legal_reads)
+        self.connectivity = int(connectivity)
         self.hidden = int(hidden)
         self.value_head = bool(value_head)
         self.goal_every_step = bool(goal_every_step)
@@ -189,12 +214,24 @@ class GPPN(nnx.Module):
         self.goal_step = bool(goal_step)
         # 1x1: a Linear, as the checkpoints saved before policy_kernel existed
         if value_head:
-            self.step_cost = tuple(float(x) for x in move_costs(2, connectivity))
+            self.step_cost = (1.0,) * self.n_actions if unit_cost else tuple(float(x) for x in move_costs(2, connectivity))
             self.value = nnx.Linear(2 * hidden, 1, rngs=rngs)
             self.cost_scale = nnx.Param(jnp.ones(()))
         else:
             self.policy = (nnx.Linear(hidden, self.n_actions, rngs=rngs) if policy_kernel == 1 else
                            nnx.Conv(hidden, self.n_actions, (policy_kernel, policy_kernel), rngs=rngs))
+
+    def _diagonal_reads(self, free: jax.Array, w_conv: jax.Array):
+        """For ``free: [B, H, W]`` (1 free): ``legal: [B, 4, 1, H, W]``, 1 where the diagonal
+        move to ``s + m`` (``m`` in :data:`DIAGONALS`) cuts no corner; the recurrence conv's
+        weights on the hidden channels at those taps, ``[4, inputs, hidden]``; and the conv's
+        weights with those taps zeroed (the plain conv then reads only the other cells)."""
+        f = free[:, None]
+        legal = [_shift(f, (m[0], 0)) * _shift(f, (0, m[1])) if self.connectivity == 8 else jnp.zeros_like(f) for m in DIAGONALS]
+        w_diag = jnp.stack([w_conv[:, : self.hidden, 1 + m[0], 1 + m[1]] for m in DIAGONALS])
+        for m in DIAGONALS:
+            w_conv = w_conv.at[:, : self.hidden, 1 + m[0], 1 + m[1]].set(0.0)
+        return jnp.stack(legal, 1), w_diag, w_conv
 
     def _head(self, h: jax.Array, c: jax.Array, goal: jax.Array) -> jax.Array:
         """Move logits ``[N, H, W, K]`` from the states ``h, c: [N, C, H, W]`` (goals ``[N, 2]``)."""
@@ -223,6 +260,8 @@ class GPPN(nnx.Module):
         if keep_state is not None:
             h, c = h * keep_state, c * keep_state
         w_conv, b_conv = self.w_conv[...], self.b_conv[...]
+        if self.legal_reads:
+            legal, w_diag, w_conv = self._diagonal_reads(free[:, 0], w_conv)
         w_x = self.w_x[...]  # [4h, inputs]
         w_h, b = self.w_h[...], self.b_gates[...][None, :, None, None]
         n = self.hidden
@@ -232,6 +271,11 @@ class GPPN(nnx.Module):
             inp = jax.lax.conv_general_dilated(
                 jnp.concatenate([h, free], 1), w_conv, (1, 1), "SAME", dimension_numbers=("NCHW", "OIHW", "NCHW")
             ) + b_conv[None, :, None, None]
+            if self.legal_reads:
+                # the diagonal neighbours' share of the conv, where the move to them is legal:
+                # projected at the neighbour (inputs channels, not hidden), then shifted
+                p = jnp.einsum("dih,bhyx->bdiyx", w_diag, h)
+                inp = inp + sum(legal[:, d] * _shift(p[:, d], m) for d, m in enumerate(DIAGONALS))
             g = jnp.einsum("oi,bihw->bohw", w_x, inp) + jnp.einsum("oi,bihw->bohw", w_h, h) + b
             i, f, o, u = (g[:, j * n : (j + 1) * n] for j in range(4))
             c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(u)

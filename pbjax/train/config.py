@@ -57,6 +57,10 @@ class TrainConfig:
         above its neighbours: on 28x28 uniform maps whose goal has a single legal move into
         it, every path of such a model looped beside the goal (11 of the 14 such maps among
         300, and no other map failed).
+      legal_reads: GPPN recurrence conv reads a diagonal neighbour only through a legal move
+        (no corner cut; ``pbjax.nets.GPPN``): gppn only, with ``kernel`` 3, ``mask_blocked``
+        and ``corner_cutting`` False. No parameters, so not part of the architecture that
+        ``init_from`` checks.
       deep_every: GPPN deep supervision: 0 off; n > 0 also scores the policy after every n-th
         recurrence step before ``k`` (the mean of those losses is added to the final one). At
         step ``s`` only the cells within cost ``deep_speed * s`` of the goal are scored, so the
@@ -67,6 +71,11 @@ class TrainConfig:
         exceed the recurrence's reach, ``(kernel - 1) / 2`` cells per step.
       connectivity: 4 or 8 moves (labels, masks and the policy head).
       corner_cutting: movement model of labels and rollouts.
+      unit_cost: every move costs 1, so an optimal path is one with the fewest moves: the
+        movement model of the GPPN paper's results (its 8-connected "Moore" moves also cut
+        corners, ``corner_cutting`` True). False (default): a move costs its Euclidean
+        length, MovingAI's model. Labels, rollout optimality and a GPPN value head's step
+        costs follow it.
       optimizer: one of ``adam, adamw, sgd, rmsprop``.
       learning_rate: > 0.
       decay_steps: 0 keeps ``learning_rate`` constant; > 0 decays it along a cosine to 0 over
@@ -110,10 +119,12 @@ class TrainConfig:
     value_head: bool = False
     mask_blocked: bool = False
     goal_step: bool = False
+    legal_reads: bool = False
     deep_every: int = 0
     deep_speed: float = 2.0
     connectivity: int = 8
     corner_cutting: bool = False
+    unit_cost: bool = False
     optimizer: str = "adam"
     learning_rate: float = 1e-3
     decay_steps: int = 0
@@ -188,6 +199,8 @@ class TrainConfig:
             bad("value_head", "False, or True for model 'gppn' with policy_kernel 1 (it replaces the policy head)")
         if self.mask_blocked and self.model != "gppn":
             bad("mask_blocked", "False, or True for model 'gppn'")
+        if self.legal_reads and (self.model != "gppn" or self.kernel != 3 or not self.mask_blocked or self.corner_cutting):
+            bad("legal_reads", "False, or True for model 'gppn' with kernel 3, mask_blocked True and corner_cutting False")
         if self.vin_init not in VIN_INITS:
             bad("vin_init", f"one of {', '.join(map(repr, VIN_INITS))}")
         if not math.isfinite(self.forget_bias):

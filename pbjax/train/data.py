@@ -60,7 +60,7 @@ _REQUIRES = {"cost_to_go": (), "labels": ("cost_to_go",), "trajectories": ("labe
 class Dataset:
     """Arrays with a leading map axis ``N`` and JSON-serialisable ``meta``.
 
-    ``meta`` holds ``connectivity``, ``corner_cutting``, ``tol``, ``max_len``, ``view``,
+    ``meta`` holds ``connectivity``, ``corner_cutting``, ``unit_cost``, ``tol``, ``max_len``, ``view``,
     ``families`` and ``map_names`` (the name tables of ``family_id`` / ``map_id``).
     """
 
@@ -112,6 +112,7 @@ def from_problems(
     fields: Sequence[str] = ("cost_to_go", "labels"),
     connectivity: int | None = None,
     corner_cutting: bool = False,
+    unit_cost: bool = False,
     tol: float = L.DEFAULT_TOL,
     max_len: int | None = None,
     view: int = 5,
@@ -123,6 +124,7 @@ def from_problems(
       problems: the maps with start and goal.
       fields: which of :data:`FIELDS` to compute (their prerequisites are added too).
       connectivity, corner_cutting: the movement model of the labels.
+      unit_cost: every move costs 1 (the GPPN paper's model) instead of its Euclidean length.
       tol: optimality tolerance of :func:`pbjax.train.label.dense_labels`.
       max_len: trajectory pad length; default ``4 * max(S)``.
       view: local view side for the features.
@@ -133,6 +135,7 @@ def from_problems(
     meta = {
         "connectivity": conn,
         "corner_cutting": bool(corner_cutting),
+        "unit_cost": bool(unit_cost),
         "tol": float(tol),
         "max_len": int(max_len if max_len is not None else 4 * max(problems.shape)),
         "view": int(view),
@@ -144,12 +147,13 @@ def from_problems(
 
 
 def _compute(field: str, part: dict, meta: dict) -> dict:
-    conn, cc = meta["connectivity"], meta["corner_cutting"]
+    conn, cc, unit = meta["connectivity"], meta["corner_cutting"], meta.get("unit_cost", False)
     occ = jnp.asarray(part["occupancy"])
     if field == "cost_to_go":
-        return {"cost_to_go": L.cost_to_go(occ, part["goal"], connectivity=conn, corner_cutting=cc)}
+        return {"cost_to_go": L.cost_to_go(occ, part["goal"], connectivity=conn, corner_cutting=cc, unit_cost=unit)}
     if field == "labels":
-        return {"labels": L.dense_labels(occ, part["cost_to_go"], connectivity=conn, corner_cutting=cc, tol=meta["tol"])}
+        return {"labels": L.dense_labels(occ, part["cost_to_go"], connectivity=conn, corner_cutting=cc, tol=meta["tol"],
+                                         unit_cost=unit)}
     if field == "trajectories":
         t = L.optimal_trajectories(part["labels"], part["start"], part["goal"], max_len=meta["max_len"], connectivity=conn)
         return {f"traj_{k}": v for k, v in t.items()}
@@ -240,6 +244,7 @@ def load_dataset(path) -> Dataset:
     names = meta.pop("arrays", [])
     meta.setdefault("connectivity", check_connectivity(problems.ndim, None))
     meta.setdefault("corner_cutting", False)
+    meta.setdefault("unit_cost", False)
     meta.setdefault("tol", L.DEFAULT_TOL)
     meta.setdefault("max_len", 4 * max(problems.shape))
     meta.setdefault("view", 5)
@@ -292,7 +297,8 @@ def batches(key: jax.Array | None, n: int, batch_size: int, *, drop_last: bool =
 
 
 def generate_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, shape, connectivity: int = 8,
-                     corner_cutting: bool = False, fields: Sequence[str] = ("labels",), **family_options) -> Dataset:
+                     corner_cutting: bool = False, unit_cost: bool = False, fields: Sequence[str] = ("labels",),
+                     **family_options) -> Dataset:
     """Generates ``n_maps`` maps per family with ``pbjax.maps.generate`` and labels them.
 
     Args:
@@ -301,6 +307,7 @@ def generate_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, sh
       n_maps: maps per family.
       shape: map shape ``(H, W)``.
       connectivity, corner_cutting: movement model of the start/goal sampling and the labels.
+      unit_cost: the labels' moves cost 1 each (the GPPN paper's model), not their length.
       fields: label fields to compute.
       **family_options: passed to every ``generate`` call.
     """
@@ -312,4 +319,4 @@ def generate_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, sh
         for i, f in enumerate(families)
     ]
     problems = batches[0] if len(batches) == 1 else maps.stack_problems(batches)
-    return from_problems(problems, fields=fields, connectivity=connectivity, corner_cutting=corner_cutting)
+    return from_problems(problems, fields=fields, connectivity=connectivity, corner_cutting=corner_cutting, unit_cost=unit_cost)

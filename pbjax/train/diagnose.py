@@ -32,7 +32,7 @@ def _greedy(logits, legal) -> np.ndarray:
     return np.where(legal, np.asarray(logits, np.float32), -np.inf).argmax(-1)
 
 
-def policy_path_costs(logits, legal, goal, *, connectivity: int) -> np.ndarray:
+def policy_path_costs(logits, legal, goal, *, connectivity: int, unit_cost: bool = False) -> np.ndarray:
     """Cost of the greedy policy's path from every cell to the goal (``inf`` where it loops).
 
     The policy moves from each cell by the arg-max of ``logits`` over its ``legal`` moves (a
@@ -45,14 +45,16 @@ def policy_path_costs(logits, legal, goal, *, connectivity: int) -> np.ndarray:
       logits, legal: ``[B, H, W, K]`` move scores and legal moves.
       goal: ``int[B, 2]``.
       connectivity: 4 or 8, the moves ``K`` index (``pbjax.moves.moves(2, connectivity)``).
+      unit_cost: count the moves instead of their Euclidean lengths.
 
     Returns:
-      ``float64[B, H, W]``: the Euclidean length of the policy's path to the goal (0 at the
-      goal), ``inf`` where it never gets there.
+      ``float64[B, H, W]``: the Euclidean length (or the number of moves) of the policy's
+      path to the goal (0 at the goal), ``inf`` where it never gets there.
     """
     legal = np.asarray(legal, bool)
     b, h, w, k = legal.shape
-    mv, mc = moves(2, connectivity), move_costs(2, connectivity)
+    mv = moves(2, connectivity)
+    mc = np.ones(len(mv)) if unit_cost else move_costs(2, connectivity)
     if np.shape(logits) != legal.shape or k != len(mv):
         raise ValueError(f"logits {np.shape(logits)} and legal {legal.shape}: expected [B, H, W, {len(mv)}] for connectivity {connectivity}")
     goal = np.asarray(goal).astype(int).reshape(b, 2)

@@ -268,7 +268,7 @@ class FitResult:
 
 
 _COMPILE_FIELDS = ("model", "k", "channels", "q_channels", "kernel", "vin_init", "lstm_inputs", "policy_kernel", "forget_bias",
-                   "goal_every_step", "value_head", "mask_blocked", "goal_step", "deep_every", "deep_speed", "connectivity", "corner_cutting", "optimizer", "learning_rate", "decay_steps", "weight_decay", "momentum", "grad_clip")
+                   "goal_every_step", "value_head", "mask_blocked", "goal_step", "legal_reads", "deep_every", "deep_speed", "connectivity", "corner_cutting", "unit_cost", "optimizer", "learning_rate", "decay_steps", "weight_decay", "momentum", "grad_clip")
 
 
 def _compile_key(cfg: TrainConfig) -> TrainConfig:
@@ -333,10 +333,12 @@ def fit(
     if cfg.deep_every and "cost_to_go" not in dataset:
         raise ValueError("dataset: deep supervision (deep_every > 0) needs the 'cost_to_go' field")
     m = dataset.meta
-    if m.get("connectivity") != cfg.connectivity or bool(m.get("corner_cutting")) != cfg.corner_cutting:
+    if (m.get("connectivity") != cfg.connectivity or bool(m.get("corner_cutting")) != cfg.corner_cutting
+            or bool(m.get("unit_cost", False)) != cfg.unit_cost):
         raise ValueError(
-            f"dataset: labelled with connectivity={m.get('connectivity')}, corner_cutting={m.get('corner_cutting')} "
-            f"but the config asks for connectivity={cfg.connectivity}, corner_cutting={cfg.corner_cutting}"
+            f"dataset: labelled with connectivity={m.get('connectivity')}, corner_cutting={m.get('corner_cutting')}, "
+            f"unit_cost={bool(m.get('unit_cost', False))} but the config asks for connectivity={cfg.connectivity}, "
+            f"corner_cutting={cfg.corner_cutting}, unit_cost={cfg.unit_cost}"
         )
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
@@ -468,7 +470,8 @@ def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_st
 
     Success: the path ends at the goal with every step legal under the dataset's movement
     model (checked with the numpy reference :func:`pbjax.moves.path_is_legal`). Optimal: a
-    success whose Euclidean length (float64) is within ``tol`` (relative) of the exact cost.
+    success whose Euclidean length (float64; its number of moves for a ``unit_cost``
+    dataset) is within ``tol`` (relative) of the exact cost.
 
     ``all_states`` (a learned planner's dense policy): also the GPPN paper's rates from every
     free cell (:func:`pbjax.train.diagnose.all_states_metrics`), from the same forward pass.
@@ -495,13 +498,14 @@ def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_st
     path, n = np.asarray(res.path), np.asarray(res.path_len)
     occ, start, goal = sub["occupancy"], sub["start"], sub["goal"]
     opt = sub["cost_to_go"][np.arange(len(idx)), start[:, 0], start[:, 1]].astype(np.float64)
-    conn, cc = ds.meta["connectivity"], ds.meta["corner_cutting"]
+    conn, cc, unit = ds.meta["connectivity"], ds.meta["corner_cutting"], bool(ds.meta.get("unit_cost", False))
     succ = np.zeros(len(idx), bool)
     dev = np.full(len(idx), np.nan)
     for i in range(len(idx)):
         succ[i] = bool(path_is_legal(occ[i], path[i], int(n[i]), start=start[i], goal=goal[i], connectivity=conn, corner_cutting=cc))
         if succ[i]:
-            dev[i] = (path_cost(path[i], int(n[i])) - opt[i]) / max(opt[i], 1e-9) * 100.0
+            cost = int(n[i]) - 1 if unit else path_cost(path[i], int(n[i]))
+            dev[i] = (cost - opt[i]) / max(opt[i], 1e-9) * 100.0
     solvable = np.isfinite(opt)
     out = {
         "n": int(len(idx)),
@@ -514,7 +518,7 @@ def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_st
     if all_states:
         from pbjax.train.diagnose import all_states_metrics, policy_path_costs
 
-        pc = policy_path_costs(np.asarray(policy[0]), np.asarray(policy[1]), goal, connectivity=conn)
+        pc = policy_path_costs(np.asarray(policy[0]), np.asarray(policy[1]), goal, connectivity=conn, unit_cost=unit)
         every = all_states_metrics(pc, sub["cost_to_go"], goal, tol=tol)
         out.update(all_success=every["success"], all_optimal=every["optimal"])
     return out
@@ -555,7 +559,8 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
         else:
             gkey = jax.random.fold_in(jax.random.key(cfg.seed), 1) if key is None else key
             dataset = generate_dataset(gkey, families=cfg.families, n_maps=cfg.n_maps, shape=cfg.shape,
-                                       connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, fields=("labels",))
+                                       connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, unit_cost=cfg.unit_cost,
+                                       fields=("labels",))
             save_dataset(saved, dataset)
     if "labels" not in dataset:
         dataset = augment(dataset, ["labels"])

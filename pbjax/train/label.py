@@ -92,7 +92,8 @@ def legal_moves(occupancy, *, connectivity: int | None = None, corner_cutting: b
     return jnp.stack(out, axis=-1)
 
 
-def cost_to_go(occupancy, goal, *, connectivity: int | None = None, corner_cutting: bool = False) -> jax.Array:
+def cost_to_go(occupancy, goal, *, connectivity: int | None = None, corner_cutting: bool = False,
+               unit_cost: bool = False) -> jax.Array:
     """Exact shortest-path cost from every cell to ``goal`` under the movement model.
 
     The distance field from the goal (``pbjax.planners.field.distance_field``): moves are
@@ -101,6 +102,8 @@ def cost_to_go(occupancy, goal, *, connectivity: int | None = None, corner_cutti
     Args:
       occupancy: ``bool[B, *S]``; True = blocked.
       goal: ``int[B, nd]`` goal cells.
+      unit_cost: every move costs 1 (the number of moves; the GPPN paper's movement model)
+        instead of its Euclidean length.
 
     Returns:
       ``float32[B, *S]``; 0 at the goal, ``inf`` at unreachable and blocked cells.
@@ -111,7 +114,7 @@ def cost_to_go(occupancy, goal, *, connectivity: int | None = None, corner_cutti
     if goal.shape != (occ.shape[0], nd):
         raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
     conn = check_connectivity(nd, connectivity)
-    d = distance_field(occ, goal, connectivity=conn, corner_cutting=bool(corner_cutting))
+    d = distance_field(occ, goal, connectivity=conn, corner_cutting=bool(corner_cutting), unit_cost=bool(unit_cost))
     return jnp.where(occ, jnp.inf, jnp.asarray(d, jnp.float32))
 
 
@@ -122,6 +125,7 @@ def dense_labels(
     connectivity: int | None = None,
     corner_cutting: bool = False,
     tol: float = DEFAULT_TOL,
+    unit_cost: bool = False,
 ) -> jax.Array:
     """The multi-hot set of optimal moves at every cell.
 
@@ -131,6 +135,7 @@ def dense_labels(
       tol: absolute tolerance of the optimality test ``cost(m) + d(c + m) == d(c)``. The
         default 1e-3 separates distinct path costs ``a + b·sqrt(2)`` for paths up to a few
         hundred cells while absorbing float32 rounding in the field.
+      unit_cost: moves cost 1 each, as the field (:func:`cost_to_go` with ``unit_cost``).
 
     Returns:
       ``bool[B, *S, K]``; all False at blocked, unreachable and goal cells.
@@ -141,7 +146,7 @@ def dense_labels(
         raise ValueError(f"dist: expected shape {tuple(occ.shape)} (same as occupancy), got {tuple(dist.shape)}")
     nd = occ.ndim - 1
     mv = moves(nd, connectivity)
-    cost = move_costs(nd, connectivity).astype(np.float32)
+    cost = np.ones(len(mv), np.float32) if unit_cost else move_costs(nd, connectivity).astype(np.float32)
     legal = legal_moves(occ, connectivity=connectivity, corner_cutting=corner_cutting)
     finite = jnp.isfinite(dist)
     out = []

@@ -192,6 +192,25 @@ def test_gppn_mask_blocked_carries_nothing_through_a_wall():
         assert not np.array_equal(at(m, np.zeros_like(occ), [0, 4]), at(m, np.zeros_like(occ), [0, 5])), f"mask_blocked={mask}"
 
 
+def test_gppn_legal_reads_reads_no_diagonal_past_a_cut_corner():
+    """(0, 0) is walled in by (0, 1) and (1, 0): its only neighbour, (1, 1), is one it cannot
+    move to without cutting a corner. Goals at (6, 6) and (7, 7) are out of reach of the input
+    convs (2 cells) but within k=7 steps of F=3; the 1x1 head reads (0, 0)'s own state. So its
+    logits differ between the two goals unless the diagonal read is dropped. With (1, 0)
+    opened, (0, 0) reaches the map through it, and they differ either way."""
+    occ = np.zeros((1, 10, 10), bool)
+    occ[0, 0, 1] = occ[0, 1, 0] = True
+    at = lambda m, o, g: np.asarray(forward(m, jnp.asarray(o), jnp.asarray([g])))[0, 0, 0]  # noqa: E731
+    opened = occ.copy()
+    opened[0, 1, 0] = False
+    for legal in (False, True):
+        m = GPPN(k=7, hidden=4, kernel=3, mask_blocked=True, legal_reads=legal, rngs=rngs(2))
+        assert np.array_equal(at(m, occ, [6, 6]), at(m, occ, [7, 7])) == legal, f"legal_reads={legal}"
+        assert not np.array_equal(at(m, opened, [6, 6]), at(m, opened, [7, 7])), f"legal_reads={legal}"
+    with pytest.raises(ValueError, match="legal_reads: needs kernel 3 and mask_blocked"):
+        GPPN(kernel=3, legal_reads=True, rngs=nnx.Rngs(0))
+
+
 def test_bad_options():
     with pytest.raises(ValueError, match="k:"):
         VIN(k=0, rngs=nnx.Rngs(0))
@@ -217,12 +236,14 @@ def test_gppn_forget_gate_bias_starts_at_forget_bias():
 MOVES8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]  # pbjax.moves order (row, col)
 
 
-@pytest.mark.parametrize("inputs,policy_kernel,goal_every_step,value_head,mask",
-                         [(1, 1, False, False, False), (3, 1, False, False, False), (1, 3, False, False, False),
-                          (2, 3, True, False, False), (2, 1, True, True, False), (2, 1, True, True, True)])
-def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_step, value_head, mask):
+@pytest.mark.parametrize("inputs,policy_kernel,goal_every_step,value_head,mask,legal,unit",
+                         [(1, 1, False, False, False, False, False), (3, 1, False, False, False, False, False),
+                          (1, 3, False, False, False, False, False), (2, 3, True, False, False, False, False),
+                          (2, 1, True, True, False, False, False), (2, 1, True, True, True, False, False),
+                          (2, 1, True, True, True, True, False), (2, 1, True, True, True, False, True)])
+def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_step, value_head, mask, legal, unit):
     m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, policy_kernel=policy_kernel, goal_every_step=goal_every_step,
-             value_head=value_head, mask_blocked=mask, rngs=rngs(4))
+             value_head=value_head, mask_blocked=mask, legal_reads=legal, unit_cost=unit, rngs=rngs(4))
     if value_head:
         m.cost_scale[...] = jnp.asarray(0.7)  # not 1, so the reference must apply it
     occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.3)
@@ -247,7 +268,7 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
     if value_head:
         wv, bv = np.asarray(m.value.kernel[...], np.float64)[:, 0], float(m.value.bias[...][0])
 
-        def head(h, c):  # logit of move a at s: -(0.7 |a| + d(s + a)), d a linear read of [h, c]
+        def head(h, c):  # logit of move a at s: -(0.7 |a| + d(s + a)), d a linear read of [h, c]; |a| = 1 with unit
             d = np.concatenate([h, c], -1) @ wv + bv
             out = np.zeros(d.shape + (8,))
             for i in range(d.shape[0]):
@@ -255,7 +276,7 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
                     for a, (dy, dx) in enumerate(MOVES8):
                         y, x_ = i + dy, j + dx
                         inside = 0 <= y < d.shape[0] and 0 <= x_ < d.shape[1]
-                        out[i, j, a] = -(0.7 * np.hypot(dy, dx) + (d[y, x_] if inside else 0.0))
+                        out[i, j, a] = -(0.7 * (1.0 if unit else np.hypot(dy, dx)) + (d[y, x_] if inside else 0.0))
             return out
     else:
         wp = np.asarray(m.policy.kernel[...], np.float64)  # Linear [C, K] or Conv [P, P, C, K]
@@ -267,6 +288,14 @@ def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_st
     want = []  # the policy read from h after each step
     for _ in range(3):
         inp = corr_same(np.concatenate([h, free], -1), w.transpose(2, 3, 1, 0)) + np.asarray(m.b_conv[...], np.float64)
+        if legal:  # no corner cutting: drop the diagonal neighbours' h where a cell beside the diagonal is blocked
+            o = np.asarray(occ[0])
+            for i in range(o.shape[0]):
+                for j in range(o.shape[1]):
+                    for dy, dx in [(-1, -1), (-1, 1), (1, -1), (1, 1)]:
+                        y, x_ = i + dy, j + dx
+                        if 0 <= y < o.shape[0] and 0 <= x_ < o.shape[1] and (o[y, j] or o[i, x_]):
+                            inp[i, j] -= w[:, :4, 1 + dy, 1 + dx] @ h[y, x_]
         g = inp @ w_x.T + h @ w_h.T + b
         gi, gf, go, gu = np.split(g, 4, -1)
         c = (sig(gf) * c + sig(gi) * np.tanh(gu)) * keep

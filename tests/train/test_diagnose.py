@@ -58,8 +58,9 @@ def test_rollout_failures_reads_the_stop_cell_of_each_path():
         rollout_failures([STOP_GOAL], path[:1], [0], [[0, 0]], cost[:1])
 
 
-def _follow(occ, logits, start, goal):
-    """Reference: walk the arg-max legal move from one cell until the goal or a repeat."""
+def _follow(occ, logits, start, goal, unit_cost=False):
+    """Reference: walk the arg-max legal move from one cell until the goal or a repeat; the
+    cost of the walk (its number of moves with ``unit_cost``)."""
     from pbjax.moves import step_is_legal
 
     pos, seen, cost = tuple(start), set(), 0.0
@@ -74,12 +75,13 @@ def _follow(occ, logits, start, goal):
                 best, nxt = logits[pos][a], n
         if nxt is None:
             return np.inf
-        cost += float(np.hypot(*np.subtract(nxt, pos)))
+        cost += 1.0 if unit_cost else float(np.hypot(*np.subtract(nxt, pos)))
         pos = nxt
     return cost
 
 
-def test_policy_path_costs_match_walking_every_cell():
+@pytest.mark.parametrize("unit_cost", [False, True])
+def test_policy_path_costs_match_walking_every_cell(unit_cost):
     from train_oracle import random_maps
 
     from pbjax.train import legal_moves
@@ -89,11 +91,11 @@ def test_policy_path_costs_match_walking_every_cell():
     rng = np.random.default_rng(0)
     logits = rng.normal(size=occ.shape + (8,)).astype(np.float32)
     legal = np.asarray(legal_moves(occ, connectivity=8))
-    got = policy_path_costs(logits, legal, goal, connectivity=8)
+    got = policy_path_costs(logits, legal, goal, connectivity=8, unit_cost=unit_cost)
     n_finite = 0
     for i in range(len(occ)):
         for cell in np.argwhere(~occ[i]):
-            want = _follow(occ[i], logits[i], cell, goal[i])
+            want = _follow(occ[i], logits[i], cell, goal[i], unit_cost)
             assert got[i][tuple(cell)] == pytest.approx(want), (i, cell)
             n_finite += np.isfinite(want)
     assert 0 < n_finite < (~occ).sum()  # random policies reach the goal from some cells, not all

@@ -83,6 +83,33 @@ def test_goal_step_reaches_the_model(model):
         assert raised == (in_map if goal_step else 0)
 
 
+def test_legal_reads_and_unit_cost_reach_the_model():
+    # through the compile cache as well. unit_cost: a value head scores a move by -(beta |a| +
+    # d(s + a)), beta starting at 1, so counting every move as 1 raises the diagonal moves'
+    # logits by sqrt 2 - 1 and leaves the straight ones. legal_reads: no change on an open map
+    # (no corner to cut), a change once a wall makes corners.
+    from pbjax.moves import moves
+
+    occ, g = np.zeros((1, 9, 9), bool), np.array([[0, 0]])
+    gppn = dict(model="gppn", kernel=3, value_head=True, mask_blocked=True, **TINY)
+    out = {}
+    for unit in (False, True):
+        apply, params = model_fns(TrainConfig(corner_cutting=True, unit_cost=unit, **gppn), jax.random.key(0))
+        out[unit] = np.asarray(apply(params, occ, g))
+    diag = np.abs(moves(2, 8)).sum(1) == 2
+    np.testing.assert_allclose((out[True] - out[False])[..., diag], np.sqrt(2) - 1, atol=1e-4)
+    np.testing.assert_allclose((out[True] - out[False])[..., ~diag], 0.0, atol=1e-4)
+    walled = occ.copy()
+    walled[0, 2:7, 4] = True
+    for o, same in ((occ, True), (walled, False)):
+        got = []
+        for legal_reads in (False, True):
+            apply, params = model_fns(TrainConfig(legal_reads=legal_reads, **gppn), jax.random.key(0))
+            got.append(np.asarray(apply(params, o, g)))
+        # the same sums in another order on the open map: equal up to float rounding
+        assert (np.abs(got[0] - got[1]).max() < 1e-5) == same
+
+
 def test_vin_init_reaches_the_initialisation():
     # "bellman" starts the r conv's weight on h channel 0 at wall_cost / reward_scale (20 / 30);
     # "shift" leaves it random
@@ -177,6 +204,8 @@ def test_fit_checks_dataset(ds, tmp_path):
         fit(TrainConfig(connectivity=4, **TINY), ds, tmp_path, progress=False)
     with pytest.raises(ValueError, match="batch_size"):
         fit(TrainConfig(**{**TINY, "batch_size": 64}), ds, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="unit_cost=False but the config asks for.*unit_cost=True"):
+        fit(TrainConfig(unit_cost=True, **TINY), ds, tmp_path, progress=False)
 
 
 def test_init_from_starts_at_saved_parameters(ds, tmp_path):

@@ -11,17 +11,18 @@ from pbjax.moves import moves, path_cost, path_is_legal, step_is_legal
 from pbjax.train import label as L
 
 
-@pytest.mark.parametrize("connectivity,corner_cutting", [(8, False), (8, True), (4, False)])
-def test_cost_to_go_and_labels_match_dijkstra(connectivity, corner_cutting):
+@pytest.mark.parametrize("connectivity,corner_cutting,unit_cost", [(8, False, False), (8, True, False), (4, False, False),
+                                                                    (8, True, True), (8, False, True)])
+def test_cost_to_go_and_labels_match_dijkstra(connectivity, corner_cutting, unit_cost):
     occ, _, goal = random_maps(1, 6, (12, 13), fill=0.3)
-    d = np.asarray(L.cost_to_go(occ, goal, connectivity=connectivity, corner_cutting=corner_cutting))
-    lab = np.asarray(L.dense_labels(occ, d, connectivity=connectivity, corner_cutting=corner_cutting))
+    d = np.asarray(L.cost_to_go(occ, goal, connectivity=connectivity, corner_cutting=corner_cutting, unit_cost=unit_cost))
+    lab = np.asarray(L.dense_labels(occ, d, connectivity=connectivity, corner_cutting=corner_cutting, unit_cost=unit_cost))
     for i in range(len(occ)):
-        ref = dijkstra(occ[i], goal[i], connectivity, corner_cutting)
+        ref = dijkstra(occ[i], goal[i], connectivity, corner_cutting, unit_cost)
         np.testing.assert_array_equal(np.isfinite(d[i]), np.isfinite(ref))
         fin = np.isfinite(ref)
         np.testing.assert_allclose(d[i][fin], ref[fin], atol=1e-4)
-        np.testing.assert_array_equal(lab[i], optimal_moves(occ[i], ref, connectivity, corner_cutting))
+        np.testing.assert_array_equal(lab[i], optimal_moves(occ[i], ref, connectivity, corner_cutting, unit_cost=unit_cost))
     assert lab[np.arange(len(occ)), goal[:, 0], goal[:, 1]].sum() == 0  # no move at the goal
     assert not lab[occ].any()
 
@@ -44,6 +45,21 @@ def test_tied_optimal_moves_are_all_labelled():
     lab = np.asarray(L.dense_labels(occ, d))[0, 2, 1]
     mv = [tuple(m) for m in moves(2)]
     assert {mv[k] for k in np.flatnonzero(lab)} == {(-1, -1), (-1, 0)}  # via (1, 0) or via (1, 1)
+
+
+def test_unit_cost_counts_moves_by_hand():
+    """On an open 3x3 map with the goal at (0, 0), counting moves: (2, 2) is 2 moves away (two
+    diagonals, the only way), and so is (2, 1) (up-left then up, or up then up-left), where
+    Euclidean costs would give 2 sqrt 2 and 1 + sqrt 2."""
+    occ = np.zeros((1, 3, 3), bool)
+    d = np.asarray(L.cost_to_go(occ, np.array([[0, 0]]), corner_cutting=True, unit_cost=True))[0]
+    np.testing.assert_array_equal(d, [[0, 1, 2], [1, 1, 2], [2, 2, 2]])
+    lab = np.asarray(L.dense_labels(occ, d[None], corner_cutting=True, unit_cost=True))[0]
+    mv = [tuple(m) for m in moves(2)]
+    assert {mv[k] for k in np.flatnonzero(lab[2, 1])} == {(-1, -1), (-1, 0)}
+    assert {mv[k] for k in np.flatnonzero(lab[2, 2])} == {(-1, -1)}
+    # (1, 2): to (0, 1) diagonally or (1, 1) leftwards, both a cell at 1 move
+    assert {mv[k] for k in np.flatnonzero(lab[1, 2])} == {(-1, -1), (0, -1)}
 
 
 def test_legal_moves_match_reference():

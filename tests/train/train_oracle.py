@@ -13,8 +13,9 @@ def unit_moves(nd, connectivity):
     return [d for d in itertools.product((-1, 0, 1), repeat=nd) if 0 < sum(map(abs, d)) <= lim]
 
 
-def dijkstra(occ, goal, connectivity, corner_cutting=False):
-    """float64 cost-to-go to ``goal`` on one map, by heapq Dijkstra over step_is_legal moves."""
+def dijkstra(occ, goal, connectivity, corner_cutting=False, unit_cost=False):
+    """float64 cost-to-go to ``goal`` on one map, by heapq Dijkstra over step_is_legal moves
+    (each costing its Euclidean length, or 1 with ``unit_cost``)."""
     occ = np.asarray(occ, bool)
     dist = np.full(occ.shape, np.inf)
     goal = tuple(int(g) for g in goal)
@@ -30,14 +31,14 @@ def dijkstra(occ, goal, connectivity, corner_cutting=False):
         for m in mv:
             n = tuple(a + b for a, b in zip(c, m))
             if step_is_legal(occ, c, n, connectivity=connectivity, corner_cutting=corner_cutting):
-                nd = d + float(np.sqrt(np.sum(np.square(m))))
+                nd = d + (1.0 if unit_cost else float(np.sqrt(np.sum(np.square(m)))))
                 if nd < dist[n] - 1e-12:
                     dist[n] = nd
                     heapq.heappush(heap, (nd, n))
     return dist
 
 
-def optimal_moves(occ, dist, connectivity, corner_cutting=False, tol=1e-9):
+def optimal_moves(occ, dist, connectivity, corner_cutting=False, tol=1e-9, unit_cost=False):
     """bool[*S, K] optimal-move sets from an oracle distance field."""
     occ = np.asarray(occ, bool)
     mv = unit_moves(occ.ndim, connectivity)
@@ -48,7 +49,8 @@ def optimal_moves(occ, dist, connectivity, corner_cutting=False, tol=1e-9):
         for k, m in enumerate(mv):
             n = tuple(a + b for a, b in zip(c, m))
             if step_is_legal(occ, c, n, connectivity=connectivity, corner_cutting=corner_cutting):
-                out[c + (k,)] = abs(np.sqrt(np.sum(np.square(m))) + dist[n] - dist[c]) < tol
+                step = 1.0 if unit_cost else np.sqrt(np.sum(np.square(m)))
+                out[c + (k,)] = abs(step + dist[n] - dist[c]) < tol
     return out
 
 
