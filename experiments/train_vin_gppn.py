@@ -4,11 +4,18 @@ Setups (the issue's targets):
 
 - ``64``: 64x64 maps of the three generator families (uniform, block, house); targets GPPN
   success >= 90 %, VIN >= 80 % on 1000 held-out maps per family.
-- ``28``: 28x28 8-connected maps of the three families; target GPPN >= 96.5 % optimal and
-  >= 97.9 % success (the GPPN paper's 28x28 maze numbers). The paper measures these from
-  every free cell of a maze (``pbjax.train.diagnose.all_states_metrics``), so this target is
-  checked on the ``all succ`` / ``all opt`` columns; the 64x64 targets (PathBench's) on the
-  one rollout per map from its start.
+- ``28g``: 28x28 8-connected maps of the three families under the GPPN paper's movement
+  model: every move costs 1 and diagonal moves may cut corners (its "Moore" mechanism, whose
+  Dijkstra counts moves), so an optimal path is one with the fewest moves. Target GPPN >=
+  96.5 % optimal and >= 97.9 % success (the paper's 28x28 8-connected maze numbers). The
+  paper measures these from every free cell of a map (``pbjax.train.diagnose.
+  all_states_metrics``), so this target is checked on the ``all succ`` / ``all opt``
+  columns; the 64x64 targets (PathBench's) on the one rollout per map from its start.
+- ``28``: the same maps and recipe under this library's (MovingAI's) movement model: moves
+  cost their Euclidean length and may not cut corners. Stricter than the paper's measure: a
+  diagonal costs sqrt(2), so routes that tie when moves are counted differ in cost, often by
+  2 - sqrt(2) = 0.59, and the model must rank them. The paper's target does not apply; the
+  results are printed beside ``28g``'s.
 
 Each model is trained on ``--n-train`` generated maps per family (seeded 60/20/20 split for
 train / validation / internal test) and then rolled out on ``--n-test`` *separately generated*
@@ -21,7 +28,7 @@ Examples::
 
     python experiments/train_vin_gppn.py --quick                 # minutes: tiny maps and models
     python experiments/train_vin_gppn.py --setups 64 --models vin,gppn
-    python experiments/train_vin_gppn.py --setups 64,28 --ship   # the shipped weights (GPU)
+    python experiments/train_vin_gppn.py --setups 64,28,28g --ship   # everything; ships the 64x64 models
     python experiments/train_vin_gppn.py --preset gpu --setups 64 --models gppn --time-budget 400
 """
 
@@ -126,7 +133,13 @@ CPU_CONFIGS = {
     # per-cell accuracy 0.994 (every free cell: optimal 94.0 / 99.1 / 100.0 %), still short
     # of 96.5 % on uniform maps, for 1.8x the time (past an hour). On 100 other uniform maps
     # it picked a wrong move at 830 of 61631 cells (16 channels: 893), 510 of them optimal if
-    # paths could cut corners (602).
+    # paths could cut corners (602). Nor legal_reads (a diagonal neighbour read only through a
+    # legal move) in every stage: 2956 s, held-out success 100.0 / 100.0 / 100.0 %, optimal
+    # 93.6 / 99.4 / 100.0 % (every free cell: 93.7 / 99.3 / 100.0 %), per-cell accuracy 0.994;
+    # wrong at 848 of those cells (471 optimal if paths could cut corners), 731 of them by a
+    # move less than 0.6 worse than the best (2 - sqrt(2) = 0.59 is the commonest gap): the
+    # learned cost to go is not precise enough at these distances, whatever the recurrence
+    # reads (its stages 2-4 shared the CPU with other work).
     # The config before (k=16, F=5, 3x3 policy head, 50 epochs):
     # held-out success 67.3 / 94.6 / 43.8 %, per-cell accuracy 0.878, 1105 s (from every free cell:
     # 68.0 / 94.8 / 43.7 %). Without goal_every_step: 69.5 / 92.6 / 36.7 %, 0.867, 1025 s. With the 1x1 head and
@@ -164,11 +177,23 @@ CPU_PRETRAIN = {
 CPU_CONTINUES = {("64", "gppn"): "28"}
 # CPU final stages whose learning rate decays along a cosine over the whole stage
 CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
+# the 28g setup: the 28x28 recipes under the GPPN paper's movement model (unit step costs,
+# corner cutting), everything else the same. The GPPN, from every free cell of the held-out
+# maps: success 99.9 / 100.0 / 100.0 %, optimal 99.3 / 100.0 / 100.0 % (from the start 100.0 /
+# 100.0 / 100.0 %, 99.4 / 100.0 / 100.0 %), per-cell accuracy 1.000, 2693 s (stages 1502 / 426
+# / 386 / 379 s); after stage 1, per-cell validation accuracy 0.992 (the 28 setup: 0.964)
+PAPER_MODEL = dict(corner_cutting=True, unit_cost=True)
+for _table in (CPU_CONFIGS, GPU_CONFIGS):
+    _table.update({("28g", m): c.replace(**PAPER_MODEL) for (s, m), c in list(_table.items()) if s == "28"})
+CPU_TRAIN_MAPS.update({("28g", m): n for (s, m), n in list(CPU_TRAIN_MAPS.items()) if s == "28"})
+CPU_PRETRAIN.update({("28g", m): st for (s, m), st in list(CPU_PRETRAIN.items()) if s == "28"})
+CPU_DECAY |= {("28g", m) for s, m in CPU_DECAY if s == "28"}
+SIZE = {"64": 64, "28": 28, "28g": 28}
 
 
 QUICK = dict(vin=dict(k=12, channels=16), gppn=dict(k=8, channels=16, kernel=5))
 TARGETS = {("64", "gppn"): {"success": 0.90}, ("64", "vin"): {"success": 0.80},
-           ("28", "gppn"): {"all_success": 0.979, "all_optimal": 0.965}}
+           ("28g", "gppn"): {"all_success": 0.979, "all_optimal": 0.965}}
 
 
 def portable_config(path: Path, heldout=None, init=None) -> None:
@@ -261,7 +286,7 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--setups", default="64,28", help="comma list of 64, 28")
+    ap.add_argument("--setups", default="64,28,28g", help=f"comma list of {', '.join(SIZE)}")
     ap.add_argument("--models", default="vin,gppn")
     ap.add_argument("--preset", choices=("cpu", "gpu"), default="cpu", help="model sizes: CPU-sized (default) or the papers' (GPU)")
     ap.add_argument("--n-train", type=int, default=None,
@@ -285,6 +310,9 @@ def main(argv=None) -> int:
     root = Path(a.workdir)
     if a.time_budget is not None and (a.epochs is not None or not a.time_budget > 0):
         ap.error(f"--time-budget: expected seconds > 0 and no --epochs, got {a.time_budget}")
+    unknown = [x for x in setups if x not in SIZE] + [x for x in models if x not in ("vin", "gppn")]
+    if unknown:
+        ap.error(f"--setups / --models: unknown {', '.join(map(repr, unknown))}; setups: {', '.join(SIZE)}; models: vin, gppn")
     if a.init_from and len(setups) * len(models) != 1:
         ap.error("--init-from: give exactly one --setups and one --models")
     rows, done = [], {}
@@ -294,9 +322,10 @@ def main(argv=None) -> int:
             wd, cfg, out, init_blob = train_setup(setup, model, a, configs, root, done)
             net, cfg_best, _ = load_model(wd / "best")
             planner = LearnedPlanner(model, net, cfg_best, batch_size=cfg.batch_size)
-            test_ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 1000 + int(setup)), families=FAMILIES,
-                                       n_maps=16 if a.quick else a.n_test, shape=cfg.shape if a.quick else (int(setup),) * 2,
-                                       connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, fields=("cost_to_go",))
+            test_ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 1000 + SIZE[setup]), families=FAMILIES,
+                                       n_maps=16 if a.quick else a.n_test, shape=cfg.shape if a.quick else (SIZE[setup],) * 2,
+                                       connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, unit_cost=cfg.unit_cost,
+                                       fields=("cost_to_go",))
             for f, fam in enumerate(FAMILIES):
                 idx = (test_ds["family_id"] == f).nonzero()[0]
                 m = rollout_metrics(planner, test_ds, idx, all_states=True)

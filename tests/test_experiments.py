@@ -32,6 +32,24 @@ def test_train_vin_gppn_quick(tmp_path, capsys):
     assert "--time-budget: expected seconds > 0 and no --epochs" in capsys.readouterr().err
 
 
+def test_train_vin_gppn_28g_is_the_28_recipe_under_the_gppn_papers_movement_model(tmp_path, capsys):
+    from pbjax.train import load_dataset
+
+    mod = _load("train_vin_gppn")
+    for table in (mod.CPU_CONFIGS, mod.GPU_CONFIGS):
+        cfg = table[("28g", "gppn")]
+        assert cfg.unit_cost and cfg.corner_cutting
+        assert cfg.replace(unit_cost=False, corner_cutting=False) == table[("28", "gppn")]
+    assert mod.CPU_PRETRAIN[("28g", "gppn")] == mod.CPU_PRETRAIN[("28", "gppn")]
+    assert mod.main(["--quick", "--setups", "28g", "--models", "gppn", "--workdir", str(tmp_path)]) == 0
+    assert "all_optimal>=0.965:" in capsys.readouterr().out  # the paper's target is checked on this setup
+    meta = load_dataset(tmp_path / "28g_gppn" / "dataset.npz").meta
+    assert meta["unit_cost"] and meta["corner_cutting"]
+    with pytest.raises(SystemExit):
+        mod.main(["--setups", "32", "--workdir", str(tmp_path)])
+    assert "--setups / --models: unknown '32'" in capsys.readouterr().err
+
+
 def test_portable_config_keeps_the_whole_curriculum(tmp_path):
     """A model continued from a shipped one (itself from a first stage) records both earlier
     stages, in order, and no path of the training machine."""

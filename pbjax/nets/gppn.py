@@ -99,6 +99,12 @@ against 0.809 and 63.1 % (not kept). Training at these k is also fragile: a 32x3
 that reached validation accuracy 0.974 after one epoch fell to 0.544 in its second, with the
 train loss going from 0.3 to 9 within 10 steps, while no parameter moved by more than 0.02.
 The best epoch by validation is what a stage keeps.
+``legal_reads`` drops, at every step, what a cell reads from a diagonal neighbour past a
+blocked corner, so the recurrence follows the movement model exactly. On the 28x28 recipe (all
+four stages with it) it raised uniform maps' optimal rate from every cell from 92.3 to 93.7 %
+and cut their wrong cells from 893 to 848 of 61631: most remaining errors pick a move less
+than 0.6 worse than the best, a cost to go not precise enough, not a read through a corner.
+Counting moves instead (``unit_cost``, the GPPN paper's measure) removes those near-ties.
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
 ``hidden`` small (16-32) and on a GPU use the paper's 150.
