@@ -169,8 +169,8 @@ class GPPN(nnx.Module):
         gives), so every read follows a legal move. A plain conv reads a diagonal neighbour
         past a blocked corner, and a linear read cannot drop it only when the corner is
         blocked: most wrong moves of the 28x28 GPPN without it were ones that would be
-        optimal if paths could cut corners. No parameters: a model trained without it may
-        go on with it.
+        optimal if paths could cut corners (with it, fewer, but not many fewer: see above).
+        No parameters: a model trained without it may go on with it.
       unit_cost: the value head's step costs ``|a|`` are 1 for every move (the movement model
         that counts moves) instead of the moves' Euclidean lengths.
       connectivity: 4 or 8, the number of policy outputs.

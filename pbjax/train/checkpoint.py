@@ -81,7 +81,8 @@ def build_model(cfg: TrainConfig, key: jax.Array) -> nnx.Module:
     if cfg.model == "gppn":
         return GPPN(k=cfg.k, hidden=cfg.channels, kernel=cfg.kernel, connectivity=cfg.connectivity, inputs=cfg.lstm_inputs,
                     policy_kernel=cfg.policy_kernel, forget_bias=cfg.forget_bias, goal_every_step=cfg.goal_every_step,
-                    value_head=cfg.value_head, mask_blocked=cfg.mask_blocked, goal_step=cfg.goal_step, legal_reads=cfg.legal_reads, unit_cost=cfg.unit_cost, rngs=rngs)
+                    value_head=cfg.value_head, mask_blocked=cfg.mask_blocked, goal_step=cfg.goal_step,
+                    legal_reads=cfg.legal_reads, unit_cost=cfg.unit_cost, rngs=rngs)
     raise ValueError(f"model: unknown model {cfg.model!r}")
 
 

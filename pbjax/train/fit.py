@@ -268,7 +268,9 @@ class FitResult:
 
 
 _COMPILE_FIELDS = ("model", "k", "channels", "q_channels", "kernel", "vin_init", "lstm_inputs", "policy_kernel", "forget_bias",
-                   "goal_every_step", "value_head", "mask_blocked", "goal_step", "legal_reads", "deep_every", "deep_speed", "connectivity", "corner_cutting", "unit_cost", "optimizer", "learning_rate", "decay_steps", "weight_decay", "momentum", "grad_clip")
+                   "goal_every_step", "value_head", "mask_blocked", "goal_step", "legal_reads", "deep_every", "deep_speed",
+                   "connectivity", "corner_cutting", "unit_cost", "optimizer", "learning_rate", "decay_steps", "weight_decay",
+                   "momentum", "grad_clip")
 
 
 def _compile_key(cfg: TrainConfig) -> TrainConfig:

@@ -148,3 +148,24 @@ def test_all_states_from_one_forward_pass_match_the_separate_calls():
     assert (both["all_success"], both["all_optimal"]) == (want["success"], want["optimal"])
     with pytest.raises(ValueError, match="policy: expected logits and legal of shape"):
         planner.plan(jax.random.key(0), ds.problems(), policy=(logits[:3], legal[:3]))
+
+
+@pytest.mark.parametrize("unit_cost,optimal,deviation", [(True, 1.0, 0.0), (False, 0.0, (2 * np.sqrt(2) - 2) / 2 * 100)])
+def test_rollout_metrics_count_moves_on_a_unit_cost_dataset(unit_cost, optimal, deviation):
+    """(0, 0) -> (1, 1) -> (2, 0) on an open 3x3 map: 2 moves, the fewest, but 2 sqrt 2 long
+    where going straight down is 2."""
+    import jax.numpy as jnp
+
+    from pbjax.train import from_problems, rollout_metrics
+    from pbjax.types import PlanResult, make_problems
+
+    class Fixed:
+        def plan(self, key, problems):
+            path = jnp.asarray([[[0, 0], [1, 1], [2, 0]]], jnp.float32)
+            return PlanResult(path=path, path_len=jnp.asarray([3]), visited=None, expansions=jnp.asarray([2]))
+
+    probs = make_problems(np.zeros((1, 3, 3), bool), np.array([[0, 0]]), np.array([[2, 0]]))
+    ds = from_problems(probs, fields=("cost_to_go",), corner_cutting=True, unit_cost=unit_cost)
+    m = rollout_metrics(Fixed(), ds)
+    assert m["success"] == 1.0 and m["optimal"] == optimal
+    assert m["deviation"] == pytest.approx(deviation)
