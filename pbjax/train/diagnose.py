@@ -4,7 +4,8 @@
   greedy policy followed from *every* free cell of a map, not only from its one start. Those
   are the metrics behind the paper's 28x28 numbers (96.5 % optimal, 97.9 % success); their
   code scores each maze by the fraction of its free cells whose policy path reaches the goal
-  (is as short as the optimum), then averages over mazes.
+  (is as short as the optimum), then averages over mazes. Its 8-connected lengths count moves
+  and let diagonals cut corners: ``TrainConfig(unit_cost=True, corner_cutting=True)``.
 - :func:`accuracy_by_cost` and :func:`rollout_failures`: where the policy goes wrong (by the
   distance to the goal) and how rollouts end.
 
