@@ -117,18 +117,11 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pbjax.moves import move_costs, moves
-from pbjax.nets.common import GOAL_LOGIT, grid_inputs, neighbours, take_goal_step
+from pbjax.nets.common import GOAL_LOGIT, grid_inputs, neighbours, shift_cells, take_goal_step
 
 __all__ = ["GPPN"]
 
 DIAGONALS = ((-1, -1), (-1, 1), (1, -1), (1, 1))  # (row, col) steps
-
-
-def _shift(a: jax.Array, m) -> jax.Array:
-    """``out[..., i, j] = a[..., i + m[0], j + m[1]]`` (steps in -1..1), 0 off the map."""
-    hh, ww = a.shape[-2:]
-    ap = jnp.pad(a, [(0, 0)] * (a.ndim - 2) + [(1, 1), (1, 1)])
-    return ap[..., 1 + m[0] : 1 + m[0] + hh, 1 + m[1] : 1 + m[1] + ww]
 
 
 class GPPN(nnx.Module):
@@ -233,7 +226,7 @@ class GPPN(nnx.Module):
         weights on the hidden channels at those taps, ``[4, inputs, hidden]``; and the conv's
         weights with those taps zeroed (the plain conv then reads only the other cells)."""
         f = free[:, None]
-        legal = [_shift(f, (m[0], 0)) * _shift(f, (0, m[1])) if self.connectivity == 8 else jnp.zeros_like(f) for m in DIAGONALS]
+        legal = [shift_cells(f, (m[0], 0)) * shift_cells(f, (0, m[1])) if self.connectivity == 8 else jnp.zeros_like(f) for m in DIAGONALS]
         w_diag = jnp.stack([w_conv[:, : self.hidden, 1 + m[0], 1 + m[1]] for m in DIAGONALS])
         for m in DIAGONALS:
             w_conv = w_conv.at[:, : self.hidden, 1 + m[0], 1 + m[1]].set(0.0)
@@ -281,7 +274,7 @@ class GPPN(nnx.Module):
                 # the diagonal neighbours' share of the conv, where the move to them is legal:
                 # projected at the neighbour (inputs channels, not hidden), then shifted
                 p = jnp.einsum("dih,bhyx->bdiyx", w_diag, h)
-                inp = inp + sum(legal[:, d] * _shift(p[:, d], m) for d, m in enumerate(DIAGONALS))
+                inp = inp + sum(legal[:, d] * shift_cells(p[:, d], m) for d, m in enumerate(DIAGONALS))
             g = jnp.einsum("oi,bihw->bohw", w_x, inp) + jnp.einsum("oi,bihw->bohw", w_h, h) + b
             i, f, o, u = (g[:, j * n : (j + 1) * n] for j in range(4))
             c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(u)
