@@ -1,7 +1,10 @@
 """The movement model (DESIGN.md §3) and a plain reference path checker.
 
+:class:`MovementModel` is the one value that says how an agent may move on a grid:
+
 - 2D: 8-connected (default) or 4-connected; 3D: 26-connected (default), 18- or 6-connected.
-- Step cost = Euclidean length of the move (1, sqrt 2, sqrt 3).
+- Step cost = Euclidean length of the move (1, sqrt 2, sqrt 3), or 1 per move with
+  ``unit_cost``.
 - No corner cutting by default: a move is legal only if every cell of its sub-box (the
   axis-aligned box spanned by the two cells) is free. This is the MovingAI rule, so the
   scenario files are an exact oracle. ``corner_cutting=True`` only requires the target cell.
@@ -12,12 +15,17 @@ tests hold the JAX kernels to, and what ``pbjax.eval`` mirrors in JAX.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from functools import lru_cache
+from typing import Any, Mapping
 
 import numpy as np
 
 __all__ = [
+    "MovementModel",
+    "MOVINGAI",
+    "as_movement",
     "DEFAULT_CONNECTIVITY",
     "check_connectivity",
     "moves",
@@ -32,6 +40,103 @@ __all__ = [
 
 DEFAULT_CONNECTIVITY = {2: 8, 3: 26}
 _VALID = {2: (4, 8), 3: (6, 18, 26)}
+
+
+@dataclasses.dataclass(frozen=True)
+class MovementModel:
+    """How an agent moves on a grid: a frozen, hashable value (usable as a static jit argument).
+
+    Attributes:
+      connectivity: 4 or 8 in 2D, 6, 18 or 26 in 3D; None (default) = the dimension's full
+        neighbourhood (8 / 26), so one value serves 2D and 3D maps.
+      corner_cutting: a diagonal move needs only its target free (PathBench, the GPPN paper);
+        False (default, MovingAI) needs every cell of the move's sub-box free.
+      unit_cost: every move costs 1 (the number of moves; the GPPN paper's model) instead of
+        its Euclidean length.
+
+    ``MovementModel()`` is the MovingAI model, under which the ``.scen`` optimal lengths are
+    exact. Bad values raise ``ValueError``/``TypeError`` naming the field (``corner_cutting="no"``
+    is refused, not taken as true).
+    """
+
+    connectivity: int | None = None
+    corner_cutting: bool = False
+    unit_cost: bool = False
+
+    def __post_init__(self):
+        c = self.connectivity
+        if c is not None:
+            if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or int(c) not in (4, 8, 6, 18, 26):
+                raise ValueError(f"connectivity: must be 4 or 8 (2D), 6, 18 or 26 (3D) or None, got {c!r}")
+            object.__setattr__(self, "connectivity", int(c))
+        for f in ("corner_cutting", "unit_cost"):
+            v = getattr(self, f)
+            if not isinstance(v, (bool, np.bool_)):
+                raise TypeError(f"{f}: must be True or False, got {v!r}")
+            object.__setattr__(self, f, bool(v))
+
+    def connectivity_for(self, nd: int) -> int:
+        """The concrete connectivity on ``nd``-dimensional maps (error if it does not fit)."""
+        return check_connectivity(nd, self.connectivity)
+
+    def resolve(self, nd: int) -> "MovementModel":
+        """This model with ``connectivity`` made concrete for ``nd`` dimensions."""
+        return dataclasses.replace(self, connectivity=self.connectivity_for(nd))
+
+    def moves(self, nd: int) -> np.ndarray:
+        """``int32[K, nd]`` move offsets (see :func:`moves`)."""
+        return moves(nd, self.connectivity)
+
+    def costs(self, nd: int) -> np.ndarray:
+        """``float64[K]`` cost of each move: 1 with ``unit_cost``, else its Euclidean length."""
+        c = move_costs(nd, self.connectivity)
+        return np.ones_like(c) if self.unit_cost else c
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None, *, where: str = "movement") -> "MovementModel":
+        """Parses :meth:`to_dict`'s output; an unknown key is an error naming ``where``."""
+        if d is None:
+            return cls()
+        if not isinstance(d, Mapping):
+            raise TypeError(f"{where}: expected a mapping with keys connectivity, corner_cutting, unit_cost, got {d!r}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        extra = sorted(set(d) - known)
+        if extra:
+            raise ValueError(f"{where}: unknown key(s) {extra}; expected some of {sorted(known)}")
+        return cls(**dict(d))
+
+    def describe(self) -> str:
+        """Short human-readable form, e.g. ``"8/26-connected, no corner cutting, Euclidean"``."""
+        conn = "8/26" if self.connectivity is None else str(self.connectivity)
+        cut = "corner cutting" if self.corner_cutting else "no corner cutting"
+        cost = "unit cost" if self.unit_cost else "Euclidean"
+        return f"{conn}-connected, {cut}, {cost}"
+
+    def __str__(self) -> str:
+        return self.describe()
+
+
+MOVINGAI = MovementModel()
+"""The default movement model (MovingAI: full neighbourhood, no corner cutting, Euclidean costs)."""
+
+
+def as_movement(movement: "MovementModel | Mapping | None" = None, *, where: str = "movement", **loose) -> MovementModel:
+    """A :class:`MovementModel` from a model, a dict of its fields, or None (MovingAI).
+
+    ``loose`` takes the fields as keywords (``connectivity=4``), for command lines and
+    ``planners.make``; giving both a model and a loose field is an error naming ``where``.
+    """
+    loose = {k: v for k, v in loose.items() if v is not None}
+    if movement is None:
+        return MovementModel.from_dict(loose, where=where) if loose else MOVINGAI
+    if loose:
+        raise TypeError(f"{where}: give either a MovementModel or its fields {sorted(loose)}, not both")
+    if isinstance(movement, MovementModel):
+        return movement
+    return MovementModel.from_dict(movement, where=where)
 
 
 def check_connectivity(nd: int, connectivity: int | None) -> int:
@@ -82,11 +187,11 @@ def _blocked(occ: np.ndarray, cell) -> bool:
     return bool(occ[cell])
 
 
-def step_is_legal(occ: np.ndarray, a, b, *, connectivity: int | None = None, corner_cutting: bool = False) -> bool:
+def step_is_legal(occ: np.ndarray, a, b, *, movement: MovementModel = MOVINGAI) -> bool:
     """Whether the single move from cell ``a`` to cell ``b`` is legal on ``occ`` (``bool[*S]``)."""
     occ = np.asarray(occ)
     nd = occ.ndim
-    conn = check_connectivity(nd, connectivity)
+    conn = movement.connectivity_for(nd)
     a = np.asarray(a, dtype=np.int64)
     d = np.asarray(b, dtype=np.int64) - a
     if np.any(np.abs(d) > 1) or not np.any(d):
@@ -95,7 +200,7 @@ def step_is_legal(occ: np.ndarray, a, b, *, connectivity: int | None = None, cor
         return False
     if _blocked(occ, a) or _blocked(occ, a + d):
         return False
-    if corner_cutting:
+    if movement.corner_cutting:
         return True
     return all(not _blocked(occ, a + s) for s in sweep_offsets(d))
 
@@ -107,8 +212,7 @@ def path_is_legal(
     *,
     start=None,
     goal=None,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
+    movement: MovementModel = MOVINGAI,
 ) -> bool:
     """Reference check of a grid path: integer cells, every step a legal move.
 
@@ -116,7 +220,7 @@ def path_is_legal(
       occ: ``bool[*S]`` occupancy of one map (True = blocked).
       path: ``[L, nd]`` waypoints; only the first ``path_len`` are used (default all).
       start, goal: when given, the path must begin at ``start`` and end at ``goal``.
-      connectivity, corner_cutting: the movement model (DESIGN.md §3).
+      movement: the movement model (DESIGN.md §3).
 
     Returns:
       True when the path is non-empty, made of integer cells, starts on a free cell and every
@@ -140,7 +244,7 @@ def path_is_legal(
     for a, b in zip(p[:-1], p[1:]):
         if np.array_equal(a, b):
             continue  # a repeated waypoint is a zero-length no-op
-        if not step_is_legal(occ, a, b, connectivity=connectivity, corner_cutting=corner_cutting):
+        if not step_is_legal(occ, a, b, movement=movement):
             return False
     return True
 

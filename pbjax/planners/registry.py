@@ -1,26 +1,34 @@
 """The planner registry: ``make(name, **options)``, ``names()``, ``register``.
 
-A planner is any object with ``name`` and ``plan(key, problems) -> PlanResult``. A new planner
-is one module that calls :func:`register` at import time; the modules of this package are
-imported automatically, a user's own module registers itself when the user imports it.
+A planner is any object with ``name`` and ``plan(key, problems) -> PlanResult``, and should expose
+the movement model its paths follow as ``movement`` (:func:`movement_of` reads it, MovingAI when
+absent). A new planner is one module that calls :func:`register` at import time; the modules of
+this package are imported automatically, a user's own module registers itself when the user
+imports it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import inspect
 from typing import Any, Callable, Protocol, runtime_checkable
 
 import jax
 
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.types import PlanResult, Problems
 
-__all__ = ["Planner", "PlannerInfo", "register", "make", "names", "info", "unregister"]
+__all__ = ["Planner", "PlannerInfo", "register", "make", "names", "info", "unregister", "movement_of", "MOVEMENT_FIELDS"]
+
+# the fields of a MovementModel, which make() also takes one by one (``make("astar", connectivity=4)``)
+MOVEMENT_FIELDS = tuple(f.name for f in dataclasses.fields(MovementModel))
 
 
 @runtime_checkable
 class Planner(Protocol):
-    """The planner interface (DESIGN.md §4)."""
+    """The planner interface (DESIGN.md §4). Planners should also have ``movement``
+    (a :class:`pbjax.moves.MovementModel`): the model their paths follow and are judged under."""
 
     name: str
 
@@ -86,17 +94,40 @@ def _lookup(name: str) -> PlannerInfo:
 def make(name: str, **options: Any) -> Planner:
     """Builds the planner registered as ``name`` with static ``options``.
 
+    A factory with a ``movement`` parameter also takes the movement model's fields as loose
+    options (``connectivity``, ``corner_cutting``, ``unit_cost``); they are folded into one
+    :class:`pbjax.moves.MovementModel` before the factory sees them.
+
     Raises:
       KeyError: for an unknown name (the message lists the registered ones).
       TypeError: for an option the planner does not take.
+      ValueError: for a bad movement-model field (naming it).
     """
     entry = _lookup(name)
+    try:
+        params = inspect.signature(entry.factory).parameters
+    except (TypeError, ValueError):  # builtins and the like: pass options through unchanged
+        params = {}
+    if "movement" in params and not any(f in params for f in MOVEMENT_FIELDS):
+        loose = {f: options.pop(f) for f in MOVEMENT_FIELDS if f in options}
+        if loose or "movement" in options:
+            options["movement"] = as_movement(options.pop("movement", None), where=f"planner {name!r}: movement", **loose)
     try:
         return entry.factory(**options)
     except TypeError as e:
         if "unexpected keyword argument" in str(e):
             raise TypeError(f"planner {name!r}: {e}") from None
         raise
+
+
+def movement_of(planner) -> MovementModel:
+    """The movement model ``planner`` follows: its ``movement`` attribute, MovingAI when it has none."""
+    m = getattr(planner, "movement", None)
+    if m is None:
+        return MOVINGAI
+    if not isinstance(m, MovementModel):
+        raise TypeError(f"planner {getattr(planner, 'name', planner)!r}: movement must be a MovementModel, got {m!r}")
+    return m
 
 
 def info(name: str) -> PlannerInfo:

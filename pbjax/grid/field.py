@@ -1,8 +1,8 @@
 """Exact distance fields on occupancy grids and path extraction by descent.
 
-The movement model is DESIGN.md §3 (``pbjax.moves``): 8-connected in 2D / 26-connected in 3D by
-default (4 / 6 / 18 as options), step cost = Euclidean length of the move (or 1 with
-``unit_cost=True``: breadth-first step counts), no corner cutting unless ``corner_cutting=True``.
+The movement model is a :class:`pbjax.moves.MovementModel` (DESIGN.md §3): 8-connected in 2D /
+26-connected in 3D by default (4 / 6 / 18 as options), step cost = Euclidean length of the move
+(or 1 with ``unit_cost``: breadth-first step counts), no corner cutting unless ``corner_cutting``.
 
 Algorithm (``distance_field``): Gauss-Seidel *fast sweeping*. The batch is laid out
 batch-minor (``[*S, B]``, so every operation is a wide vector operation over maps) and cut into
@@ -30,68 +30,14 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from pbjax.moves import check_connectivity, move_costs, moves, sweep_offsets
+from pbjax.grid.cells import check_cells as _check_cells
+from pbjax.grid.cells import check_occupancy as _check_occupancy
+from pbjax.grid.legal import incoming_move_bits
+from pbjax.moves import MOVINGAI, MovementModel, as_movement, move_costs, moves, sweep_offsets
 
-__all__ = ["distance_field", "descend", "legal_move_bits", "default_max_len"]
+__all__ = ["distance_field", "descend", "default_chunk", "default_max_len"]
 
 _INF = float("inf")
-
-
-def _check_occupancy(occupancy, name="occupancy") -> jax.Array:
-    occ = jnp.asarray(occupancy)
-    if occ.ndim not in (3, 4):
-        raise ValueError(f"{name}: expected bool[B, H, W] or bool[B, D, H, W], got shape {tuple(occ.shape)}")
-    if occ.dtype != jnp.bool_:
-        raise TypeError(f"{name}: expected dtype bool (True = blocked), got {occ.dtype}")
-    return occ
-
-
-def _check_cells(cells, occ, name) -> jax.Array:
-    c = jnp.asarray(cells)
-    b, nd = occ.shape[0], occ.ndim - 1
-    if c.shape != (b, nd):
-        raise ValueError(f"{name}: expected int32[B={b}, nd={nd}], got shape {tuple(c.shape)}")
-    if not jnp.issubdtype(c.dtype, jnp.integer):
-        raise TypeError(f"{name}: expected an integer dtype, got {c.dtype}")
-    return c.astype(jnp.int32)
-
-
-# ----------------------------------------------------------------------------------------------
-# move legality
-
-
-def legal_move_bits(free: jax.Array, mv: np.ndarray, corner_cutting: bool) -> jax.Array:
-    """Bit ``k`` of cell ``c`` is set when the move ``c - mv[k] -> c`` is legal.
-
-    Args:
-      free: ``bool[*S, ...]`` True = free; the spatial axes come first, any trailing axes (the
-        batch in the batch-minor layout) are carried along. Outside the array is blocked.
-      mv: ``int[K, nd]`` move offsets (``pbjax.moves.moves``), K <= 32.
-      corner_cutting: when False every cell of the move's sub-box must be free, else only the
-        two end cells.
-
-    Returns:
-      ``uint8`` (K <= 8) or ``uint32`` bit masks, same shape as ``free``.
-    """
-    nd = mv.shape[1]
-    shape = free.shape[:nd]
-    pad = [(1, 1)] * nd + [(0, 0)] * (free.ndim - nd)
-    fp = jnp.pad(free, pad, constant_values=False)
-
-    def at(off):  # free[c + off] for every c
-        sl = tuple(slice(1 + o, 1 + o + n) for o, n in zip(off, shape))
-        return fp[sl]
-
-    dtype = jnp.uint8 if len(mv) <= 8 else jnp.uint32
-    bits = jnp.zeros(free.shape, dtype)
-    for k, m in enumerate(mv):
-        m = np.asarray(m)
-        ok = free & at(-m)  # target and source
-        if not corner_cutting:
-            for s in sweep_offsets(m):
-                ok = ok & at(-m + s)
-        bits = bits | (ok.astype(dtype) << k)
-    return bits
 
 
 # ----------------------------------------------------------------------------------------------
@@ -128,7 +74,7 @@ def _sweep(d, bits, axis, forward, mv, cost):
 def _field_chunk(free, src_onehot, mv, cost, corner_cutting, max_passes):
     """Distance field of one chunk: ``free: bool[*S, C]``, ``src_onehot: bool[*S, C]``."""
     nd = mv.shape[1]
-    bits = legal_move_bits(free, mv, corner_cutting)
+    bits = incoming_move_bits(free, mv, corner_cutting, axis=0)
     d0 = jnp.where(src_onehot & free, 0.0, _INF).astype(jnp.float32)
     # Each sweep runs on a copy of the field transposed so that its axis leads: the slices it
     # visits are then contiguous (this matters most for big maps, where the chunk is 1 map).
@@ -155,13 +101,14 @@ def _field_chunk(free, src_onehot, mv, cost, corner_cutting, max_passes):
     return d, passes
 
 
-@functools.partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "unit_cost", "chunk"))
-def _distance_field_jit(occupancy, source, *, connectivity, corner_cutting, unit_cost, chunk):
+@functools.partial(jax.jit, static_argnames=("movement", "chunk"))
+def _distance_field_jit(occupancy, source, *, movement: MovementModel, chunk):
     b = occupancy.shape[0]
     shape = occupancy.shape[1:]
     nd = len(shape)
-    mv = moves(nd, connectivity)
-    cost = [1.0] * len(mv) if unit_cost else [float(np.float32(c)) for c in move_costs(nd, connectivity)]
+    mv = movement.moves(nd)
+    corner_cutting = movement.corner_cutting
+    cost = [float(np.float32(c)) for c in movement.costs(nd)]
     max_passes = int(np.prod(shape)) + 1
     nchunk = -(-b // chunk)
     bp = nchunk * chunk
@@ -188,9 +135,7 @@ def distance_field(
     occupancy,
     source,
     *,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
-    unit_cost: bool = False,
+    movement: MovementModel = MOVINGAI,
     chunk: int | None = None,
     return_passes: bool = False,
 ):
@@ -199,9 +144,8 @@ def distance_field(
     Args:
       occupancy: ``bool[B, H, W]`` or ``bool[B, D, H, W]``; True = blocked.
       source: ``int32[B, nd]`` source cell of each map.
-      connectivity: 4 or 8 in 2D, 6, 18 or 26 in 3D; default 8 / 26.
-      corner_cutting: allow diagonal moves past blocked cells (only the target must be free).
-      unit_cost: every move costs 1 (breadth-first step counts, the wavefront planner's field).
+      movement: the movement model (``unit_cost``: breadth-first step counts, the wavefront
+        planner's field).
       chunk: maps per cache-sized chunk (default: chosen from the map size).
       return_passes: also return ``int32[n_chunks]`` passes each chunk needed.
 
@@ -211,13 +155,10 @@ def distance_field(
     """
     occ = _check_occupancy(occupancy)
     src = _check_cells(source, occ, "source")
-    nd = occ.ndim - 1
-    conn = check_connectivity(nd, connectivity)
+    mm = as_movement(movement).resolve(occ.ndim - 1)
     if chunk is None:
         chunk = default_chunk(occ.shape[1:], occ.shape[0])
-    d, passes = _distance_field_jit(
-        occ, src, connectivity=conn, corner_cutting=bool(corner_cutting), unit_cost=bool(unit_cost), chunk=int(chunk)
-    )
+    d, passes = _distance_field_jit(occ, src, movement=mm, chunk=int(chunk))
     return (d, passes) if return_passes else d
 
 
@@ -247,8 +188,9 @@ def default_max_len(shape) -> int:
 # descent
 
 
-def _move_tables(nd, connectivity, corner_cutting, unit_cost, prefer_straight):
+def _move_tables(nd, movement: MovementModel, prefer_straight):
     """Static tables of the descent: moves, their costs, and the box cells each must find free."""
+    connectivity, corner_cutting, unit_cost = movement.connectivity, movement.corner_cutting, movement.unit_cost
     mv = np.asarray(moves(nd, connectivity))
     euclid = move_costs(nd, connectivity)
     if prefer_straight:  # stable sort of the moves by length: ties go to the shorter move
@@ -265,16 +207,14 @@ def _move_tables(nd, connectivity, corner_cutting, unit_cost, prefer_straight):
     return mv, cost.astype(np.float32), box, need
 
 
-@functools.partial(
-    jax.jit, static_argnames=("connectivity", "corner_cutting", "unit_cost", "max_len", "use_goal", "prefer_straight")
-)
-def _descend_jit(field, occupancy, start, goal, *, connectivity, corner_cutting, unit_cost, max_len, use_goal, prefer_straight):
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "use_goal", "prefer_straight"))
+def _descend_jit(field, occupancy, start, goal, *, movement: MovementModel, max_len, use_goal, prefer_straight):
     """Batched descent. All walks advance in lock-step, so step ``t`` of every path is written
     with one in-place column update of the ``[B, L, nd]`` buffer; walks that have stopped keep
     their cell, which is exactly the padding rule (repeat the last waypoint)."""
     b = field.shape[0]
     nd = field.ndim - 1
-    mv, cost, box, need = _move_tables(nd, connectivity, corner_cutting, unit_cost, prefer_straight)
+    mv, cost, box, need = _move_tables(nd, movement, prefer_straight)
     pad = [(0, 0)] + [(1, 1)] * nd
     fp = jnp.pad(field, pad, constant_values=_INF)
     op = jnp.pad(occupancy, pad, constant_values=True)
@@ -332,17 +272,14 @@ def descend(
     goal=None,
     *,
     occupancy,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
-    unit_cost: bool = False,
+    movement: MovementModel = MOVINGAI,
     prefer_straight: bool = False,
     max_len: int | None = None,
     return_truncated: bool = False,
 ):
     """Extracts paths by steepest descent on a distance field.
 
-    From ``start`` the walk repeatedly moves to the legal neighbour ``n`` (movement model of
-    ``connectivity`` / ``corner_cutting``) with the smallest ``field[n] + cost(move)`` among the
+    From ``start`` the walk repeatedly moves to the legal neighbour ``n`` (under ``movement``) with the smallest ``field[n] + cost(move)`` among the
     neighbours whose value is strictly below the current cell's (so the walk always terminates).
     Ties go to the first move in ``pbjax.moves.moves`` order (lexicographic offsets, e.g.
     ``(-1,-1), (-1,0), (-1,1), (0,-1), ...``); with ``prefer_straight`` the moves are first
@@ -357,8 +294,8 @@ def descend(
       start: ``int32[B, nd]`` where each walk begins.
       goal: optional ``int32[B, nd]`` where each walk must end.
       occupancy: ``bool[B, *S]``; True = blocked (for move legality).
-      connectivity, corner_cutting: the movement model the field was computed under.
-      unit_cost: score neighbours by ``field[n] + 1`` (breadth-first step-count fields).
+      movement: the movement model the field was computed under (``unit_cost``: score
+        neighbours by ``field[n] + 1``, for breadth-first step-count fields).
       prefer_straight: break ties in favour of shorter moves (see above).
       max_len: path buffer length ``L`` (default :func:`default_max_len`).
       return_truncated: also return the ``truncated`` flags.
@@ -377,8 +314,7 @@ def descend(
     st = _check_cells(start, occ, "start")
     use_goal = goal is not None
     gl = _check_cells(goal, occ, "goal") if use_goal else st
-    nd = occ.ndim - 1
-    conn = check_connectivity(nd, connectivity)
+    mm = as_movement(movement).resolve(occ.ndim - 1)
     if max_len is None:
         max_len = default_max_len(occ.shape[1:])
     if int(max_len) < 1:
@@ -390,9 +326,7 @@ def descend(
         occ,
         st,
         gl,
-        connectivity=conn,
-        corner_cutting=bool(corner_cutting),
-        unit_cost=bool(unit_cost),
+        movement=mm,
         max_len=int(max_len),
         use_goal=use_goal,
         prefer_straight=bool(prefer_straight),
