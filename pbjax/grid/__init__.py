@@ -3,7 +3,7 @@
 One implementation each, used by planners, metrics, labels and networks alike:
 
 - :mod:`pbjax.grid.cells`: cell shifts (:func:`shift`, :func:`neighbours`), argument checks,
-  :func:`gather_cells`.
+  :func:`gather_cells`, :func:`blocked_at`.
 - :mod:`pbjax.grid.legal`: move legality under a :class:`pbjax.moves.MovementModel` (masks,
   packed bits, a check of given steps).
 - :mod:`pbjax.grid.field`: the exact distance field (:func:`distance_field`) and path
@@ -12,7 +12,7 @@ One implementation each, used by planners, metrics, labels and networks alike:
 The movement model itself and the plain-numpy reference checker live in :mod:`pbjax.moves`.
 """
 
-from pbjax.grid.cells import check_cells, check_occupancy, gather_cells, neighbours, shift
+from pbjax.grid.cells import blocked_at, check_cells, check_occupancy, gather_cells, neighbours, shift
 from pbjax.grid.field import default_chunk, default_max_len, descend, distance_field
 from pbjax.grid.legal import incoming_move_bits, legal_moves, move_masks, outgoing_move_bits, pack_bits, step_ok
 
@@ -22,6 +22,7 @@ __all__ = [
     "check_occupancy",
     "check_cells",
     "gather_cells",
+    "blocked_at",
     "move_masks",
     "pack_bits",
     "outgoing_move_bits",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["shift", "neighbours", "check_occupancy", "check_cells", "gather_cells"]
+__all__ = ["shift", "neighbours", "check_occupancy", "check_cells", "gather_cells", "blocked_at"]
 
 
 def shift(x: jax.Array, offset, fill, *, axis: int = 1) -> jax.Array:
@@ -58,3 +58,11 @@ def gather_cells(values: jax.Array, cells: jax.Array) -> jax.Array:
     """``values[b, cells[b]]`` for each map: ``values: [B, *S]``, ``cells: int32[B, nd]`` -> ``[B]``."""
     b = values.shape[0]
     return values[(jnp.arange(b),) + tuple(cells.T)]
+
+
+def blocked_at(occ: jax.Array, cells: jax.Array) -> jax.Array:
+    """``occ: bool[*S]`` (one map) read at ``cells: int[..., nd]`` -> ``bool[...]``; outside the map is blocked."""
+    shape = jnp.asarray(occ.shape, jnp.int32)
+    outside = jnp.any((cells < 0) | (cells >= shape), axis=-1)
+    idx = tuple(jnp.clip(cells[..., k], 0, occ.shape[k] - 1) for k in range(occ.ndim))
+    return outside | occ[idx]
