@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from pbjax.moves import check_connectivity
+from pbjax.moves import MovementModel, as_movement
 
 __all__ = ["pack_bits", "unpack_bits", "reachable", "connected"]
 
@@ -82,9 +82,10 @@ def _shift(w: jax.Array, offset) -> jax.Array:
     return w
 
 
-def _dilate_fn(nd: int, connectivity: int, corner_cutting: bool):
+def _dilate_fn(nd: int, movement: MovementModel):
     """One reachability step ``R -> (R dilated by the move set) & free`` on packed grids."""
-    if not corner_cutting or connectivity in (4, 6):
+    connectivity = movement.connectivity_for(nd)
+    if not movement.corner_cutting or connectivity in (4, 6):
 
         def step(r, free):  # axis-connected: equivalent for every no-corner-cutting model
             out = r
@@ -121,8 +122,7 @@ def reachable(
     occupancy: jax.Array,
     seeds: jax.Array,
     *,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
+    movement: MovementModel | None = None,
     max_steps: int | None = None,
 ) -> jax.Array:
     """Cells reachable from any seed cell under the movement model, for a whole batch.
@@ -130,8 +130,7 @@ def reachable(
     Args:
       occupancy: ``bool[B, *S]``; True = blocked. Outside the array is blocked.
       seeds: ``bool[B, *S]`` start set; blocked seeds are dropped.
-      connectivity: 4/8 in 2D, 6/18/26 in 3D (default 8 / 26).
-      corner_cutting: the movement model's corner-cutting flag.
+      movement: the movement model (None = MovingAI); its ``unit_cost`` plays no part.
       max_steps: cap on dilation steps (default: the number of cells, which always suffices).
 
     Returns:
@@ -142,8 +141,7 @@ def reachable(
     if seeds.shape != occupancy.shape:
         raise ValueError(f"seeds: expected shape {occupancy.shape} like occupancy, got {seeds.shape}")
     nd = occupancy.ndim - 1
-    conn = check_connectivity(nd, connectivity)
-    step = _dilate_fn(nd, conn, bool(corner_cutting))
+    step = _dilate_fn(nd, as_movement(movement))
     width = occupancy.shape[-1]
     cap = int(np.prod(occupancy.shape[1:])) if max_steps is None else int(max_steps)
     free = pack_bits(~occupancy)
@@ -167,14 +165,14 @@ def connected(
     a: jax.Array,
     b: jax.Array,
     *,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
+    movement: MovementModel | None = None,
 ) -> jax.Array:
     """Whether cell ``b`` is reachable from cell ``a`` (both free), per problem.
 
     Args:
       occupancy: ``bool[B, *S]``; True = blocked.
       a, b: ``int[B, nd]`` cells (out-of-range cells count as blocked).
+      movement: the movement model (None = MovingAI).
 
     Returns:
       ``bool[B]``.
@@ -191,5 +189,5 @@ def connected(
 
     seeds, _, _ = one_hot(jnp.asarray(a, jnp.int32))
     _, inside_b, cb = one_hot(jnp.asarray(b, jnp.int32))
-    r = reachable(occupancy, seeds, connectivity=connectivity, corner_cutting=corner_cutting)
+    r = reachable(occupancy, seeds, movement=movement)
     return inside_b & r[(bidx,) + tuple(cb[:, i] for i in range(nd))]

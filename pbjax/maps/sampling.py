@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pbjax.maps.connectivity import reachable
+from pbjax.moves import MovementModel
 
 __all__ = ["sample_cells", "sample_start_goal"]
 
@@ -55,8 +56,7 @@ def sample_start_goal(
     key: jax.Array,
     occupancy: jax.Array,
     *,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
+    movement: MovementModel | None = None,
     min_distance: float | jax.Array = 0.0,
     allow_unsolvable: bool = False,
     active: jax.Array | None = None,
@@ -71,7 +71,7 @@ def sample_start_goal(
     Args:
       key: PRNG key.
       occupancy: ``bool[B, *S]``; True = blocked.
-      connectivity, corner_cutting: the movement model (DESIGN.md §3).
+      movement: the movement model (DESIGN.md §3; None = MovingAI).
       min_distance: minimum start-goal Euclidean distance in cells (may be traced).
       allow_unsolvable: skip the connectivity requirement.
       active: optional ``bool[B]``; inactive maps get no flood fill (their result is unused),
@@ -95,7 +95,7 @@ def sample_start_goal(
         cand = free
     else:
         seeds = (is_start & has_free[:, None]).reshape(occupancy.shape)
-        cand = reachable(occupancy, seeds, connectivity=connectivity, corner_cutting=corner_cutting).reshape(b, n)
+        cand = reachable(occupancy, seeds, movement=movement).reshape(b, n)
     cand = cand & ~is_start
     start = _unravel(s_idx, shape)
     grid = _unravel(cells, shape).astype(jnp.float32)  # [N, nd]

@@ -10,6 +10,7 @@ from gen_oracle import move_graph_labels
 from pbjax.maps import connected, modify, reachable, to_point_cloud
 from pbjax.maps.connectivity import pack_bits, unpack_bits
 from pbjax.maps.sampling import sample_cells
+from pbjax.moves import MovementModel
 from pbjax.types import make_problems
 
 MODELS_2D = [(4, False), (8, False), (8, True), (4, True)]
@@ -41,7 +42,7 @@ def test_reachable_matches_move_graph(shape, models):
         free = np.argwhere(~occ[i])
         seeds[(i,) + tuple(free[rng.integers(len(free))])] = True
     for conn, cc in models:
-        got = np.asarray(reachable(jnp.asarray(occ), jnp.asarray(seeds), connectivity=conn, corner_cutting=cc))
+        got = np.asarray(reachable(jnp.asarray(occ), jnp.asarray(seeds), movement=MovementModel(conn, cc)))
         for i in range(b):
             lab = move_graph_labels(occ[i], conn, cc)
             want = lab == lab[seeds[i]][0]
@@ -58,8 +59,8 @@ def test_no_corner_cutting_is_not_plain_8_labelling():
     assert lab8[1, 1] == lab8[2, 2]  # plain 8-labelling would call them connected
     a, b = jnp.array([[1, 1]]), jnp.array([[2, 2]])
     assert not bool(connected(jnp.asarray(occ), a, b)[0])
-    assert bool(connected(jnp.asarray(occ), a, b, corner_cutting=True)[0])
-    assert not bool(connected(jnp.asarray(occ), a, b, connectivity=4, corner_cutting=True)[0])
+    assert bool(connected(jnp.asarray(occ), a, b, movement=MovementModel(corner_cutting=True))[0])
+    assert not bool(connected(jnp.asarray(occ), a, b, movement=MovementModel(4, corner_cutting=True))[0])
     assert not bool(connected(jnp.asarray(occ), a, jnp.array([[9, 9]]))[0])  # outside the map
 
 

@@ -10,6 +10,7 @@ from scipy import ndimage
 
 import pbjax
 import pbjax.maps as maps
+from pbjax.moves import MovementModel
 from gen_oracle import move_graph_labels
 
 N = 24  # one batch size for every test, so compiled kernels are shared
@@ -35,7 +36,9 @@ def test_registry_names_and_errors():
     with pytest.raises(ValueError, match="shape"):
         maps.generate("uniform", jax.random.key(0), 2, shape=(64,))
     with pytest.raises(ValueError, match="connectivity"):
-        maps.generate("uniform", jax.random.key(0), 2, connectivity=26)
+        maps.generate("uniform", jax.random.key(0), 2, movement=MovementModel(connectivity=26))
+    with pytest.raises(TypeError, match=r"connectivity: pass the movement model as one value, movement=MovementModel"):
+        maps.generate("uniform", jax.random.key(0), 2, connectivity=4)
     with pytest.raises(ValueError, match="fill"):
         maps.generate("uniform", jax.random.key(0), 2, fill=(0.5, 0.2))
     with pytest.raises(ValueError, match="fil: not an option of map family 'block'; valid: blocks, fill"):
@@ -154,7 +157,7 @@ def test_min_distance(batches):
 def test_movement_model_options():
     """Connected under the requested model (4-connected, corner cutting), per the oracle."""
     for conn, cc in [(4, False), (8, True)]:
-        p = maps.generate("uniform", jax.random.key(6), 32, shape=(24, 24), connectivity=conn, corner_cutting=cc,
+        p = maps.generate("uniform", jax.random.key(6), 32, shape=(24, 24), movement=MovementModel(conn, cc),
                           fill=(0.35, 0.45))
         occ, s, g = np.asarray(p.occupancy), np.asarray(p.start), np.asarray(p.goal)
         for i in range(32):

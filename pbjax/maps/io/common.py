@@ -19,6 +19,7 @@ from typing import Optional, Sequence, Union
 import jax.numpy as jnp
 import numpy as np
 
+from pbjax.moves import MovementModel
 from pbjax.types import Problems, make_problems, validate_problems
 
 __all__ = [
@@ -331,8 +332,7 @@ def sample_problems_on_map(
     *,
     min_distance: float = 0.0,
     max_tries: int = 8,
-    connectivity: Optional[int] = None,
-    corner_cutting: bool = False,
+    movement: Optional[MovementModel] = None,
     resolution: float = 1.0,
     family: str = "",
     map_name: str = "",
@@ -350,7 +350,7 @@ def sample_problems_on_map(
       n: number of problems.
       min_distance: minimum Euclidean start-goal distance in cells.
       max_tries: rounds of redrawing before giving up.
-      connectivity, corner_cutting: the movement model (DESIGN.md section 3).
+      movement: a :class:`pbjax.moves.MovementModel` (DESIGN.md section 3; None = MovingAI).
       resolution, family, map_name, pad: as in :func:`problems_on_map`.
 
     Returns:
@@ -371,8 +371,8 @@ def sample_problems_on_map(
     done = np.zeros(n, bool)
     for _ in range(max_tries):
         key, k_draw = jax.random.split(key)
-        s, g, ok = sample_start_goal(k_draw, batch, connectivity=connectivity, corner_cutting=corner_cutting,
-                                     min_distance=min_distance, active=jnp.asarray(~done))
+        s, g, ok = sample_start_goal(k_draw, batch, movement=movement, min_distance=min_distance,
+                                     active=jnp.asarray(~done))
         new = np.asarray(ok) & ~done
         start[new], goal[new] = np.asarray(s)[new], np.asarray(g)[new]
         done |= new
