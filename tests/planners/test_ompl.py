@@ -62,6 +62,32 @@ def test_every_installed_ompl_planner_is_registered():
         assert pbjax.planners.info(n).backend == "ompl" and pbjax.planners.info(n).family == "sampling"
 
 
+def test_ompl_planners_follow_the_movingai_model():
+    """Continuous paths are judged by supercover: every side-path planner says MOVINGAI."""
+    from pbjax.moves import MOVINGAI
+    from pbjax.planners.registry import movement_of
+
+    for n in ALL:
+        assert movement_of(make(n)) is MOVINGAI
+
+
+def test_worker_module_imports_only_what_a_worker_solves_with():
+    """The pool runs pbjax.planners._ompl_worker.solve_chunk; that module imports no JAX itself."""
+    import ast
+    import inspect
+
+    from pbjax.planners import _ompl_worker as W
+    from pbjax.planners import ompl as O
+
+    assert O.solve_chunk is W.solve_chunk and O.solve_chunk.__module__ == "pbjax.planners._ompl_worker"
+    tree = ast.parse(inspect.getsource(W))
+    mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert {m.split(".")[0] for m in mods} <= {"__future__", "dataclasses", "functools", "itertools", "math", "re", "resource",
+                                               "time", "typing", "numpy", "ompl", "pbjax"}, mods
+    assert {m for m in mods if m.startswith("pbjax")} == {"pbjax.planners._grid"}, mods
+
+
 def test_bad_name_and_parameters_give_clear_errors():
     with pytest.raises(KeyError, match="rrt_connect"):
         make("rrt_conect")
@@ -280,7 +306,7 @@ def test_recorded_tree_matches_the_planner_data(name, shape, monkeypatch):
     planner-data edge was recorded, and the record's extra vertices are exactly PRM's isolated
     milestones (its getPlannerData exports start, goal and edges only)."""
     from pbjax.maps import generate
-    from pbjax.planners import ompl as O
+    from pbjax.planners import _ompl_worker as W
 
     seen = []
 
@@ -307,7 +333,7 @@ def test_recorded_tree_matches_the_planner_data(name, shape, monkeypatch):
             assert nv == len(pv)
         seen.append(nv)
 
-    monkeypatch.setattr(O, "_RECORD_CHECK", check)
+    monkeypatch.setattr(W, "_RECORD_CHECK", check)
     p = generate("block", jax.random.key(5), 4, shape=shape)
     res = make(name, time_limit=None, max_iterations=2000, workers=1).plan(jax.random.key(1), p)
     assert len(seen) == p.batch_size and min(seen) > 1
