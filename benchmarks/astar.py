@@ -18,8 +18,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import jax
 import numpy as np
@@ -27,6 +25,7 @@ import numpy as np
 import pbjax.maps as maps
 import pbjax.planners as planners
 from pbjax.maps.io.common import stack_problems
+from pbjax.timing import time_calls
 
 FAMILIES = ("uniform", "block", "house")
 
@@ -37,16 +36,8 @@ def timed(fn, repeats):
     The CPU time (all threads of this process) is less disturbed than the wall time when other
     jobs share the machine.
     """
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    ts, cs = [], []
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t0)
-        cs.append(time.process_time() - c0)
-    return first, statistics.median(ts), statistics.median(cs), out
+    t = time_calls(fn, repeats)
+    return t.first, t.median, t.cpu_median, t.out
 
 
 def problems_for(key, n, shape):

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
 import jax
@@ -37,43 +36,35 @@ def main(argv=None) -> int:
 
     from pbjax import eval as ev
     from pbjax import planners as registry
-    from pbjax.eval.benchmark import median_seconds
     from pbjax.eval.metrics import clearance_field, metrics, optimal_lengths
+    from pbjax.timing import median_seconds, time_calls, timed
 
     shape = tuple(int(x) for x in args.shape.split("x"))
     families = args.families.split(",")
     per = max(1, args.n // len(families))
     key = jax.random.key(args.seed)
     map_key, plan_key = jax.random.split(key)
-    t0 = time.perf_counter()
-    problems, _, _ = ev.generate_families(families, map_key, per, shape=shape)
+    (problems, _, _), gen_s = timed(ev.generate_families, families, map_key, per, shape=shape)
     print(f"device: {jax.devices()[0].device_kind} x{jax.device_count()}; {problems.batch_size} maps {shape} "
-          f"({', '.join(families)}) generated in {time.perf_counter() - t0:.1f} s")
+          f"({', '.join(families)}) generated in {gen_s:.1f} s")
     planners = {name: registry.make(name) for name in args.planners.split(",")}
 
     # bare planner calls (warm-up = compile, then timed)
     results, bare = {}, {}
     for name, p in planners.items():
-        t0 = time.perf_counter()
-        results[name] = jax.block_until_ready(p.plan(plan_key, problems))
-        first = time.perf_counter() - t0
-        bare[name] = median_seconds(lambda p=p: p.plan(plan_key, problems), args.repeats)
-        print(f"  bare {name:<10} {bare[name]:8.3f} s/batch  (first call incl. compile {first:.1f} s)")
+        t = time_calls(lambda p=p: p.plan(plan_key, problems), args.repeats)
+        results[name], bare[name] = t.out, t.median
+        print(f"  bare {name:<10} {bare[name]:8.3f} s/batch  (first call incl. compile {t.first:.1f} s)")
 
     # metrics: shared fields once, the kernel per planner
-    t0 = time.perf_counter()
-    opt = jax.block_until_ready(optimal_lengths(problems))
-    edt = jax.block_until_ready(clearance_field(problems))
-    fields_first = time.perf_counter() - t0
-    t_fields = median_seconds(lambda: (optimal_lengths(problems), clearance_field(problems)), args.repeats)
+    fields = time_calls(lambda: (optimal_lengths(problems), clearance_field(problems)), args.repeats)
+    (opt, edt), fields_first, t_fields = fields.out, fields.first, fields.median
 
     def all_metrics():
         return [metrics(problems, r, optimal=opt, clearance=edt) for r in results.values()]
 
-    t0 = time.perf_counter()
-    jax.block_until_ready(all_metrics())
-    metrics_first = time.perf_counter() - t0
-    t_metrics = median_seconds(all_metrics, args.repeats)
+    timed_metrics = time_calls(all_metrics, args.repeats)
+    metrics_first, t_metrics = timed_metrics.first, timed_metrics.median
     n, m = problems.batch_size, len(planners)
     work = t_metrics + t_fields
     print(f"metric kernel, {n} maps x {m} planners: {t_metrics:.3f} s (median of {args.repeats}; "

@@ -16,23 +16,18 @@ import argparse
 import os
 import platform
 import statistics
-import time
 
 import jax
 
 import pbjax
 import pbjax.maps as maps
+from pbjax.timing import time_calls, timed
 
 
 def _timed(fn, repeats: int) -> tuple[list[float], list[float]]:
     """Wall and process-CPU seconds of ``fn(r)`` for ``r < repeats``."""
-    wall, cpu = [], []
-    for r in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        jax.block_until_ready(fn(r))
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return wall, cpu
+    t = time_calls(fn, repeats, warmup=False, index=True)
+    return list(t.wall), list(t.cpu)
 
 
 def main(argv=None) -> None:
@@ -61,9 +56,7 @@ def main(argv=None) -> None:
         def only(r, fam=fam):
             return maps.map_batch(fam, jax.random.fold_in(key, r), args.n, shape=shape)
 
-        t0 = time.perf_counter()
-        jax.block_until_ready(gen(1000))
-        first = time.perf_counter() - t0
+        _, first = timed(gen, 1000)
         jax.block_until_ready(only(1000))
         times, cpu = _timed(gen, args.repeats)
         base, _ = _timed(only, args.repeats)

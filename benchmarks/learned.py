@@ -15,7 +15,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import time
 
 import jax
 import numpy as np
@@ -33,7 +32,7 @@ def main(argv=None) -> int:
 
     from pbjax import eval as ev
     from pbjax import planners as registry
-    from pbjax.eval.benchmark import median_seconds
+    from pbjax.timing import median_seconds, timed
     from pbjax.planners.learned import rollout
 
     families = args.families.split(",")
@@ -43,17 +42,13 @@ def main(argv=None) -> int:
     print(f"device: {jax.devices()[0].device_kind}; {b} maps 64x64 ({', '.join(families)}), batch {args.batch_size}")
 
     base = registry.make("astar")
-    t0 = time.perf_counter()
-    jax.block_until_ready(base.plan(plan_key, problems))
-    first = time.perf_counter() - t0
+    _, first = timed(base.plan, plan_key, problems)
     t_base = median_seconds(lambda: base.plan(plan_key, problems), args.repeats)
     print(f"  {'astar':<6} {1e3 * t_base / b:9.3f} ms/map (first call incl. compile {first:.1f} s)  [baseline]")
 
     for name in args.planners.split(","):
         p = registry.make(name, batch_size=args.batch_size)
-        t0 = time.perf_counter()
-        res = jax.block_until_ready(p.plan(plan_key, problems))
-        first = time.perf_counter() - t0
+        res, first = timed(p.plan, plan_key, problems)
         t_plan = median_seconds(lambda: p.plan(plan_key, problems), args.repeats)
         t_fwd = median_seconds(lambda: p.policy(problems), args.repeats)
         logits, legal = p.policy(problems)

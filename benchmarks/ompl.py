@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 import pbjax  # noqa: E402
 from pbjax.moves import continuous_path_is_legal, path_cost  # noqa: E402
 from pbjax.planners import make  # noqa: E402
+from pbjax.timing import timed  # noqa: E402
 
 
 def _problems(families, n, shape, key):
@@ -43,10 +44,8 @@ def _problems(families, n, shape, key):
         sys.exit("pbjax.maps.generate is not available yet (the generators work has not landed); nothing to benchmark")
     out = []
     for fam, k in zip(families, jax.random.split(key, len(families))):
-        t = time.perf_counter()
-        p = generate(fam, k, n, shape=shape)
-        jax.block_until_ready(p.occupancy)
-        print(f"generated {n} {fam} maps {shape} in {time.perf_counter() - t:.1f} s (incl. compile)")
+        p, seconds = timed(generate, fam, k, n, shape=shape)
+        print(f"generated {n} {fam} maps {shape} in {seconds:.1f} s (incl. compile)")
         out.append(p)
     occ = np.concatenate([np.asarray(p.occupancy) for p in out])
     start = np.concatenate([np.asarray(p.start) for p in out])
@@ -80,10 +79,7 @@ def _pool(n):
 
 def _timed_plan(planner, key, problems, executor):
     planner.plan(key, problems[:4], executor=executor)  # warm the workers (imports, first OMPL use)
-    t = time.perf_counter()
-    res = planner.plan(key, problems, executor=executor)
-    jax.block_until_ready(res.path)
-    return res, time.perf_counter() - t
+    return timed(planner.plan, key, problems, executor=executor)
 
 
 def main(argv=None):

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +25,7 @@ from flax import nnx
 
 from pbjax.moves import moves
 from pbjax.nets import grid_inputs
+from pbjax.timing import timed
 from pbjax.train import TrainConfig
 from pbjax.train.fit import _compile_key, _functions
 
@@ -63,16 +63,11 @@ def _batch(key, b, shape, k_moves):
 
 
 def _time(step, params, opt_state, batch, repeats):
-    t0 = time.perf_counter()
-    p, o, m = step(params, opt_state, batch)
-    jax.block_until_ready(m)
-    compile_s = time.perf_counter() - t0
+    (p, o, m), compile_s = timed(step, params, opt_state, batch)
     ts = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        p, o, m = step(p, o, batch)
-        jax.block_until_ready(m)
-        ts.append(time.perf_counter() - t0)
+        (p, o, m), seconds = timed(step, p, o, batch)
+        ts.append(seconds)
     return compile_s, statistics.median(ts)
 
 
