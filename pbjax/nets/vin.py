@@ -7,14 +7,15 @@ moves of the movement model, so one forward pass gives the policy at every cell 
 original attends to the agent's cell only; dense labels train every cell at once).
 
 The recurrence ``q = W_r * r + W_v * v`` has ``W_r * r`` computed once outside the loop and
-runs in channels-first (NCHW) layout: on the CPU this is about 2x faster for fwd+bwd than the
-textbook NHWC ``Conv([r, v])`` per iteration (``benchmarks/train_step.py``).
+runs in channels-first (NCHW) layout, about 2x faster for fwd+bwd on the CPU than the
+textbook NHWC ``Conv([r, v])`` per iteration.
 
 The map is surrounded by a ring of blocked cells before ``h`` (as wide as the ``q`` kernel's
-radius). A zero-padded ``q`` conv reads ``r = v = 0`` off the map, which is as good as or
-better than the goal's value, so the borders became attractors: a hand-set exact VIN (the
-Bellman update of the movement model written into the weights) scored 0.22 per-cell
-accuracy with zero padding and 0.99 with the ring.
+radius): a zero-padded ``q`` conv would read ``r = v = 0`` off the map, as good as the goal's
+value, and make the borders attractors.
+
+The shipped model, its training recipe and the experiments behind these choices are in
+``docs/learned-planners.md``.
 """
 
 from __future__ import annotations
