@@ -15,37 +15,30 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main", "build_parser", "parse_shape"]
+from pbjax.cliargs import parse_shape
 
-
-def parse_shape(text: str) -> tuple:
-    """``--shape`` values: ``64x64``, ``28x28x28`` (or comma-separated)."""
-    try:
-        dims = tuple(int(x) for x in text.lower().replace(",", "x").split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--shape: expected e.g. 64x64 or 28x28x28, got {text!r}") from None
-    if len(dims) not in (2, 3) or min(dims) < 2:
-        raise argparse.ArgumentTypeError(f"--shape: expected 2 or 3 sizes >= 2, got {text!r}")
-    return dims
+__all__ = ["main", "build_parser"]
 
 
 def _cmd_maps_generate(args) -> int:
     import jax
 
     from pbjax import maps, viz
+    from pbjax.moves import MOVINGAI
 
     if args.n < 1:
         raise SystemExit("--n: must be at least 1")
     shape = args.shape or ((64, 64) if args.dims == 2 else (28, 28, 28))
     key = jax.random.key(args.seed)
     t0 = time.perf_counter()
-    problems = maps.generate(args.family, key, args.n, shape=shape, min_distance=args.min_distance)
+    problems = maps.generate(args.family, key, args.n, shape=shape, movement=MOVINGAI, min_distance=args.min_distance)
     jax.block_until_ready(problems.occupancy)
     dt = time.perf_counter() - t0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = f"{args.family}_{'x'.join(map(str, shape))}_n{args.n}_seed{args.seed}"
-    settings = {"family": args.family, "n": args.n, "seed": args.seed, "shape": list(shape), "min_distance": args.min_distance}
+    settings = {"family": args.family, "n": args.n, "seed": args.seed, "shape": list(shape), "min_distance": args.min_distance,
+                "movement": MOVINGAI.to_dict()}
     data_path = out / f"{name}.npz"
     maps.save_problems(data_path, problems, metadata={"generator": settings})
     png = viz.save_png(viz.render_grid(problems, n=min(16, args.n)), out / f"{name}.png")

@@ -6,7 +6,17 @@ import numpy as np
 import pytest
 
 from pbjax import PlanResult, make_problems
-from pbjax.moves import continuous_path_is_legal, segment_cells, move_costs, moves, path_cost, path_is_legal, step_is_legal, sweep_offsets
+from pbjax.moves import (
+    MovementModel,
+    continuous_path_is_legal,
+    move_costs,
+    moves,
+    path_cost,
+    path_is_legal,
+    segment_cells,
+    step_is_legal,
+    sweep_offsets,
+)
 from pbjax.types import validate_result
 
 
@@ -29,8 +39,8 @@ def test_corner_cutting_rule():
     occ = np.zeros((3, 3), bool)
     occ[0, 1] = True
     assert not step_is_legal(occ, (0, 0), (1, 1))
-    assert step_is_legal(occ, (0, 0), (1, 1), corner_cutting=True)
-    assert not step_is_legal(occ, (0, 0), (1, 1), connectivity=4)
+    assert step_is_legal(occ, (0, 0), (1, 1), movement=MovementModel(corner_cutting=True))
+    assert not step_is_legal(occ, (0, 0), (1, 1), movement=MovementModel(connectivity=4))
     assert step_is_legal(occ, (1, 0), (2, 1))
     assert not step_is_legal(occ, (0, 0), (0, 2))  # not a unit move
     assert not step_is_legal(occ, (0, 0), (-1, 0))  # outside is blocked

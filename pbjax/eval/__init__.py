@@ -14,12 +14,13 @@ from pbjax.eval.analyses import (
     summarise_dataset,
     training_dataset_analysis,
 )
-from pbjax.eval.benchmark import RESULT_COLUMNS, Progress, benchmark, resolve_planners, time_planner
+from pbjax.eval.benchmark import RESULT_COLUMNS, Progress, benchmark, resolve_planners
 from pbjax.eval.metrics import METRICS, clearance_field, metrics, optimal_lengths
 from pbjax.eval.ompl_log import to_ompl_log
 from pbjax.eval.plots import bar_plot, plot_metrics, plot_run, save_figure, violin_plot
 from pbjax.eval.provenance import provenance
 from pbjax.eval.tables import TABLES, bootstrap_mean, summary_table, to_latex, to_markdown
+from pbjax.timing import time_planner
 
 __all__ = [
     "METRICS",

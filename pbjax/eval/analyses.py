@@ -8,7 +8,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Optional, Sequence
 
 import jax
@@ -18,6 +17,8 @@ import pandas as pd
 
 from pbjax.eval.benchmark import benchmark
 from pbjax.eval.metrics import metrics, optimal_lengths
+from pbjax.moves import MovementModel, as_movement
+from pbjax.timing import stopwatch, timed
 from pbjax.types import Problems
 
 __all__ = [
@@ -38,13 +39,14 @@ def generate_families(families: Sequence[str], key: jax.Array, n: int, *, shape=
         families = [f for f in families.split(",") if f]
     if not families:
         raise ValueError("families: give at least one map family")
-    t0 = time.perf_counter()
-    keys = jax.random.split(key, len(families))
-    batches = [maps.generate(f, k, int(n), shape=tuple(shape), **options) for f, k in zip(families, keys)]
-    problems = batches[0] if len(batches) == 1 else maps.stack_problems(batches)
-    jax.block_until_ready(problems.occupancy)
+    def make():
+        keys = jax.random.split(key, len(families))
+        batches = [maps.generate(f, k, int(n), shape=tuple(shape), **options) for f, k in zip(families, keys)]
+        return batches[0] if len(batches) == 1 else maps.stack_problems(batches)
+
+    problems, seconds = timed(make)
     settings = {"families": list(families), "n_per_family": int(n), "shape": list(shape), "options": options}
-    return problems, settings, time.perf_counter() - t0
+    return problems, settings, seconds
 
 
 def simple_analysis(
@@ -80,14 +82,14 @@ def simple_analysis(
     return benchmark(planners, problems, key=plan_key, trials=trials, out=out, generator=settings, load_time=seconds, **benchmark_options)
 
 
-def random_pairs(problems: Problems, key: jax.Array, k: int, *, connectivity: Optional[int] = None, corner_cutting: bool = False) -> Problems:
+def random_pairs(problems: Problems, key: jax.Array, k: int, *, movement: Optional[MovementModel] = None) -> Problems:
     """``k`` random connected start/goal pairs on every map of ``problems``: a batch of ``B * k``.
 
     The start is uniform over free cells; the goal uniform over the other cells reachable from
-    it under the movement model (a map without such a pair keeps start = goal).
+    it under ``movement`` (MovingAI by default; a map without such a pair keeps start = goal).
     Problem ``i * k + j`` is pair ``j`` on map ``i``; map ids, families and names are kept.
     """
-    from pbjax.planners.field import distance_field
+    from pbjax.grid import distance_field
 
     if int(k) < 1:
         raise ValueError(f"k: must be at least 1, got {k}")
@@ -101,7 +103,7 @@ def random_pairs(problems: Problems, key: jax.Array, k: int, *, connectivity: Op
     g1 = jax.random.gumbel(k_start, flat_free.shape)
     s = jnp.argmax(jnp.where(flat_free, g1, -jnp.inf), axis=1)
     start = jnp.stack(jnp.unravel_index(s, occ.shape[1:]), axis=1).astype(jnp.int32)
-    field = distance_field(occ, start, connectivity=connectivity, corner_cutting=corner_cutting).reshape(n, -1)
+    field = distance_field(occ, start, movement=as_movement(movement)).reshape(n, -1)
     reach = jnp.isfinite(field) & (field > 0)
     g2 = jax.random.gumbel(k_goal, reach.shape)
     gidx = jnp.where(jnp.any(reach, axis=1), jnp.argmax(jnp.where(reach, g2, -jnp.inf), axis=1), s)
@@ -119,8 +121,7 @@ def complex_analysis(
     shape=(64, 64),
     trials: int = 1,
     out=None,
-    connectivity: Optional[int] = None,
-    corner_cutting: bool = False,
+    movement: Optional[MovementModel] = None,
     **benchmark_options,
 ) -> pd.DataFrame:
     """Complex analysis: ``n`` maps x ``k`` random start/goal pairs each.
@@ -132,18 +133,19 @@ def complex_analysis(
       key: PRNG key or int seed (split into map, pair and planning keys).
       k: start/goal pairs per map.
       n, shape: maps per family and shape when ``maps`` names families.
-      trials, out, connectivity, corner_cutting, **benchmark_options: see
-        :func:`pbjax.eval.benchmark`.
+      trials, out, **benchmark_options: see :func:`pbjax.eval.benchmark`.
+      movement: the model the pairs are connected under and every planner is judged under
+        (see :func:`pbjax.eval.benchmark`); default: pairs connected under MovingAI, each
+        planner judged under its own model.
     """
     key = jax.random.key(key) if isinstance(key, (int, np.integer)) else key
     map_key, pair_key, plan_key = jax.random.split(key, 3)
-    t0 = time.perf_counter()
-    if isinstance(maps, Problems):
-        base, settings = maps, {"maps": "given", "n_maps": maps.batch_size}
-    else:
-        base, settings, _ = generate_families(maps, map_key, n, shape=shape)
-    problems = random_pairs(base, pair_key, k, connectivity=connectivity, corner_cutting=corner_cutting)
-    jax.block_until_ready(problems.goal)
+    with stopwatch() as load:
+        if isinstance(maps, Problems):
+            base, settings = maps, {"maps": "given", "n_maps": maps.batch_size}
+        else:
+            base, settings, _ = generate_families(maps, map_key, n, shape=shape)
+        problems = jax.block_until_ready(random_pairs(base, pair_key, k, movement=movement))
     settings.update(analysis="complex", pairs_per_map=int(k))
     return benchmark(
         planners,
@@ -151,31 +153,31 @@ def complex_analysis(
         key=plan_key,
         trials=trials,
         out=out,
-        connectivity=connectivity,
-        corner_cutting=corner_cutting,
+        movement=movement,
         generator=settings,
-        load_time=time.perf_counter() - t0,
+        load_time=load.seconds,
         **benchmark_options,
     )
 
 
-def training_dataset_analysis(problems: Problems, *, connectivity: Optional[int] = None, corner_cutting: bool = False, planner=None, key=None) -> pd.DataFrame:
+def training_dataset_analysis(problems: Problems, *, movement: Optional[MovementModel] = None, planner=None, key=None) -> pd.DataFrame:
     """Per-problem statistics of a (training) dataset.
 
     Args:
       problems: the dataset.
-      connectivity, corner_cutting: movement model of the optimum and the A* run.
+      movement: movement model of the optimum, the A* run and its metrics (MovingAI by default).
       planner: the planner whose search space and path steps are reported (default A*).
       key: PRNG key for the planner (deterministic planners ignore it).
 
     Returns:
       DataFrame with ``obstacle_ratio`` (blocked share of the original extent),
-      ``euclidean_distance`` and ``optimal_distance`` (cells x resolution; inf when
-      unsolvable), ``solvable``, ``astar_search_space`` (%), ``path_steps`` and ``family``.
+      ``euclidean_distance`` and ``optimal_distance`` (cells x resolution, moves with
+      ``movement.unit_cost``; inf when unsolvable), ``solvable``, ``astar_search_space`` (%), ``path_steps`` and ``family``.
     """
     from pbjax import planners as registry
 
-    planner = planner or registry.make("astar", connectivity=connectivity, corner_cutting=corner_cutting)
+    movement = as_movement(movement)
+    planner = planner or registry.make("astar", movement=movement)
     key = jax.random.key(0) if key is None else key
     occ = np.asarray(problems.occupancy)
     ext = np.asarray(problems.extent)
@@ -187,9 +189,9 @@ def training_dataset_analysis(problems: Problems, *, connectivity: Optional[int]
     ratio = (occ & inside).reshape(b, -1).sum(1) / np.maximum(inside.reshape(b, -1).sum(1), 1)
     res = np.asarray(problems.resolution, np.float64)
     eucl = np.linalg.norm(np.asarray(problems.goal) - np.asarray(problems.start), axis=1) * res
-    opt = np.asarray(optimal_lengths(problems, connectivity=connectivity, corner_cutting=corner_cutting), np.float64)
+    opt = np.asarray(optimal_lengths(problems, movement=movement), np.float64)
     result = planner.plan(key, problems)
-    m = {k: np.asarray(v) for k, v in metrics(problems, result, connectivity=connectivity, corner_cutting=corner_cutting, optimal=opt).items()}
+    m = {k: np.asarray(v) for k, v in metrics(problems, result, movement=movement, optimal=opt).items()}
     fams = problems.families
     return pd.DataFrame(
         {
@@ -197,7 +199,7 @@ def training_dataset_analysis(problems: Problems, *, connectivity: Optional[int]
             "family": [fams[i] if fams else "" for i in np.asarray(problems.family_id)],
             "obstacle_ratio": ratio,
             "euclidean_distance": eucl,
-            "optimal_distance": opt * res,
+            "optimal_distance": opt if movement.unit_cost else opt * res,
             "solvable": np.isfinite(opt),
             "astar_search_space": m["search_space"].astype(np.float64),
             "path_steps": np.maximum(np.asarray(result.path_len) - 1, 0).astype(np.int64),

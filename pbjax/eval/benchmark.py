@@ -9,8 +9,10 @@
   measured apart from planning time, and reads the peak memory from the compiled executable's
   memory analysis (arguments + outputs + temporaries);
 - times the planning call after ``block_until_ready``;
-- computes the nine metrics (:func:`pbjax.eval.metrics`) with the optimum and the distance
-  transform shared by all planners of a chunk;
+- computes the nine metrics (:func:`pbjax.eval.metrics`) with the distance transform shared by
+  all planners of a chunk and the optimum by all planners judged under the same movement model;
+  each planner is judged under its own model (``pbjax.planners.registry.movement_of``) unless
+  ``movement`` overrides it, and the rows say which (``movement``, ``planner_movement``);
 - with ``out``, writes one CSV per (planner, trial, chunk) atomically (temp file +
   ``os.replace``) and skips finished ones when started again, so an interrupted run resumes
   without losing or duplicating rows; at the end it writes ``results.csv`` with
@@ -19,12 +21,13 @@
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 import math
 import re
 import sys
-import time
+import warnings
 import weakref
 from pathlib import Path
 from typing import Any, Mapping, Optional, Union
@@ -38,16 +41,22 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from pbjax.eval.metrics import METRICS, clearance_field, metrics, optimal_lengths
 from pbjax.eval.provenance import provenance, write_json
 from pbjax.fileio import atomic_write_text
+from pbjax.moves import MovementModel, as_movement
 from pbjax.progress import Progress
+from pbjax.timing import timed
 from pbjax.types import Problems, validate_problems, validate_result
 
-__all__ = ["benchmark", "resolve_planners", "time_planner", "median_seconds", "Progress", "RESULT_COLUMNS"]
+__all__ = ["benchmark", "resolve_planners", "Progress", "RESULT_COLUMNS"]
+
+# columns added after the first results format; chunk files without them are still read
+_ADDED_COLUMNS = ("path_cost", "movement", "planner_movement")
 
 #: Columns of every results DataFrame, in order (metric columns as in DESIGN.md §5).
 RESULT_COLUMNS = (
     ("planner", "trial", "problem", "family", "map_id", "map_name", "seed")
     + METRICS
     + ("optimal", "expansions", "path_waypoints", "batch_time_s", "batch_size", "compile_s", "load_s", "memory_batch_mb", "chunk")
+    + _ADDED_COLUMNS
 )
 
 _MB = 1024.0 * 1024.0
@@ -138,9 +147,7 @@ class _Compiled:
 
     def __init__(self, planner, key, problems):
         fn = jax.jit(lambda k, p: planner.plan(k, p))
-        t0 = time.perf_counter()
-        self.executable = fn.lower(key, problems).compile()
-        self.compile_s = time.perf_counter() - t0
+        self.executable, self.compile_s = timed(lambda: fn.lower(key, problems).compile())
         self.memory_mb = _memory_mb(self.executable)
 
     def __call__(self, key, problems):
@@ -186,10 +193,18 @@ def _cache_for(planner) -> dict:
 
 
 class _Runner:
-    """Runs one planner: AOT-compiled for JAX planners (cached per layout), eager otherwise."""
+    """Runs one planner: AOT-compiled for JAX planners (cached per layout), eager otherwise.
 
-    def __init__(self, label: str, planner):
+    ``own`` is the planner's movement model and ``judge`` the one its metrics use, both
+    resolved for ``nd`` dimensions.
+    """
+
+    def __init__(self, label: str, planner, nd: int, movement: Optional[MovementModel]):
+        from pbjax.planners.registry import movement_of
+
         self.label, self.planner = label, planner
+        self.own = movement_of(planner).resolve(nd)
+        self.judge = self.own if movement is None else movement.resolve(nd)
         self.jax = _is_jax_planner(label, planner)
         self._cache = _cache_for(planner)
 
@@ -214,10 +229,7 @@ class _Runner:
             if self.jax:
                 call = self._cache[lk]
                 mem = call.memory_mb
-        t0 = time.perf_counter()
-        result = call(key, problems) if call is not None else self.planner.plan(key, problems)
-        result = jax.block_until_ready(result)
-        seconds = time.perf_counter() - t0
+        result, seconds = timed(call if call is not None else self.planner.plan, key, problems)
         b = result.batch_size
         per_time = np.full(b, seconds / b)
         per_mem = np.full(b, mem / b)
@@ -231,23 +243,6 @@ class _Runner:
             if "time" in extras:
                 per_time = np.asarray(extras["time"], np.float64).reshape(b)
         return result, seconds, compile_s, mem, per_time, per_mem
-
-
-def median_seconds(fn, repeats: int = 3) -> float:
-    """Median wall seconds of ``fn()`` over ``repeats`` calls, each to ``block_until_ready``
-    (no warm-up: call it once first to keep compilation out)."""
-    ts = []
-    for _ in range(int(repeats)):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
-
-
-def time_planner(planner, key, problems, *, repeats: int = 3) -> float:
-    """Median seconds of a bare ``planner.plan`` call after ``block_until_ready`` (after a warm-up)."""
-    jax.block_until_ready(planner.plan(key, problems))
-    return median_seconds(lambda: planner.plan(key, problems), repeats)
 
 
 # --------------------------------------------------------------------------------------------
@@ -270,12 +265,12 @@ def _names(problems: Problems, idx: np.ndarray, field: str) -> list:
     return [table[i] if table else f"map{i}" for i in ids]
 
 
-def _rows(label, trial, seed, chunk, lo, n_real, problems_chunk, result, m, seconds, compile_s, load_s, mem) -> pd.DataFrame:
+def _rows(runner, trial, seed, chunk, lo, n_real, problems_chunk, result, m, seconds, compile_s, load_s, mem) -> pd.DataFrame:
     m = {k: np.asarray(v)[:n_real] for k, v in jax.device_get(m).items()}
     b = problems_chunk.batch_size
     idx = np.arange(n_real)
     cols: dict[str, Any] = {
-        "planner": [label] * n_real,
+        "planner": [runner.label] * n_real,
         "trial": np.full(n_real, trial, np.int64),
         "problem": lo + idx,
         "family": _names(problems_chunk, idx, "family_id"),
@@ -293,6 +288,9 @@ def _rows(label, trial, seed, chunk, lo, n_real, problems_chunk, result, m, seco
     cols["load_s"] = np.full(n_real, load_s)
     cols["memory_batch_mb"] = np.full(n_real, mem)
     cols["chunk"] = np.full(n_real, chunk, np.int64)
+    cols["path_cost"] = m["path_cost"].astype(np.float64)
+    cols["movement"] = [runner.judge.describe()] * n_real
+    cols["planner_movement"] = [runner.own.describe()] * n_real
     return pd.DataFrame(cols, columns=list(RESULT_COLUMNS))
 
 
@@ -303,20 +301,45 @@ def _to_csv(df: pd.DataFrame) -> str:
 
 
 def _read_csv(path) -> pd.DataFrame:
-    df = pd.read_csv(path, keep_default_na=True, dtype={"planner": str, "family": str, "map_name": str})
+    text = {c: str for c in ("planner", "family", "map_name", "movement", "planner_movement")}
+    df = pd.read_csv(path, keep_default_na=True, dtype=text)
     df["family"] = df["family"].fillna("")
     return df
 
 
-def _join_csv(paths: list) -> str:
+def _fill_added(rows: str, runner) -> str:
+    """Rows of a chunk file from before :data:`_ADDED_COLUMNS` with those columns appended:
+    ``path_cost`` = ``path_length`` (those runs had Euclidean costs), ``movement`` and
+    ``planner_movement`` = the runner's (the manifest check made sure the run judged under it).
+    Every original field is kept as written."""
+    at = RESULT_COLUMNS.index("path_length")
+    buf = io.StringIO()
+    tail = csv.writer(buf, lineterminator="")
+    out = []
+    for line in rows.splitlines():
+        if not line:
+            continue
+        (fields,) = csv.reader([line])
+        buf.seek(0)
+        buf.truncate()
+        tail.writerow([fields[at], runner.judge.describe(), runner.own.describe()])
+        out.append(line + "," + buf.getvalue() + "\n")
+    return "".join(out)
+
+
+def _join_csv(units: list) -> str:
     """One CSV text from chunk files written by :func:`_to_csv`: the header of
     :data:`RESULT_COLUMNS`, then every file's rows as written (no parse and re-format:
-    serialising is the slow part)."""
+    serialising is the slow part). ``units``: ``[(path, runner)]``; files of the format before
+    :data:`_ADDED_COLUMNS` get those columns filled (:func:`_fill_added`)."""
     header = ",".join(RESULT_COLUMNS)
+    old = ",".join(RESULT_COLUMNS[: -len(_ADDED_COLUMNS)])
     parts = []
-    for path in paths:
+    for path, runner in units:
         head, _, rows = path.read_text().partition("\n")
-        if head != header:
+        if head == old:
+            rows = _fill_added(rows, runner)
+        elif head != header:
             raise ValueError(
                 f"out: {path} has columns {head!r}, expected {header!r}; it holds results of another pbjax version "
                 "(delete the folder or pick another)"
@@ -325,11 +348,29 @@ def _join_csv(paths: list) -> str:
     return header + "\n" + "".join(parts)
 
 
-def _manifest(out: Path, config: dict) -> None:
+def _movement_config(runners) -> dict:
+    """``{label: {"judged": model dict, "planner": model dict}}`` for the manifest."""
+    return {r.label: {"judged": r.judge.to_dict(), "planner": r.own.to_dict()} for r in runners}
+
+
+def _upgrade_config(old: dict, runners, nd: int) -> dict:
+    """A manifest config of the first format (flat ``connectivity`` / ``corner_cutting``, every
+    planner judged under them) in today's form; the planners' own models are the runners'."""
+    if not isinstance(old, dict) or "movement" in old or "connectivity" not in old:
+        return old
+    old = dict(old)
+    judged = MovementModel(connectivity=old.pop("connectivity"), corner_cutting=bool(old.pop("corner_cutting", False)))
+    judged = judged.resolve(nd).to_dict()
+    own = {r.label: r.own.to_dict() for r in runners}
+    old["movement"] = {label: {"judged": judged, "planner": own.get(label)} for label in old.get("planners", [])}
+    return old
+
+
+def _manifest(out: Path, config: dict, runners, nd: int) -> None:
     path = out / "manifest.json"
     if path.exists():
         old = json.loads(path.read_text())
-        if old.get("config") != json.loads(json.dumps(config, default=str)):
+        if _upgrade_config(old.get("config"), runners, nd) != json.loads(json.dumps(config, default=str)):
             raise ValueError(
                 f"out: {str(out)!r} holds results of a different run ({path} differs: "
                 f"{old.get('config')} vs {config}); pick another folder or delete it"
@@ -350,8 +391,7 @@ def benchmark(
     trials: int = 1,
     out: Union[str, Path, None] = None,
     chunk_size: Optional[int] = None,
-    connectivity: Optional[int] = None,
-    corner_cutting: bool = False,
+    movement: Optional[MovementModel] = None,
     progress: Optional[bool] = None,
     generator: Any = None,
     load_time: Optional[float] = None,
@@ -370,7 +410,10 @@ def benchmark(
         ``results.provenance.json``); started again with the same arguments, a run resumes.
       chunk_size: problems per planner call (default: the whole batch); the last chunk is
         padded to this size so every planner compiles once.
-      connectivity, corner_cutting: the movement model the metrics judge by (DESIGN.md §3).
+      movement: the :class:`pbjax.moves.MovementModel` (or its dict) every planner is judged
+        under (DESIGN.md §3). Default: each planner under its own model
+        (``pbjax.planners.registry.movement_of``, MovingAI for planners without one). A planner
+        judged under another model than its own gets a warning.
       progress: show a progress bar (default: when stderr is a terminal).
       generator: map generator / loader settings, stored in the provenance.
       load_time: seconds spent generating or loading ``problems``, stored in the provenance.
@@ -381,10 +424,19 @@ def benchmark(
       :data:`RESULT_COLUMNS`: ``time`` is seconds per problem (batch time / batch size),
       ``batch_time_s`` the whole call, ``compile_s`` the compile time (0 when reused),
       ``load_s`` the time to place the chunk on the devices, ``max_memory`` MB per problem and
-      ``memory_batch_mb`` per call.
+      ``memory_batch_mb`` per call; ``path_cost`` the cost the deviation compares
+      (:func:`pbjax.eval.metrics`), ``movement`` the model the metrics used and
+      ``planner_movement`` the planner's own (``MovementModel.describe()`` strings).
     """
     validate_problems(problems)
-    runners = [_Runner(label, p) for label, p in resolve_planners(planners)]
+    judge = None if movement is None else as_movement(movement)
+    runners = [_Runner(label, p, problems.ndim, judge) for label, p in resolve_planners(planners)]
+    for r in runners:
+        if r.judge != r.own:
+            warnings.warn(
+                f"benchmark: planner {r.label!r} follows {r.own.describe()} but is judged under {r.judge.describe()}",
+                stacklevel=2,
+            )
     if int(trials) < 1:
         raise ValueError(f"trials: must be at least 1, got {trials}")
     key, seed = _key_and_seed(key)
@@ -406,13 +458,12 @@ def benchmark(
         "chunk_size": size,
         "trials": int(trials),
         "seed": seed,
-        "connectivity": connectivity,
-        "corner_cutting": bool(corner_cutting),
+        "movement": _movement_config(runners),
         "generator": generator,
     }
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        _manifest(out, config)
+        _manifest(out, config, runners, problems.ndim)
     units = [(c, r, t) for c in range(n_chunks) for r in runners for t in range(int(trials))]
     bar = Progress(len(units), enabled=sys.stderr.isatty() if progress is None else progress)
     frames: dict = {}
@@ -422,10 +473,8 @@ def benchmark(
             bar.update(len(runners) * int(trials), f"chunk {c + 1}/{n_chunks} (done before)")
             continue
         lo, hi = c * size, min((c + 1) * size, b)
-        t0 = time.perf_counter()
-        chunk = jax.block_until_ready(_place(_pad_batch(problems[lo:hi], size), mesh))
-        load_s = time.perf_counter() - t0
-        optimal = optimal_lengths(chunk, connectivity=connectivity, corner_cutting=corner_cutting)
+        chunk, load_s = timed(lambda: _place(_pad_batch(problems[lo:hi], size), mesh))
+        optimal = {}  # per judging model
         clear = clearance_field(chunk)
         if len(todo) < len(runners) * int(trials):
             bar.update(len(runners) * int(trials) - len(todo), f"chunk {c + 1}/{n_chunks} (partly done before)")
@@ -433,26 +482,27 @@ def benchmark(
             k = jax.random.fold_in(jax.random.fold_in(key, t), c)
             result, seconds, compile_s, mem, per_time, per_mem = r(k, chunk)
             validate_result(result, chunk)
+            if r.judge not in optimal:
+                optimal[r.judge] = optimal_lengths(chunk, movement=r.judge)
             m = metrics(
                 chunk,
                 result,
-                connectivity=connectivity,
-                corner_cutting=corner_cutting,
-                optimal=optimal,
+                movement=r.judge,
+                optimal=optimal[r.judge],
                 clearance=clear,
                 time_s=per_time,
                 memory_mb=per_mem,
             )
-            df = _rows(r.label, t, seed, c, lo, hi - lo, chunk, result, m, seconds, compile_s, load_s, mem)
+            df = _rows(r, t, seed, c, lo, hi - lo, chunk, result, m, seconds, compile_s, load_s, mem)
             if out is not None:
                 atomic_write_text(_chunk_path(out, r.label, t, c), _to_csv(df))
             else:
                 frames[(r.label, t, c)] = df
             bar.update(1, f"{r.label} trial {t} chunk {c + 1}/{n_chunks}")
-    order = [(r.label, t, c) for r in runners for t in range(int(trials)) for c in range(n_chunks)]
+    order = [(r, t, c) for r in runners for t in range(int(trials)) for c in range(n_chunks)]
     if out is None:
-        return pd.concat([frames[o] for o in order], ignore_index=True)
-    text = _join_csv([_chunk_path(out, *o) for o in order])
+        return pd.concat([frames[(r.label, t, c)] for r, t, c in order], ignore_index=True)
+    text = _join_csv([(_chunk_path(out, r.label, t, c), r) for r, t, c in order])
     atomic_write_text(out / "results.csv", text)
     df = _read_csv(io.StringIO(text))
     prov = provenance(seeds={"seed": seed, "trials": int(trials)}, generator=generator, extra={"config": config, "load_time_s": load_time})

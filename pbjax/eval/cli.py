@@ -9,10 +9,11 @@ results, plots and an OMPL benchmark log.
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
-from pbjax.cli import parse_shape as _shape
+from pbjax.cliargs import add_movement_args, movement_from_args
+from pbjax.cliargs import parse_shape as _shape
+from pbjax.timing import stopwatch
 
 __all__ = ["add_parser", "run", "load_maps"]
 
@@ -42,6 +43,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="PRNG seed for maps and planners (default 0)")
     p.add_argument("--trials", type=int, default=1, help="runs per planner and problem (default 1)")
     p.add_argument("--chunk-size", type=int, default=None, help="problems per planner call (default: all at once)")
+    add_movement_args(p, what="(judge every planner under this model; default: each planner under its own)")
     p.add_argument("--table", default=None, choices=("II", "III", "IV", "full"), help="table layout (default II in 2D, IV in 3D)")
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
@@ -88,37 +90,39 @@ def run(args) -> int:
     out = Path(args.out)
     key = jax.random.key(args.seed)
     map_key, pair_key, plan_key = jax.random.split(key, 3)
-    t0 = time.perf_counter()
-    if args.maps:
-        problems = load_maps(args.maps, limit=None if args.pairs else args.n)
-        if args.pairs:
-            problems = ev.random_pairs(problems[: args.n], pair_key, args.pairs)
-        settings = {"maps": [str(m) for m in args.maps], "n": args.n, "pairs": args.pairs}
-    else:
-        shape = args.shape or _DEFAULT_SHAPE[args.dims]
-        problems, settings, _ = ev.generate_families(args.families, map_key, args.n, shape=shape)
-        if args.pairs:
-            problems = ev.random_pairs(problems, pair_key, args.pairs)
-        settings["pairs"] = args.pairs
-    jax.block_until_ready(problems.occupancy)
-    load_s = time.perf_counter() - t0
+    movement = movement_from_args(args)
+    with stopwatch() as load:
+        if args.maps:
+            problems = load_maps(args.maps, limit=None if args.pairs else args.n)
+            if args.pairs:
+                problems = ev.random_pairs(problems[: args.n], pair_key, args.pairs, movement=movement)
+            settings = {"maps": [str(m) for m in args.maps], "n": args.n, "pairs": args.pairs}
+        else:
+            shape = args.shape or _DEFAULT_SHAPE[args.dims]
+            problems, settings, _ = ev.generate_families(args.families, map_key, args.n, shape=shape)
+            if args.pairs:
+                problems = ev.random_pairs(problems, pair_key, args.pairs, movement=movement)
+            settings["pairs"] = args.pairs
+        jax.block_until_ready(problems.occupancy)
+    load_s = load.seconds
     print(f"{problems.batch_size} problems of shape {problems.shape} ready in {load_s:.1f} s; planners: {args.planners}")
-    t1 = time.perf_counter()
-    try:
-        df = ev.benchmark(
-            args.planners,
-            problems,
-            key=plan_key,
-            trials=args.trials,
-            out=out,
-            chunk_size=args.chunk_size,
-            progress=not args.quiet,
-            generator=settings,
-            load_time=load_s,
-        )
-    except (KeyError, ValueError) as e:  # unknown planner, or --out holds a different run
-        raise SystemExit(f"pbjax bench: {e.args[0] if e.args else e}") from None
-    run_s = time.perf_counter() - t1
+    with stopwatch() as run_time:
+        try:
+            df = ev.benchmark(
+                args.planners,
+                problems,
+                key=plan_key,
+                trials=args.trials,
+                out=out,
+                chunk_size=args.chunk_size,
+                movement=movement,
+                progress=not args.quiet,
+                generator=settings,
+                load_time=load_s,
+            )
+        except (KeyError, ValueError) as e:  # unknown planner, or --out holds a different run
+            raise SystemExit(f"pbjax bench: {e.args[0] if e.args else e}") from None
+    run_s = run_time.seconds
     table_name = args.table or ("IV" if problems.ndim == 3 else "II")
     by = ["family", "planner"] if df["family"].nunique() > 1 else ["planner"]
     overall = ev.summary_table(df, table_name, by=["planner"])

@@ -9,13 +9,21 @@ passed in.
 Legality, per problem:
 
 - a path whose valid waypoints are all integer cells and whose steps are all unit moves
-  (``|d|_inf <= 1``) is a *grid path* and is checked with the move rule of
-  :mod:`pbjax.moves` (connectivity and corner cutting as given, no corner cutting by default);
+  (``|d|_inf <= 1``) is a *grid path* and is checked with the move rule of the given
+  :class:`pbjax.moves.MovementModel` (:func:`pbjax.grid.step_ok`; MovingAI by default);
 - any other path is *continuous*: every segment, rasterised by the supercover rule of
   :func:`pbjax.moves.segment_cells`, must touch only free cells.
 
 The plain numpy checkers ``pbjax.moves.path_is_legal`` / ``continuous_path_is_legal`` are the
 reference these kernels are tested against.
+
+Costs: ``path_length`` is always the Euclidean length (DESIGN.md §5). The deviation compares
+``path_cost``, the path's cost under the movement model, with ``optimal``, the exact optimum
+under it. With Euclidean costs (the default) ``path_cost`` equals ``path_length``; with
+``unit_cost`` (the GPPN paper's model) both count moves: a segment ``d`` costs
+``max(|d|_inf, |d|_1 / m)`` (``m`` = the most non-zero components of a move: 2 when
+8-connected), the fewest moves that cover it, which is 1 for every non-zero move of a grid
+path and 0 for a repeated waypoint.
 """
 
 from __future__ import annotations
@@ -29,7 +37,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pbjax.moves import check_connectivity
+from pbjax.grid import blocked_at, distance_field, gather_cells, step_ok
+from pbjax.grid.legal import MAX_NONZERO
+from pbjax.moves import MovementModel, as_movement
 from pbjax.types import PlanResult, Problems, validate_result
 
 __all__ = ["METRICS", "metrics", "optimal_lengths", "clearance_field"]
@@ -47,7 +57,6 @@ METRICS = (
     "smoothness",
 )
 
-_MAX_NONZERO = {4: 1, 8: 2, 6: 1, 18: 2, 26: 3}
 _START_TOL = 1e-4  # float32 start check (the reference uses 1e-6 in float64)
 _GOAL_TOL = 0.5  # continuous paths must end within half a cell of the goal
 _EPS = 1e-5  # on-a-cell-boundary tolerance of the supercover rule in float32
@@ -55,16 +64,14 @@ _CLEARANCE_STEP = 0.5  # clearance is sampled every <= 0.5 cell along the path
 _LENGTH_RTOL = 1e-5  # relative float32 tolerance of a path length against the optimum
 
 
-def optimal_lengths(problems: Problems, *, connectivity: Optional[int] = None, corner_cutting: bool = False) -> jax.Array:
-    """Exact shortest grid path length from start to goal, in cells: ``float32[B]`` (inf if none).
+def optimal_lengths(problems: Problems, *, movement: Optional[MovementModel] = None) -> jax.Array:
+    """Exact optimal cost from start to goal: ``float32[B]`` (inf if none).
 
-    Uses ``pbjax.planners.field.distance_field`` (Dijkstra under the movement model of §3).
+    The :func:`pbjax.grid.distance_field` under ``movement`` (MovingAI by default): the
+    shortest length in cells, or the fewest moves with ``movement.unit_cost``.
     """
-    from pbjax.planners.field import distance_field
-
-    field = distance_field(problems.occupancy, problems.start, connectivity=connectivity, corner_cutting=corner_cutting)
-    b = field.shape[0]
-    return field[(jnp.arange(b),) + tuple(problems.goal.T)].astype(jnp.float32)
+    field = distance_field(problems.occupancy, problems.start, movement=as_movement(movement))
+    return gather_cells(field, problems.goal).astype(jnp.float32)
 
 
 def clearance_field(problems: Problems) -> jax.Array:
@@ -78,20 +85,31 @@ def clearance_field(problems: Problems) -> jax.Array:
 # kernels for one problem (vmapped below)
 
 
-def _blocked(occ: jax.Array, cells: jax.Array) -> jax.Array:
-    """``cells: int[..., nd]`` -> ``bool[...]``; outside the array counts as blocked."""
-    shape = jnp.asarray(occ.shape, jnp.int32)
-    outside = jnp.any((cells < 0) | (cells >= shape), axis=-1)
-    idx = tuple(jnp.clip(cells[..., k], 0, occ.shape[k] - 1) for k in range(occ.ndim))
-    return outside | occ[idx]
-
-
 def _corner_masks(nd: int) -> jax.Array:
     """``int32[2**nd, nd]``: every 0/1 choice per axis (the corners of a move's sub-box)."""
     return jnp.asarray(list(itertools.product((0, 1), repeat=nd)), jnp.int32)
 
 
-def _grid_eval(packed, path, plen, seg_valid, seglen, *, connectivity: int, corner_cutting: bool, k: int):
+def _segment_costs(d, seglen, movement: MovementModel):
+    """Cost of each segment ``d: float[..., nd]``: its Euclidean length ``seglen``, or with
+    ``unit_cost`` the fewest moves covering it, ``max(|d|_inf, |d|_1 / m)``."""
+    if not movement.unit_cost:
+        return seglen
+    a = jnp.abs(d)
+    return jnp.maximum(jnp.max(a, axis=-1), jnp.sum(a, axis=-1) / float(MAX_NONZERO[movement.connectivity]))
+
+
+def _deviation(cost, optimal, success):
+    """``(cost - optimal) / optimal * 100`` on successes (0 when the optimum is 0), else NaN."""
+    excess = cost - optimal
+    # float32 sums of 1 / sqrt2 / sqrt3 steps differ from the optimum in the last bits: an
+    # excess within float32 rounding of the length counts as optimal (deviation exactly 0)
+    excess = jnp.where(jnp.abs(excess) <= _LENGTH_RTOL * jnp.maximum(optimal, 1.0), 0.0, excess)
+    deviation = jnp.where(optimal > 0, excess / jnp.where(optimal > 0, optimal, 1.0) * 100.0, 0.0)
+    return jnp.where(success & jnp.isfinite(optimal), deviation, jnp.nan)
+
+
+def _grid_eval(packed, path, plen, seg_valid, seglen, *, movement: MovementModel, k: int):
     """Move-rule legality and clearance of a grid path (integer waypoints, unit steps).
 
     ``packed`` is the distance transform with blocked cells set to -1, so one gather of a
@@ -117,11 +135,7 @@ def _grid_eval(packed, path, plen, seg_valid, seglen, *, connectivity: int, corn
         return ~inside | (v < 0), jnp.maximum(v, 0.0)
 
     blocked, vals = gather(corners)  # [L-1, M]
-    moving = jnp.any(d != 0, axis=-1)
-    unit = jnp.all(jnp.abs(d) <= 1, axis=-1) & (jnp.sum(jnp.abs(d), axis=-1) <= _MAX_NONZERO[connectivity])
-    swept = (blocked[:, 0] | blocked[:, -1]) if corner_cutting else jnp.any(blocked, axis=-1)
-    step_ok = ~moving | (unit & ~swept)
-    legal = ~gather(cells[0])[0] & jnp.all(step_ok | ~seg_valid)
+    legal = ~gather(cells[0])[0] & jnp.all(step_ok(d, blocked, movement) | ~seg_valid)
 
     # clearance: n = ceil(len / 0.5) samples at t = j / n on every non-zero step, plus the end
     n = jnp.where(seg_valid & (seglen > 0), jnp.ceil(seglen / _CLEARANCE_STEP - 1e-6), 0.0)
@@ -167,7 +181,7 @@ def _supercover_blocked(occ, a, b, *, cap: int):
     hi = jnp.where(on_boundary, f, jnp.floor(r)).astype(jnp.int32)
     masks = _corner_masks(nd)  # [M, nd]
     cells = jnp.where(masks[None] == 1, hi[:, None, :], lo[:, None, :])  # [S, M, nd]
-    return jnp.any(_blocked(occ, cells))
+    return jnp.any(blocked_at(occ, cells))
 
 
 def _continuous_legal(occ, path, seg_valid, *, cap: int):
@@ -226,7 +240,7 @@ def _smoothness(path, seg_valid, seglen):
     return jnp.where(cnt > 0, jnp.sum(jnp.where(has_prev, ang, 0.0)) / jnp.maximum(cnt, 1), 0.0)
 
 
-def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivity, corner_cutting, cap, k, has_visited):
+def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, movement, cap, k, has_visited):
     L = path.shape[0]
     path = path.astype(jnp.float32)
     wp_valid = jnp.arange(L) < plen
@@ -234,6 +248,7 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivi
     d = path[1:] - path[:-1]
     seglen = jnp.sqrt(jnp.sum(d * d, axis=-1))
     length = jnp.sum(jnp.where(seg_valid, seglen, 0.0))
+    cost = jnp.sum(jnp.where(seg_valid, _segment_costs(d, seglen, movement), 0.0))
     start_f = start.astype(jnp.float32)
     goal_f = goal.astype(jnp.float32)
     last = jnp.where(plen > 0, path[jnp.maximum(plen - 1, 0)], start_f)
@@ -242,9 +257,7 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivi
     unit = jnp.all((jnp.max(jnp.abs(d), axis=-1) <= 1.0) | ~seg_valid)
     is_grid = integer & unit
     packed = jnp.where(occ, -1.0, edt)
-    legal, clearance = _grid_eval(
-        packed, path, plen, seg_valid, seglen, connectivity=connectivity, corner_cutting=corner_cutting, k=k
-    )
+    legal, clearance = _grid_eval(packed, path, plen, seg_valid, seglen, movement=movement, k=k)
     if cap > 0:  # some path of the batch is continuous: the general rules for those
         legal = jnp.where(is_grid, legal, _continuous_legal(occ, path, seg_valid, cap=cap))
         clearance = jnp.where(is_grid, clearance, _clearance(edt, path, plen, seg_valid, seglen, k=k))
@@ -252,13 +265,8 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivi
     left = jnp.linalg.norm(last - goal_f)
     ends = left <= _GOAL_TOL + _EPS
     success = (plen > 0) & starts & ends & legal
-
-    excess = length - optimal
-    # float32 sums of 1 / sqrt2 / sqrt3 steps differ from the optimum in the last bits: an
-    # excess within float32 rounding of the length counts as optimal (deviation exactly 0)
-    excess = jnp.where(jnp.abs(excess) <= _LENGTH_RTOL * jnp.maximum(optimal, 1.0), 0.0, excess)
-    deviation = jnp.where(optimal > 0, excess / jnp.where(optimal > 0, optimal, 1.0) * 100.0, 0.0)
-    deviation = jnp.where(success & jnp.isfinite(optimal), deviation, jnp.nan)
+    deviation = _deviation(cost, optimal, success)
+    cost_scale = 1.0 if movement.unit_cost else res  # moves are counted, lengths scaled
     if has_visited:
         free = ~occ
         search = jnp.sum(visited & free) / jnp.maximum(jnp.sum(free), 1) * 100.0
@@ -272,20 +280,21 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivi
         search_space=jnp.asarray(search, jnp.float32),
         obstacle_clearance=clearance * res,
         smoothness=_smoothness(path, seg_valid, seglen),
-        optimal=optimal * res,
+        optimal=optimal * cost_scale,
+        path_cost=cost * cost_scale,
         grid_path=is_grid,
     )
 
 
-@partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "cap", "k", "has_visited"))
-def _metrics_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivity, corner_cutting, cap, k, has_visited):
-    fn = partial(_one, connectivity=connectivity, corner_cutting=corner_cutting, cap=cap, k=k, has_visited=has_visited)
+@partial(jax.jit, static_argnames=("movement", "cap", "k", "has_visited"))
+def _metrics_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *, movement, cap, k, has_visited):
+    fn = partial(_one, movement=movement, cap=cap, k=k, has_visited=has_visited)
     vis_axis = 0 if has_visited else None
     return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, vis_axis, 0, 0, 0))(occ, start, goal, path, plen, visited, edt, res, optimal)
 
 
-@partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "total", "k", "has_visited"))
-def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *, connectivity, corner_cutting, total, k, has_visited):
+@partial(jax.jit, static_argnames=("movement", "total", "k", "has_visited"))
+def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *, movement, total, k, has_visited):
     """All metrics for a batch of grid paths, with the segments of all paths laid end to end.
 
     Paths are padded to the batch's longest one; laying the ``total`` valid segments out flat
@@ -318,10 +327,7 @@ def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, 
         return ~inside | (v < 0), jnp.maximum(v, 0.0)
 
     blocked, vals = gather(prob[:, None], corners)  # [T, M]
-    moving = jnp.any(di != 0, axis=-1)
-    unit = jnp.all(jnp.abs(di) <= 1, axis=-1) & (jnp.sum(jnp.abs(di), axis=-1) <= _MAX_NONZERO[connectivity])
-    swept = (blocked[:, 0] | blocked[:, -1]) if corner_cutting else jnp.any(blocked, axis=-1)
-    bad = valid & moving & (~unit | swept)
+    bad = valid & ~step_ok(di, blocked, movement)
     seg = partial(jax.ops.segment_sum, segment_ids=prob, num_segments=b)
     pid = jnp.arange(b)
     first = jnp.round(path[:, 0]).astype(jnp.int32)
@@ -330,6 +336,7 @@ def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, 
     legal = ~gather(pid, first)[0] & (seg(bad.astype(jnp.int32)) == 0)
 
     length = seg(jnp.where(valid, seglen, 0.0))
+    cost = seg(jnp.where(valid, _segment_costs(d, seglen, movement), 0.0))
     # clearance samples (as in _grid_eval)
     n = jnp.where(valid & (seglen > 0), jnp.minimum(jnp.ceil(seglen / _CLEARANCE_STEP - 1e-6), float(k)), 0.0)
     j = jnp.arange(k, dtype=jnp.float32)
@@ -357,10 +364,8 @@ def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, 
     starts = jnp.linalg.norm(path[:, 0] - start_f, axis=-1) <= _START_TOL
     left = jnp.linalg.norm(last - goal_f, axis=-1)
     success = (plen > 0) & starts & (left <= _GOAL_TOL + _EPS) & legal
-    excess = length - optimal
-    excess = jnp.where(jnp.abs(excess) <= _LENGTH_RTOL * jnp.maximum(optimal, 1.0), 0.0, excess)
-    deviation = jnp.where(optimal > 0, excess / jnp.where(optimal > 0, optimal, 1.0) * 100.0, 0.0)
-    deviation = jnp.where(success & jnp.isfinite(optimal), deviation, jnp.nan)
+    deviation = _deviation(cost, optimal, success)
+    cost_scale = 1.0 if movement.unit_cost else res
     if has_visited:
         axes = tuple(range(1, occ.ndim))
         free = ~occ
@@ -375,7 +380,8 @@ def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, 
         search_space=search.astype(jnp.float32),
         obstacle_clearance=clearance * res,
         smoothness=smooth,
-        optimal=optimal * res,
+        optimal=optimal * cost_scale,
+        path_cost=cost * cost_scale,
         grid_path=jnp.ones((b,), bool),
     )
 
@@ -405,8 +411,7 @@ def metrics(
     problems: Problems,
     result: PlanResult,
     *,
-    connectivity: Optional[int] = None,
-    corner_cutting: bool = False,
+    movement: Optional[MovementModel] = None,
     optimal=None,
     clearance=None,
     time_s=None,
@@ -417,10 +422,12 @@ def metrics(
     Args:
       problems: the batch, ``occupancy: bool[B, *S]``; True = blocked.
       result: the planner's ``PlanResult`` (``path: float[B, L, nd]``, ``path_len: int[B]``).
-      connectivity, corner_cutting: the movement model the grid paths are checked under and
-        the optimum is computed with (DESIGN.md §3); default 8 / 26-connected, no corner cutting.
-      optimal: ``float[B]`` optimal lengths in cells (inf = unreachable), e.g. from
-        :func:`optimal_lengths` computed once for several planners; default: computed here.
+      movement: the :class:`pbjax.moves.MovementModel` grid paths are checked under and the
+        optimum and ``path_cost`` are computed with (DESIGN.md §3); default MovingAI
+        (8 / 26-connected, no corner cutting, Euclidean costs).
+      optimal: ``float[B]`` optimal costs under ``movement`` in cells (moves with
+        ``unit_cost``; inf = unreachable), e.g. from :func:`optimal_lengths` computed once for
+        several planners; default: computed here.
       clearance: ``float[B, *S]`` Euclidean distance transform (:func:`clearance_field`);
         default: computed here.
       time_s: planning seconds per problem (scalar or ``float[B]``) measured by the runner;
@@ -428,18 +435,25 @@ def metrics(
       memory_mb: max memory per problem in MB measured by the runner; NaN when not given.
 
     Returns:
-      dict of ``[B]`` arrays: ``success`` (bool), ``path_length``, ``distance_left``, ``time``,
-      ``path_deviation`` (NaN unless successful), ``search_space`` (% of free cells; NaN when
-      ``visited`` is None), ``max_memory``, ``obstacle_clearance``, ``smoothness`` (degrees),
-      plus ``optimal`` (the reference length) and ``grid_path`` (which legality rule applied).
-      Lengths and clearance are in cells x resolution.
+      dict of ``[B]`` arrays: ``success`` (bool), ``path_length`` (Euclidean), ``distance_left``,
+      ``time``, ``path_deviation`` (% excess of ``path_cost`` over ``optimal``; NaN unless
+      successful), ``search_space`` (% of free cells; NaN when ``visited`` is None),
+      ``max_memory``, ``obstacle_clearance``, ``smoothness`` (degrees), plus ``optimal`` (the
+      optimal cost), ``path_cost`` (the path's cost under ``movement``; equal to
+      ``path_length`` with Euclidean costs) and ``grid_path`` (which legality rule applied).
+      Lengths and clearance are in cells x resolution; with ``unit_cost``, ``optimal`` and
+      ``path_cost`` are numbers of moves.
+
+    Example (a learned planner trained under the GPPN paper's model, judged under it)::
+
+        m = metrics(problems, result, movement=MovementModel(corner_cutting=True, unit_cost=True))
+        m["success"], m["path_cost"], m["path_deviation"]  # moves, % over the fewest moves
     """
     validate_result(result, problems)
-    nd = problems.ndim
-    conn = check_connectivity(nd, connectivity)
+    mm = as_movement(movement).resolve(problems.ndim)
     b = problems.batch_size
     if optimal is None:
-        optimal = optimal_lengths(problems, connectivity=conn, corner_cutting=corner_cutting)
+        optimal = optimal_lengths(problems, movement=mm)
     optimal = jnp.asarray(optimal, jnp.float32)
     if optimal.shape != (b,):
         raise ValueError(f"optimal: expected float[B={b}], got shape {tuple(optimal.shape)}")
@@ -479,12 +493,11 @@ def metrics(
         clearance,
         problems.resolution,
         optimal,
-        connectivity=conn,
-        corner_cutting=bool(corner_cutting),
+        movement=mm,
         k=int(k),
         has_visited=has_visited,
     )
     nan = jnp.full((b,), jnp.nan, jnp.float32)
     out["time"] = nan if time_s is None else jnp.broadcast_to(jnp.asarray(time_s, jnp.float32), (b,))
     out["max_memory"] = nan if memory_mb is None else jnp.broadcast_to(jnp.asarray(memory_mb, jnp.float32), (b,))
-    return {name: out[name] for name in METRICS + ("optimal", "grid_path")}
+    return {name: out[name] for name in METRICS + ("optimal", "path_cost", "grid_path")}

@@ -18,6 +18,7 @@ import pbjax.planners
 from pbjax import PlanResult, make_problems
 from pbjax import moves as mv
 from pbjax.eval import RESULT_COLUMNS, benchmark
+from pbjax.moves import MOVINGAI, MovementModel
 
 TIMING = ["time", "batch_time_s", "compile_s", "load_s"]
 # one planner object for the module: the runner caches its compiled executable per object and
@@ -158,6 +159,70 @@ def test_resume_after_interruption(tmp_path):
     first.write_text(first.read_text().replace("planner,", "planner_name,", 1))
     with pytest.raises(ValueError, match=f"{first.name}.*columns"):
         benchmark({"astar": astar, "straight": StraightLine()}, p, key=1, trials=2, chunk_size=8, out=out)
+
+
+def test_resume_results_folder_of_the_first_format(tmp_path):
+    """A folder written before the movement columns (flat connectivity / corner_cutting in the
+    manifest, chunk files without path_cost / movement / planner_movement) resumes: nothing
+    is redone and the rows come back with those columns filled."""
+    from pbjax.eval.benchmark import _ADDED_COLUMNS, _to_csv
+
+    p = _problems(n=20)
+    out = tmp_path / "old"
+    full = benchmark({"astar": ASTAR, "straight": StraightLine()}, p, key=1, chunk_size=8, out=out)
+    for f in (out / "chunks").glob("*.csv"):
+        f.write_text(_to_csv(pd.read_csv(f, dtype={"family": str}).drop(columns=list(_ADDED_COLUMNS))))
+    manifest = json.loads((out / "manifest.json").read_text())
+    del manifest["config"]["movement"]
+    manifest["config"].update(connectivity=None, corner_cutting=False)
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    (out / "results.csv").unlink()
+    again_a, again_s = Counting(ASTAR), Counting(StraightLine())
+    resumed = benchmark({"astar": again_a, "straight": again_s}, p, key=1, chunk_size=8, out=out)
+    assert again_a.calls + again_s.calls == 0
+    pd.testing.assert_frame_equal(resumed, full)
+    # the old manifest judged every planner under no corner cutting: judging under corner
+    # cutting now is another run
+    with pytest.raises(ValueError, match="different run"), pytest.warns(UserWarning):
+        benchmark({"astar": ASTAR, "straight": StraightLine()}, p, key=1, chunk_size=8, out=out,
+                  movement=MovementModel(corner_cutting=True))
+
+
+class CornerCutter:
+    """A host-side planner that follows corner cutting: steps diagonally from (0, 0) to (2, 2)."""
+
+    name = "cutter"
+    backend = "python"
+    movement = MovementModel(corner_cutting=True)
+
+    def plan(self, key, problems):
+        b = problems.batch_size
+        path = np.broadcast_to(np.array([[0, 0], [1, 1], [2, 2]], np.float32), (b, 3, 2))
+        return PlanResult(jnp.asarray(path), jnp.full(b, 3, jnp.int32), None, jnp.zeros(b, jnp.int32))
+
+
+def test_planner_judged_under_its_own_movement_model_unless_told(tmp_path):
+    occ = np.zeros((2, 4, 4), bool)
+    occ[0, 0, 1] = occ[0, 1, 0] = True  # map 0: the diagonal from (0, 0) cuts two corners
+    p = make_problems(occ, np.zeros((2, 2), int), np.full((2, 2), 2))
+    cut, strict = "8-connected, corner cutting, Euclidean", "8-connected, no corner cutting, Euclidean"
+    own = benchmark({"cutter": CornerCutter()}, p, key=0, out=tmp_path / "own")
+    assert list(own.success) == [True, True]  # judged under its own model: the cut counts
+    assert set(own.movement) == {cut} and set(own.planner_movement) == {cut}
+    assert np.allclose(own.path_cost, own.path_length) and np.allclose(own.path_length, 2 * np.sqrt(2))
+    prov = json.loads((tmp_path / "own" / "results.provenance.json").read_text())
+    assert prov["config"]["movement"]["cutter"]["judged"] == MovementModel(8, True).to_dict()
+    with pytest.warns(UserWarning, match="'cutter' follows .*corner cutting.* judged under .*no corner cutting"):
+        told = benchmark({"cutter": CornerCutter()}, p, key=0, movement=MOVINGAI)
+    assert list(told.success) == [False, True]  # under MovingAI the cut is illegal
+    assert set(told.movement) == {strict} and set(told.planner_movement) == {cut}
+    assert np.isinf(told.optimal[0]) and told.optimal[1] == pytest.approx(2 * np.sqrt(2))
+    # judged in moves (the GPPN paper's model): 2 moves, the fewest there are
+    with pytest.warns(UserWarning, match="unit cost"):
+        paper = benchmark({"cutter": CornerCutter()}, p, key=0, movement={"corner_cutting": True, "unit_cost": True})
+    assert paper.success.all() and list(paper.path_cost) == [2.0, 2.0] and list(paper.optimal) == [2.0, 2.0]
+    assert (paper.path_deviation == 0).all() and np.allclose(paper.path_length, 2 * np.sqrt(2))
+    assert set(paper.movement) == {"8-connected, corner cutting, unit cost"}
 
 
 def test_bad_arguments():

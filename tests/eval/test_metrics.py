@@ -13,6 +13,7 @@ from scipy.sparse.csgraph import dijkstra
 from pbjax import PlanResult, make_problems
 from pbjax import moves as mv
 from pbjax.eval import metrics
+from pbjax.moves import MOVINGAI, MovementModel
 
 SQ2 = math.sqrt(2.0)
 
@@ -28,19 +29,19 @@ def ref_edt(occ):
     return d[(slice(1, -1),) * occ.ndim]
 
 
-def ref_optimal(occ, start, goal, connectivity=None, corner_cutting=False):
-    """Shortest grid path length by scipy's csgraph Dijkstra on the move graph."""
+def ref_optimal(occ, start, goal, movement=MOVINGAI):
+    """Shortest grid path cost by scipy's csgraph Dijkstra on the move graph."""
     occ = np.asarray(occ, bool)
     nd = occ.ndim
     idx = np.arange(occ.size).reshape(occ.shape)
     rows, cols, w = [], [], []
     for cell in np.argwhere(~occ):
-        for d in mv.moves(nd, connectivity):
+        for d in movement.moves(nd):
             nb = cell + d
-            if mv.step_is_legal(occ, cell, nb, connectivity=connectivity, corner_cutting=corner_cutting):
+            if mv.step_is_legal(occ, cell, nb, movement=movement):
                 rows.append(idx[tuple(cell)])
                 cols.append(idx[tuple(nb)])
-                w.append(float(np.linalg.norm(d)))
+                w.append(1.0 if movement.unit_cost else float(np.linalg.norm(d)))
     g = csr_matrix((w, (rows, cols)), shape=(occ.size, occ.size))
     return float(dijkstra(g, indices=idx[tuple(start)])[idx[tuple(goal)]])
 
@@ -49,20 +50,29 @@ def ref_interp(field, p):
     return float(ndimage.map_coordinates(field, np.asarray(p, float).reshape(-1, 1), order=1, mode="nearest")[0])
 
 
-def ref_metrics(occ, start, goal, path, plen, visited=None, connectivity=None, corner_cutting=False):
+def ref_cost(p, movement=MOVINGAI):
+    """A path's cost: Euclidean length, or with unit cost the fewest moves covering each segment."""
+    if not movement.unit_cost:
+        return mv.path_cost(p)
+    most = {4: 1, 8: 2, 6: 1, 18: 2, 26: 3}[movement.connectivity_for(p.shape[1])]
+    return float(sum(max(np.abs(d).max(), np.abs(d).sum() / most) for d in np.diff(p, axis=0)))
+
+
+def ref_metrics(occ, start, goal, path, plen, visited=None, movement=MOVINGAI):
     """Plain loop implementation of DESIGN.md §5 for one problem."""
     occ = np.asarray(occ, bool)
     p = np.asarray(path, np.float64)[:plen]
     grid = plen > 0 and np.all(p == np.round(p)) and (plen < 2 or np.abs(np.diff(p, axis=0)).max() <= 1)
     if grid:
-        legal = mv.path_is_legal(occ, p, start=start, goal=goal, connectivity=connectivity, corner_cutting=corner_cutting)
+        legal = mv.path_is_legal(occ, p, start=start, goal=goal, movement=movement)
     else:
         legal = plen > 0 and mv.continuous_path_is_legal(occ, p, start=start, goal=goal)
     length = mv.path_cost(p)
+    cost = ref_cost(p, movement)
     last = p[-1] if plen else np.asarray(start, float)
     left = 0.0 if legal else float(np.linalg.norm(last - np.asarray(goal, float)))
-    opt = ref_optimal(occ, start, goal, connectivity, corner_cutting)
-    dev = (length - opt) / opt * 100 if legal and opt > 0 else (0.0 if legal else np.nan)
+    opt = ref_optimal(occ, start, goal, movement)
+    dev = (cost - opt) / opt * 100 if legal and opt > 0 else (0.0 if legal else np.nan)
     edt = ref_edt(occ)
     samples = []
     for a, b in zip(p[:-1], p[1:]):
@@ -90,6 +100,7 @@ def ref_metrics(occ, start, goal, path, plen, visited=None, connectivity=None, c
     return dict(
         success=bool(legal),
         path_length=length,
+        path_cost=cost,
         distance_left=left,
         path_deviation=dev,
         obstacle_clearance=clear,
@@ -213,10 +224,60 @@ def test_corner_cutting_rule():
     p = make_problems(occ, np.array([0, 0]), np.array([1, 1]))
     r = _result([[(0, 0), (1, 1)]])
     assert not _metrics(p, r)["success"][0]  # diagonal past a blocked orthogonal neighbour
-    assert _metrics(p, r, corner_cutting=True, optimal=[SQ2])["success"][0]
+    assert _metrics(p, r, movement=MovementModel(corner_cutting=True), optimal=[SQ2])["success"][0]
     # 4-connected: a diagonal is not a move at all
     free = make_problems(np.zeros((3, 3), bool), np.array([0, 0]), np.array([1, 1]))
-    assert not _metrics(free, r, connectivity=4, optimal=[2.0])["success"][0]
+    assert not _metrics(free, r, movement=MovementModel(connectivity=4), optimal=[2.0])["success"][0]
+
+
+PAPER = MovementModel(corner_cutting=True, unit_cost=True)  # the GPPN paper's movement model
+
+
+def test_unit_cost_hand_computed():
+    """Under unit cost a path costs its number of moves and the optimum is the fewest moves."""
+    occ = np.zeros((5, 5), bool)
+    # (0,0) -> (1,1) -> (0,2): 2 moves, 2 sqrt 2 long; the optimum is 2 moves (and 2 cells long)
+    vee = [(0, 0), (1, 1), (0, 2)]
+    p = make_problems(occ, np.array([0, 0]), np.array([0, 2]))
+    unit = _metrics(p, _result([vee]), movement=MovementModel(unit_cost=True))
+    assert unit["success"][0]
+    assert unit["path_length"][0] == pytest.approx(2 * SQ2, abs=1e-5)  # still the Euclidean length
+    assert unit["path_cost"][0] == 2.0 and unit["optimal"][0] == 2.0
+    assert unit["path_deviation"][0] == 0.0  # optimal under unit cost
+    eucl = _metrics(p, _result([vee]))
+    assert eucl["optimal"][0] == pytest.approx(2.0) and eucl["path_cost"][0] == pytest.approx(2 * SQ2, abs=1e-5)
+    assert eucl["path_deviation"][0] == pytest.approx((2 * SQ2 - 2) / 2 * 100, rel=1e-4)  # 41 % long
+    # a repeated waypoint is no move; 4 moves where 2 would do: 100 % over under unit cost
+    detour = [(0, 0), (1, 0), (1, 0), (1, 1), (1, 2), (0, 2)]
+    m = _metrics(p, _result([detour]), movement=MovementModel(unit_cost=True))
+    assert m["path_cost"][0] == 4.0 and m["path_deviation"][0] == pytest.approx(100.0)
+    # a continuous segment costs the fewest moves covering it: (0,0) -> (1,3) is 3 moves when
+    # 8-connected (1 diagonal + 2 straight), 4 when 4-connected; both optimal
+    q = make_problems(occ, np.array([0, 0]), np.array([1, 3]))
+    seg = _result([[(0.0, 0.0), (1.0, 3.0)]])
+    m8 = _metrics(q, seg, movement=MovementModel(unit_cost=True))
+    m4 = _metrics(q, seg, movement=MovementModel(connectivity=4, unit_cost=True))
+    assert not m8["grid_path"][0] and m8["success"][0]
+    assert (m8["path_cost"][0], m8["optimal"][0], m8["path_deviation"][0]) == (3.0, 3.0, 0.0)
+    assert (m4["path_cost"][0], m4["optimal"][0], m4["path_deviation"][0]) == (4.0, 4.0, 0.0)
+    assert m8["path_length"][0] == pytest.approx(math.sqrt(10), abs=1e-5)
+
+
+def test_paper_model_judges_a_learned_planners_rollouts():
+    """Corner cutting plus unit cost (GPPN paper): the cut diagonal succeeds, counted in moves;
+    under MovingAI the same path fails and the goal is unreachable."""
+    occ = np.zeros((4, 4), bool)
+    occ[0, 1] = occ[1, 0] = True  # (0, 0) leaves only diagonally, cutting two corners
+    p = make_problems(np.stack([occ] * 2), np.array([[0, 0]] * 2), np.array([[2, 2]] * 2))
+    straight = [(0, 0), (1, 1), (2, 2)]
+    wander = [(0, 0), (1, 1), (1, 2), (2, 2)]
+    m = _metrics(p, _result([straight, wander]), movement=PAPER)
+    assert list(m["success"]) == [True, True]
+    assert list(m["path_cost"]) == [2.0, 3.0] and list(m["optimal"]) == [2.0, 2.0]
+    assert m["path_deviation"] == pytest.approx([0.0, 50.0])
+    assert m["path_length"] == pytest.approx([2 * SQ2, SQ2 + 2], abs=1e-5)
+    strict = _metrics(p, _result([straight, wander]))
+    assert not strict["success"].any() and np.isinf(strict["optimal"]).all() and np.isnan(strict["path_deviation"]).all()
 
 
 def test_stops_short_distance_left():
@@ -311,8 +372,12 @@ def _random_paths(rng, occ, n_paths, kind):
     return paths
 
 
-@pytest.mark.parametrize("nd,kind", [(2, "grid"), (2, "cont"), (2, "mixed"), (3, "grid"), (3, "cont")])
-def test_random_paths_match_reference(nd, kind):
+@pytest.mark.parametrize(
+    "nd,kind,movement",
+    [(2, "grid", MOVINGAI), (2, "cont", MOVINGAI), (2, "mixed", MOVINGAI), (3, "grid", MOVINGAI), (3, "cont", MOVINGAI),
+     (2, "grid", PAPER), (2, "mixed", PAPER)],
+)
+def test_random_paths_match_reference(nd, kind, movement):
     """All-grid batches take the flat segment kernel, others the per-problem one: both checked."""
     rng = np.random.default_rng(10 + nd + (kind == "cont") + 2 * (kind == "mixed"))
     shape = (12, 12) if nd == 2 else (6, 6, 6)
@@ -332,9 +397,9 @@ def test_random_paths_match_reference(nd, kind):
         goals.append(g)
     visited = rng.random((n,) + shape) < 0.3
     p = make_problems(occ, np.stack(starts), np.stack(goals))
-    m = _metrics(p, _result(paths, visited=visited, L=16))
+    m = _metrics(p, _result(paths, visited=visited, L=16), movement=movement)
     for i in range(n):
-        ref = ref_metrics(occ[i], starts[i], goals[i], paths[i], len(paths[i]), visited[i])
+        ref = ref_metrics(occ[i], starts[i], goals[i], paths[i], len(paths[i]), visited[i], movement)
         for name, want in ref.items():
             got = m[name][i]
             if name == "success":

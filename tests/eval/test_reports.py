@@ -28,7 +28,9 @@ def _df():
                     time=0.01 * (i + 1), path_deviation=vals["path_deviation"][i], search_space=20.0 + i,
                     max_memory=1.5, obstacle_clearance=2.0, smoothness=30.0 + i, optimal=10.0, expansions=100 + i,
                     path_waypoints=8 if vals["success"][i] or i == 2 else 0, batch_time_s=0.04, batch_size=4,
-                    compile_s=1.0, load_s=0.0, memory_batch_mb=6.0, chunk=0,
+                    compile_s=1.0, load_s=0.0, memory_batch_mb=6.0, chunk=0, path_cost=10.0 + i,
+                    movement="8-connected, no corner cutting, Euclidean",
+                    planner_movement="8-connected, no corner cutting, Euclidean",
                 )
             )
     return pd.DataFrame(rows, columns=list(ev.RESULT_COLUMNS))
@@ -168,5 +170,6 @@ def test_bench_cli(tmp_path, capsys):
         assert (out / name).exists(), name
     df = pd.read_csv(out / "results.csv")
     assert len(df) == 12 and set(df.planner) == {"dijkstra", "wavefront"}
+    assert set(df.movement) == {"8-connected, no corner cutting, Euclidean"}  # each planner's own model
     with pytest.raises(SystemExit, match="--n"):
         _bench(["--n", "0", "--out", str(out)])
