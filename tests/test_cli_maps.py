@@ -15,6 +15,7 @@ def test_maps_generate_then_show(tmp_path, capsys):
     problems, meta = maps.load_problems(files[0])
     assert problems.batch_size == 6 and problems.shape == (16, 16)
     assert meta["generator"]["seed"] == 3
+    assert meta["generator"]["movement"] == {"connectivity": None, "corner_cutting": False, "unit_cost": False}
     again = maps.generate("block", __import__("jax").random.key(3), 6, shape=(16, 16))
     np.testing.assert_array_equal(np.asarray(again.occupancy), np.asarray(problems.occupancy))
     capsys.readouterr()
