@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import jax
 import jax.numpy as jnp
@@ -32,8 +31,9 @@ import pbjax
 import pbjax.maps as maps
 import pbjax.planners as planners
 from pbjax.data import data_dir
+from pbjax.grid import distance_field
 from pbjax.moves import move_costs, moves, sweep_offsets
-from pbjax.planners.field import distance_field
+from pbjax.timing import time_calls
 
 FAMILIES = ("uniform", "block", "house")
 CLASSICAL = ("graph", "sensor", "potential")
@@ -41,15 +41,8 @@ CLASSICAL = ("graph", "sensor", "potential")
 
 def timed(fn, repeats):
     """(compile+first-call seconds, median seconds over ``repeats`` further calls)."""
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t0)
-    return first, statistics.median(ts)
+    t = time_calls(fn, repeats)
+    return t.first, t.median
 
 
 # ------------------------------------------------------------------------------ the baseline
@@ -173,12 +166,7 @@ def _scipy_times(occ, st, gl, repeats):
         cols.append(idx[r + m[0], cc + m[1]])
         wts.append(np.full(len(r), c))
     g = csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w))
-    ts = []
-    for i in range(len(st)):
-        t0 = time.perf_counter()
-        dijkstra(g, indices=int(idx[tuple(st[i])]))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+    return time_calls(lambda i: dijkstra(g, indices=int(idx[tuple(st[i])])), len(st), warmup=False, index=True).median
 
 
 def section_street(args):
