@@ -4,6 +4,10 @@ results, plots and an OMPL benchmark log.
     pbjax bench --planners astar,dijkstra,wavefront --families uniform,block,house --n 100 --out results/
     pbjax bench --maps ../shared/data/movingai/street --n 200 --out results-street/
     pbjax bench --dims 3 --n 20 --out results-3d/
+    pbjax bench --planners gppn,astar --corner-cutting --unit-cost --out results-paper/  # judged in moves, corners cut
+
+Each planner is judged under its own movement model unless --connectivity / --corner-cutting /
+--unit-cost name one for all; results.csv says which (columns movement, planner_movement).
 """
 
 from __future__ import annotations
