@@ -191,6 +191,12 @@ def _solve_one(spec: Spec, occ, start, goal, extent, seed: int) -> dict:
     if out["exact"] and len(path) and not np.array_equal(path[-1], goal_f) and grid.segment_free(path[-1], goal_f):
         path = np.concatenate([path, goal_f[None]], axis=0)
         out["goal_appended"] = True
+    if len(path) and not np.array_equal(path[0], start_f):
+        # an approximate "solution" that does not begin at the start (AORRTC returns the goal
+        # alone when the goal is walled off) is no path: returning it would read as a
+        # failure with no distance left
+        path = np.zeros((0, start_f.size), np.float64)
+        out["approximate"] = False
     out["path"] = path
     out["path_checked"] = bool(len(path)) and grid.path_free(path)
     if out["exact"] and not (

@@ -50,24 +50,6 @@ NOT_REPRODUCIBLE = {"prm", "prm_star"}
 # the events JAX records for each new trace and each XLA compile
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")
 
-# known contract violations, reported and awaiting a fix in the planner (not in this test)
-KNOWN_BUGS = {
-    ("test_failure_is_data", "aorrtc"): "OMPL 2.0.1's AORRTC answers a boxed-in goal with an approximate 'path' of one "
-    "point at the goal; the adapter keeps it (approximate, path_checked) though it does not start at the start, "
-    "so eval reads a distance left of 0 for a failure",
-}
-
-
-def _cases(test):
-    """:data:`CASES`, with the known bugs of ``test`` marked as expected failures."""
-    return [
-        pytest.param(*c.values, id=c.id, marks=pytest.mark.xfail(reason=KNOWN_BUGS[test, c.values[0]]))
-        if (test, c.values[0]) in KNOWN_BUGS
-        else c
-        for c in CASES
-    ]
-
-
 # ---------------------------------------------------------------------------------------------
 # maps
 
@@ -220,7 +202,7 @@ def test_paths_are_legal_and_start_at_start(name, nd):
             )
 
 
-@pytest.mark.parametrize("name, nd", _cases("test_failure_is_data"))
+@pytest.mark.parametrize("name, nd", CASES)
 def test_failure_is_data(name, nd):
     p, res, elapsed = _cached_plan(name, nd, "unsolvable")
     validate_result(res, p)
