@@ -7,9 +7,9 @@ so there is no central list to edit when a planner is added.
 import importlib
 import pkgutil
 
-from pbjax.planners.registry import Planner, PlannerInfo, info, make, names, register, unregister
+from pbjax.planners.registry import Planner, PlannerInfo, info, make, movement_of, names, register, unregister
 
-__all__ = ["Planner", "PlannerInfo", "info", "make", "names", "register", "unregister"]
+__all__ = ["Planner", "PlannerInfo", "info", "make", "movement_of", "names", "register", "unregister"]
 
 for _m in pkgutil.iter_modules(__path__):
     if _m.name != "registry" and not _m.name.startswith("_"):

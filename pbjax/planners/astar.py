@@ -8,8 +8,10 @@ measures what A* really did.
 
 Heuristic: octile distance (2D, 8-connected), 3D octile (``sqrt 3`` corner diagonals, then
 ``sqrt 2`` edge diagonals, then straight moves; 3D, 26- and 18-connected), Manhattan distance
-for 4- and 6-connected moves. Each is the exact cost on an empty grid, so it is admissible and
-consistent.
+for 4- and 6-connected moves. With ``unit_cost`` (every move costs 1) it is the number of moves
+instead: Chebyshev distance (8- and 26-connected), ``max(max|d|, ceil(sum|d| / 2))``
+(18-connected), Manhattan (4, 6). Each is the exact cost on an empty grid, so it is admissible
+and consistent.
 
 Priority structure: an exact two-level ("square-root") priority queue. The cells of the
 map (padded with a blocked ring) are cut into ``nb`` blocks of ``bs ~ sqrt(cells)`` consecutive
@@ -32,7 +34,9 @@ instead of ``max(expansions)`` (what a ``vmap`` of a per-problem ``while_loop`` 
 that would also select the whole search state of every problem on every step). Once the
 queue is empty the unfinished lanes are compacted into 4x fewer lanes, repeatedly, so the
 slowest problem's tail runs on narrow vectors. Finished lanes only ever drop their scatters;
-results do not depend on ``lanes``. One compile per (shape, options, batch size).
+results do not depend on ``lanes``. One compile per (shape, movement model, options, batch
+size). The planner is a :class:`pbjax.planners.common.GridPlanner` around the kernel
+``_astar_jit``.
 
 Costs: ``g`` is accumulated in float32 (relative error ~1e-7 per step). The path itself is a
 shortest path up to that rounding; sum its step lengths in float64 (``pbjax.moves.path_cost``)
@@ -41,7 +45,6 @@ for an exact cost.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from typing import NamedTuple
@@ -51,62 +54,36 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from pbjax.moves import check_connectivity, move_costs, moves, sweep_offsets
-from pbjax.planners.field import default_max_len
+from pbjax.grid.legal import outgoing_move_bits
+from pbjax.moves import MOVINGAI, MovementModel
+from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
-from pbjax.types import PlanResult, Problems, validate_problems
 
-__all__ = ["AStar", "astar", "heuristic", "outgoing_move_bits", "default_max_path_len"]
+__all__ = ["astar", "heuristic"]
 
 _INF = float("inf")
 
 
-def default_max_path_len(shape) -> int:
-    """Path buffer length, as for the other grid planners (:func:`pbjax.planners.field.default_max_len`):
-    every cell for maps up to 65536 cells, else ``16 * sum(shape)``."""
-    return default_max_len(shape)
-
-
-def heuristic(delta: jax.Array, connectivity: int) -> jax.Array:
+def heuristic(delta: jax.Array, movement: MovementModel = MOVINGAI) -> jax.Array:
     """Exact empty-grid cost of an offset ``delta`` (``[..., nd]``, any sign) as float32.
 
-    Octile in 2D (8-connected), 3D octile (26- and 18-connected), Manhattan for 4 / 6.
+    Octile in 2D (8-connected), 3D octile (26- and 18-connected), Manhattan for 4 / 6; with
+    ``movement.unit_cost`` the fewest moves (Chebyshev for 8 / 26, ``max(max|d|, ceil(sum|d| / 2))``
+    for 18).
     """
     d = jnp.abs(delta).astype(jnp.float32)
+    connectivity = movement.connectivity_for(d.shape[-1])
     if connectivity in (4, 6):
         return jnp.sum(d, axis=-1)
+    if movement.unit_cost:
+        hi = jnp.max(d, axis=-1)
+        return hi if connectivity in (8, 26) else jnp.maximum(hi, jnp.ceil(jnp.sum(d, axis=-1) / 2))
     if d.shape[-1] == 2:
         lo, hi = jnp.min(d, -1), jnp.max(d, -1)
         return (hi - lo) + jnp.float32(math.sqrt(2)) * lo
     s = jnp.sort(d, axis=-1)
     d1, d2, d3 = s[..., 0], s[..., 1], s[..., 2]
     return jnp.float32(math.sqrt(3)) * d1 + jnp.float32(math.sqrt(2)) * (d2 - d1) + (d3 - d2)
-
-
-def outgoing_move_bits(free: jax.Array, mv: np.ndarray, corner_cutting: bool) -> jax.Array:
-    """Bit ``k`` of cell ``c`` is set when the move ``c -> c + mv[k]`` is legal.
-
-    Args:
-      free: ``bool[*S]``; True = free. Outside the array is blocked.
-      mv: ``int[K, nd]`` move offsets, ``K <= 31``.
-      corner_cutting: when False every cell of the move's sub-box must be free.
-
-    Returns:
-      ``int32[*S]`` bit masks (0 on blocked cells).
-    """
-    fp = jnp.pad(free, 1, constant_values=False)
-
-    def at(off):  # free[c + off] for every c
-        return fp[tuple(slice(1 + o, 1 + o + n) for o, n in zip(off, free.shape))]
-
-    bits = jnp.zeros(free.shape, jnp.int32)
-    for k, off in enumerate(mv):
-        cells = [off] if corner_cutting else list(sweep_offsets(off))
-        ok = free
-        for c in cells:
-            ok = ok & at(tuple(int(x) for x in c))
-        bits = bits | (ok.astype(jnp.int32) << k)
-    return bits
 
 
 _BIGQ = np.iinfo(np.int32).max
@@ -134,19 +111,19 @@ def _lexmin(f: jax.Array, q: jax.Array, pos_bits):
 class _Layout:
     """Static geometry of one padded map: strides, blocks, move offsets (host-side numbers)."""
 
-    def __init__(self, shape, connectivity, corner_cutting):
+    def __init__(self, shape, movement: MovementModel):
         self.shape = tuple(int(s) for s in shape)
         self.nd = len(self.shape)
-        self.conn = check_connectivity(self.nd, connectivity)
-        self.corner_cutting = bool(corner_cutting)
+        self.movement = movement.resolve(self.nd)
+        self.corner_cutting = self.movement.corner_cutting
         self.pshape = tuple(s + 2 for s in self.shape)
         self.cells = int(np.prod(self.pshape))
         self.bs = int(math.ceil(math.sqrt(self.cells)))
         self.nb = int(math.ceil(self.cells / self.bs))
         self.size = self.nb * self.bs
         self.strides = np.asarray([int(np.prod(self.pshape[i + 1 :])) for i in range(self.nd)], np.int32)
-        self.mv = moves(self.nd, self.conn)
-        self.cost = move_costs(self.nd, self.conn).astype(np.float32)
+        self.mv = self.movement.moves(self.nd)
+        self.cost = self.movement.costs(self.nd).astype(np.float32)
         self.off = (self.mv @ self.strides).astype(np.int32)
         # bits of the position in a packed (h-rank, position) tie-break key; None: no packing
         self.pos_bits = max(int(math.ceil(math.log2(max(self.bs, self.nb, 2)))), 1)
@@ -278,7 +255,7 @@ def _heuristic_tables(lay: _Layout):
     """
     grid = np.stack(np.unravel_index(np.arange(lay.cells), lay.pshape), -1).astype(np.int32)
     with jax.ensure_compile_time_eval():  # computed once while tracing, not constant-folded by XLA
-        htab = heuristic(jnp.asarray(grid), lay.conn)
+        htab = heuristic(jnp.asarray(grid), lay.movement)
         qtab = jnp.searchsorted(jnp.sort(htab), htab, side="left").astype(jnp.int32)
     return htab, qtab
 
@@ -316,7 +293,7 @@ def _search(lay: _Layout, occupancy, start, goal, lanes: int):
     """
     B = occupancy.shape[0]
     free = jnp.pad(~occupancy, [(0, 0)] + [(1, 1)] * lay.nd, constant_values=False)
-    bits = jax.vmap(lambda f: outgoing_move_bits(f, lay.mv, lay.corner_cutting))(free).reshape(B, -1)
+    bits = outgoing_move_bits(free, lay.mv, lay.corner_cutting, axis=1, dtype=jnp.int32).reshape(B, -1)
     bits = jnp.pad(bits, ((0, 0), (0, lay.size - lay.cells))).reshape(-1)
     htab, qtab = _heuristic_tables(lay)
     s, gl = jax.vmap(lay.flat)(start), jax.vmap(lay.flat)(goal)
@@ -366,9 +343,13 @@ def _trace_step(lay: _Layout, max_len: int, parent, start, carry):
     return cur, n + going.astype(jnp.int32), rev, going & ~at_start & (n + 1 < max_len)
 
 
-@functools.partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "max_len", "lanes"))
-def _astar_jit(occupancy, start, goal, *, connectivity, corner_cutting, max_len, lanes):
-    lay = _Layout(occupancy.shape[1:], connectivity, corner_cutting)
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "lanes"))
+def _astar_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, lanes: int) -> KernelOutput:
+    """Batched A*: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``.
+
+    Extras: ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``.
+    """
+    lay = _Layout(occupancy.shape[1:], movement)
     g, parent = _search(lay, occupancy, start, goal, lanes)
     closed = g < 0
     rows = jnp.arange(occupancy.shape[0])
@@ -392,60 +373,23 @@ def _astar_jit(occupancy, start, goal, *, connectivity, corner_cutting, max_len,
     visited = closed[:, : lay.cells].reshape((-1,) + lay.pshape)
     visited = visited[(slice(None),) + (slice(1, -1),) * lay.nd]
     cost = jnp.where(complete, -1.0 - g[rows, g_flat], jnp.inf)
-    return path, n, visited, st["n"], cost, st["found"] & ~complete
-
-
-@dataclasses.dataclass(frozen=True)
-class AStar:
-    """A* planner (see the module docstring). Build with ``pbjax.planners.make("astar", ...)``.
-
-    Attributes:
-      connectivity: 8 (default) or 4 in 2D; 26 (default), 18 or 6 in 3D.
-      corner_cutting: allow diagonal moves past blocked corners (default False).
-      max_path_len: path buffer length ``L`` (default :func:`default_max_path_len`); a path
-        that does not fit is reported as empty with ``extras["truncated"]`` set.
-      lanes: how many problems are searched side by side (a speed knob; results do not
-        depend on it).
-    """
-
-    connectivity: int | None = None
-    corner_cutting: bool = False
-    max_path_len: int | None = None
-    lanes: int = 256
-    name: str = "astar"
-
-    def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
-        """Plans every problem; ``key`` is ignored (A* is deterministic).
-
-        Returns:
-          ``PlanResult`` with ``path: float32[B, L, nd]``, ``path_len`` (0 when unreachable),
-          ``visited`` = closed set, ``expansions`` = its size, and extras ``cost`` (float32 g of
-          the goal, inf when unreachable) and ``truncated``.
-        """
-        del key
-        validate_problems(problems)
-        shape = problems.shape
-        conn = check_connectivity(len(shape), self.connectivity)
-        max_len = int(self.max_path_len or default_max_path_len(shape))
-        if max_len < 1:
-            raise ValueError(f"max_path_len: must be >= 1, got {self.max_path_len}")
-        path, n, visited, exp, cost, trunc = _astar_jit(
-            problems.occupancy,
-            problems.start,
-            problems.goal,
-            connectivity=conn,
-            corner_cutting=bool(self.corner_cutting),
-            max_len=max_len,
-            lanes=int(self.lanes),
-        )
-        return PlanResult(path=path, path_len=n, visited=visited, expansions=exp, extras={"cost": cost, "truncated": trunc})
+    return KernelOutput(path, n, visited, st["n"], {"cost": cost, "truncated": st["found"] & ~complete})
 
 
 @register("astar", family="graph", backend="jax", dims=(2, 3))
-def astar(
-    connectivity: int | None = None, corner_cutting: bool = False, max_path_len: int | None = None, lanes: int = 256
-) -> AStar:
-    """A* with the octile heuristic, exact two-level priority queue, batched (JAX)."""
+def astar(movement: MovementModel | None = None, max_path_len: int | None = None, lanes: int = 256) -> GridPlanner:
+    """A* with the octile heuristic, exact two-level priority queue, batched (JAX).
+
+    Args:
+      movement: the movement model (None = MovingAI); ``make`` also takes its fields one by one.
+      max_path_len: path buffer length ``L`` (default :func:`pbjax.grid.field.default_max_len`);
+        a path that does not fit is reported as empty with ``extras["truncated"]`` set.
+      lanes: how many problems are searched side by side (a speed knob; results do not
+        depend on it).
+
+    The planner's ``plan`` returns ``visited`` = closed set, ``expansions`` = its size, and
+    extras ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``.
+    """
     if int(lanes) < 1:
         raise ValueError(f"lanes: must be >= 1, got {lanes}")
-    return AStar(connectivity=connectivity, corner_cutting=corner_cutting, max_path_len=max_path_len, lanes=int(lanes))
+    return make_grid_planner("astar", _astar_jit, movement, max_path_len, options={"lanes": int(lanes)})

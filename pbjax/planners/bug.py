@@ -33,9 +33,10 @@ Termination, as in the textbook:
   no free neighbour or after ``max_steps`` moves (``extras["capped"]``).
 
 All moves are legal 8-connected moves without corner cutting (DESIGN.md §3), so paths pass
-``pbjax.moves.path_is_legal``. A failure is ``path_len = 0`` (no exception, no retry); the walked
-trajectory stays in ``path`` with its length in ``extras["trajectory_len"]``. ``visited`` = the
-3x3 sensor footprint of every cell the robot stood on; ``expansions`` = moves made.
+``pbjax.moves.path_is_legal``; the planners' ``movement`` is MovingAI's, fixed (not an option).
+A failure is ``path_len = 0`` (no exception, no retry); the walked trajectory stays in ``path``
+with its length in ``extras["trajectory_len"]``. ``visited`` = the 3x3 sensor footprint of
+every cell the robot stood on; ``expansions`` = moves made.
 
 3D maps are not supported (there is no unique boundary to follow around a 3D obstacle): they
 raise a ``ValueError`` naming the planner.
@@ -43,17 +44,18 @@ raise a ``ValueError`` naming the planner.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
+from pbjax.moves import MOVINGAI, MovementModel
+from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
-from pbjax.types import PlanResult, Problems, validate_problems
 
-__all__ = ["Bug", "bug1", "bug2"]
+__all__ = ["bug1", "bug2"]
 
 # straight headings, counter-clockwise: E, N, W, S in (row, col); left turn = +1
 _DIRS = ((0, 1), (-1, 0), (0, -1), (1, 0))
@@ -210,13 +212,19 @@ def _tick(variant: int, max_steps: int, fp, start, goal, st):
     return out
 
 
-@functools.partial(jax.jit, static_argnames=("variant", "max_steps"))
-def _bug_jit(occupancy, start, goal, *, variant, max_steps):
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "variant"))
+def _bug_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, variant: int) -> KernelOutput:
+    """Batched Bug1 / Bug2 (``variant``) on ``occupancy: bool[B, H, W]``; at most ``max_len - 1``
+    moves. ``movement`` must be the one model the robot's moves follow (8-connected, no corner
+    cutting)."""
+    if movement.connectivity != 8 or movement.corner_cutting:
+        raise ValueError(f"bug{variant}: the moves are 8-connected without corner cutting, got movement {movement}")
+    max_steps = max_len - 1
     B, H, W = occupancy.shape
     fp = jnp.pad(~occupancy, ((0, 0), (1, 1), (1, 1)), constant_values=False)
     rows = jnp.arange(B)
     ok = fp[rows, start[:, 0] + 1, start[:, 1] + 1] & fp[rows, goal[:, 0] + 1, goal[:, 1] + 1]
-    L = max_steps + 1
+    L = max_len
     z = jnp.zeros((B,), jnp.int32)
     st = dict(
         pos=start,
@@ -257,57 +265,31 @@ def _bug_jit(occupancy, start, goal, *, variant, max_steps):
         "capped": st["capped"] | (st["mode"] < _SUCCESS),
         "trajectory_len": jnp.where(ok, n + 1, 0).astype(jnp.int32),
     }
-    return path, jnp.where(success, n + 1, 0).astype(jnp.int32), visited, n, extras
+    return KernelOutput(path, jnp.where(success, n + 1, 0).astype(jnp.int32), visited, n, extras)
 
 
-@dataclasses.dataclass(frozen=True)
-class Bug:
-    """Bug1 (``variant=1``) or Bug2 (``variant=2``), see the module docstring.
-
-    Attributes:
-      variant: 1 or 2.
-      max_steps: step cap (default ``2 * prod(S)``); the path buffer holds ``max_steps + 1`` cells.
-    """
-
-    variant: int
-    max_steps: int | None = None
-
-    @property
-    def name(self) -> str:
-        return f"bug{self.variant}"
-
-    def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
-        """Runs the robot on every problem; ``key`` is ignored (deterministic).
-
-        Raises:
-          ValueError: on 3D maps (Bug1/Bug2 are defined for the plane only).
-        """
-        del key
-        if problems.ndim != 2:
-            raise ValueError(f"{self.name}: only 2D maps are supported (boundary following is planar), got a {problems.ndim}D map")
-        validate_problems(problems)
-        H, W = problems.shape
-        max_steps = int(self.max_steps if self.max_steps is not None else 2 * H * W)
-        path, n, visited, exp, extras = _bug_jit(
-            problems.occupancy, problems.start, problems.goal, variant=self.variant, max_steps=max_steps
-        )
-        return PlanResult(path=path, path_len=n, visited=visited, expansions=exp, extras=extras)
+def _default_len(shape) -> int:
+    """Path buffer length when ``max_steps`` is not given: ``2 * prod(S)`` moves, plus the start."""
+    return 2 * int(np.prod(shape)) + 1
 
 
-def _check_steps(name, max_steps):
+def _make_bug(variant: int, max_steps: int | None) -> GridPlanner:
+    """Bug``variant`` with a step cap ``max_steps`` (default ``2 * prod(S)``); the path buffer
+    holds ``max_steps + 1`` cells (the planner's ``max_path_len``)."""
+    name = f"bug{variant}"
     if max_steps is not None and int(max_steps) < 1:
         raise ValueError(f"{name}: max_steps must be >= 1, got {max_steps}")
+    max_len = None if max_steps is None else int(max_steps) + 1
+    return make_grid_planner(name, _bug_jit, MOVINGAI, max_len, options={"variant": variant}, default_len=_default_len, dims=(2,))
 
 
 @register("bug1", family="sensor", backend="jax", dims=(2,))
-def bug1(max_steps: int | None = None) -> Bug:
+def bug1(max_steps: int | None = None) -> GridPlanner:
     """Bug1: circumnavigate each obstacle, leave at its point closest to the goal (2D)."""
-    _check_steps("bug1", max_steps)
-    return Bug(1, max_steps)
+    return _make_bug(1, max_steps)
 
 
 @register("bug2", family="sensor", backend="jax", dims=(2,))
-def bug2(max_steps: int | None = None) -> Bug:
+def bug2(max_steps: int | None = None) -> GridPlanner:
     """Bug2: follow the boundary until the start-goal line is met closer to the goal (2D)."""
-    _check_steps("bug2", max_steps)
-    return Bug(2, max_steps)
+    return _make_bug(2, max_steps)

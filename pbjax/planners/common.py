@@ -1,23 +1,25 @@
 """Shared pieces of the JAX grid planners: a planner object around a batched kernel.
 
 A grid planner is a *kernel* - a pure function of arrays, compiled once per shape - plus the
-static options it was made with. :class:`GridPlanner` turns such a kernel into the planner
-interface of DESIGN.md §4 (``plan(key, problems) -> PlanResult``): it checks the problems, picks
-the path buffer length, calls the kernel and wraps its outputs. A new grid planner therefore
-only writes its kernel::
+movement model and static options it was made with. :class:`GridPlanner` turns such a kernel
+into the planner interface of DESIGN.md §4 (``plan(key, problems) -> PlanResult``): it checks
+the problems, resolves the movement model for their dimension, picks the path buffer length,
+calls the kernel and wraps its outputs. A new grid planner therefore only writes its kernel::
 
-    def my_kernel(occupancy, start, goal, *, max_len):
-        ...  # jit-compiled; shapes depend only on occupancy.shape and max_len
+    @functools.partial(jax.jit, static_argnames=("movement", "max_len"))
+    def my_kernel(occupancy, start, goal, *, movement, max_len):
+        ...  # shapes depend only on occupancy.shape and max_len
         return KernelOutput(path=..., path_len=..., visited=..., expansions=..., extras={})
 
     @register("mine")
-    def make_my_planner(connectivity=None, corner_cutting=False, max_path_len=None):
-        return make_grid_planner("mine", my_kernel, connectivity, corner_cutting, max_path_len)
+    def make_my_planner(movement=None, max_path_len=None):
+        return make_grid_planner("mine", my_kernel, movement, max_path_len)
 
-(``my_kernel`` then also takes the static ``connectivity`` and ``corner_cutting``.)
+(``movement`` reaches the kernel with a concrete connectivity, :meth:`MovementModel.resolve`;
+further static options go in ``options`` and reach it as keywords.)
 
 Helpers for kernels: :func:`reverse_paths` (a descent from the goal, reversed to run from the
-start) and :func:`gather_cells` (field values at one cell per map).
+start) and :func:`resolve_max_len`.
 """
 
 from __future__ import annotations
@@ -28,18 +30,18 @@ from typing import Callable, NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 
-from pbjax.moves import check_connectivity
-from pbjax.planners.field import default_max_len
+from pbjax.grid.field import default_max_len
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.types import PlanResult, Problems, validate_problems
 
-__all__ = ["KernelOutput", "GridPlanner", "make_grid_planner", "reverse_paths", "gather_cells", "resolve_max_len"]
+__all__ = ["KernelOutput", "GridPlanner", "make_grid_planner", "reverse_paths", "resolve_max_len"]
 
 
 class KernelOutput(NamedTuple):
     """What a grid-planner kernel returns (all with leading batch axis ``B``).
 
     Attributes:
-      path: ``int32[B, L, nd]`` cells from start to goal, padded by repeating the last cell.
+      path: ``[B, L, nd]`` cells from start to goal, padded by repeating the last cell.
       path_len: ``int32[B]`` valid cells; 0 when no path was found or it did not fit.
       visited: ``bool[B, *S]`` cells the planner expanded, or None.
       expansions: ``int32[B]`` expansion count.
@@ -53,10 +55,11 @@ class KernelOutput(NamedTuple):
     extras: dict
 
 
-def resolve_max_len(max_path_len: Optional[int], shape) -> int:
-    """The path buffer length ``L``: ``max_path_len`` if given, else :func:`default_max_len`."""
+def resolve_max_len(max_path_len: Optional[int], shape, default: Callable[[tuple], int] = default_max_len) -> int:
+    """The path buffer length ``L``: ``max_path_len`` if given, else ``default(shape)``
+    (:func:`pbjax.grid.field.default_max_len` unless told otherwise)."""
     if max_path_len is None:
-        return default_max_len(shape)
+        return int(default(tuple(shape)))
     if int(max_path_len) < 1:
         raise ValueError(f"max_path_len: must be a positive number of waypoints, got {max_path_len!r}")
     return int(max_path_len)
@@ -80,28 +83,29 @@ def reverse_paths(path: jax.Array, path_len: jax.Array) -> jax.Array:
     return jnp.take_along_axis(path, src[..., None], axis=1)
 
 
-def gather_cells(values: jax.Array, cells: jax.Array) -> jax.Array:
-    """``values[b, cells[b]]`` for each map: ``values: [B, *S]``, ``cells: int32[B, nd]`` -> ``[B]``."""
-    b = values.shape[0]
-    return values[(jnp.arange(b),) + tuple(cells.T)]
-
-
 @dataclasses.dataclass(frozen=True)
 class GridPlanner:
-    """A planner made of a batched, jit-compiled kernel and its static options.
+    """A planner made of a batched, jit-compiled kernel, its movement model and static options.
 
     Attributes:
       name: registry name.
-      kernel: ``kernel(occupancy, start, goal, *, max_len) -> KernelOutput``, jit-compiled with
-        ``max_len`` static (so it compiles once per (shape, L)).
-      max_path_len: path buffer length ``L``; None = :func:`pbjax.planners.field.default_max_len`.
-      options: the static options, for display and provenance.
+      kernel: ``kernel(occupancy, start, goal, *, movement, max_len, **options) -> KernelOutput``,
+        jit-compiled with every keyword static (so it compiles once per shape and options).
+      movement: the movement model its paths follow; ``connectivity=None`` is resolved per
+        batch (8 in 2D, 26 in 3D), so one planner object serves 2D and 3D problems.
+      max_path_len: path buffer length ``L``; None = ``default_len(S)``.
+      options: further static keyword options of the kernel (e.g. ``lanes``), shown in the repr.
+      default_len: ``L`` when ``max_path_len`` is None, from the spatial shape ``S``.
+      dims: the spatial dimensions the planner supports.
     """
 
     name: str
     kernel: Callable[..., KernelOutput]
+    movement: MovementModel = MOVINGAI
     max_path_len: Optional[int] = None
     options: dict = dataclasses.field(default_factory=dict)
+    default_len: Callable[[tuple], int] = default_max_len
+    dims: tuple = (2, 3)
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
         """Plans every problem of the batch (deterministic: ``key`` is ignored).
@@ -112,14 +116,20 @@ class GridPlanner:
 
         Returns:
           ``PlanResult`` with ``path: float32[B, L, nd]`` (integer cells), ``path_len``,
-          ``visited``, ``expansions`` and the kernel's extras. Unreachable goals give
-          ``path_len`` 0; a path longer than ``L`` gives ``path_len`` 0 and
-          ``extras["truncated"]`` True.
+          ``visited``, ``expansions`` and the kernel's extras.
+
+        Raises:
+          ValueError: a map dimension the planner does not support (naming the planner), or
+            a connectivity that does not fit it (naming ``connectivity``).
         """
         del key
+        if problems.ndim not in self.dims:
+            dims = " and ".join(f"{d}D" for d in self.dims)
+            raise ValueError(f"{self.name}: only {dims} maps are supported, got a {problems.ndim}D map")
         validate_problems(problems)
-        L = resolve_max_len(self.max_path_len, problems.shape)
-        out = self.kernel(problems.occupancy, problems.start, problems.goal, max_len=L)
+        movement = self.movement.resolve(problems.ndim)
+        L = resolve_max_len(self.max_path_len, problems.shape, self.default_len)
+        out = self.kernel(problems.occupancy, problems.start, problems.goal, movement=movement, max_len=L, **self.options)
         return PlanResult(
             path=out.path.astype(jnp.float32),
             path_len=out.path_len.astype(jnp.int32),
@@ -129,39 +139,35 @@ class GridPlanner:
         )
 
     def __repr__(self) -> str:
-        opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())
-        return f"{type(self).__name__}({self.name!r}, {opts}, max_path_len={self.max_path_len!r})"
+        opts = "".join(f", {k}={v!r}" for k, v in self.options.items())
+        return f"{type(self).__name__}({self.name!r}, movement={self.movement!r}, max_path_len={self.max_path_len!r}{opts})"
 
 
 def make_grid_planner(
     name: str,
     kernel: Callable[..., KernelOutput],
-    connectivity: Optional[int] = None,
-    corner_cutting: bool = False,
+    movement: MovementModel | None = None,
     max_path_len: Optional[int] = None,
+    *,
+    options: dict | None = None,
+    default_len: Callable[[tuple], int] = default_max_len,
+    dims: tuple = (2, 3),
 ) -> GridPlanner:
-    """A :class:`GridPlanner` for a kernel that takes the movement model as static options.
+    """A :class:`GridPlanner`, with its arguments checked now rather than at plan time.
 
     Args:
       name: registry name.
-      kernel: ``kernel(occupancy, start, goal, *, connectivity, corner_cutting, max_len)``.
-      connectivity: 4/8 (2D) or 6/18/26 (3D); None = the dimension's default (8 / 26),
-        resolved per batch, so one planner object serves 2D and 3D problems.
-      corner_cutting: allow diagonal moves past blocked cells.
-      max_path_len: path buffer length ``L`` (None = :func:`resolve_max_len`'s default).
+      kernel: ``kernel(occupancy, start, goal, *, movement, max_len, **options)``.
+      movement: a :class:`pbjax.moves.MovementModel` (or a dict of its fields); None = MovingAI.
+      max_path_len: path buffer length ``L`` (None = ``default_len(S)``).
+      options: further static keyword options for the kernel (hashable values).
+      default_len: ``L`` when ``max_path_len`` is None.
+      dims: supported spatial dimensions.
 
     Raises:
-      ValueError: an impossible connectivity (at once), or one that does not fit the
-        problems' dimension (at plan time), naming ``connectivity``.
+      ValueError / TypeError: a bad movement-model field or ``max_path_len``, naming it.
     """
-    if connectivity is not None and connectivity not in (4, 8, 6, 18, 26):
-        raise ValueError(f"connectivity: must be 4 or 8 (2D) or 6, 18 or 26 (3D), got {connectivity!r}")
+    movement = as_movement(movement, where=f"planner {name!r}: movement")
     if max_path_len is not None:
-        resolve_max_len(max_path_len, (1,))  # validates
-
-    def run(occupancy, start, goal, *, max_len):
-        conn = check_connectivity(occupancy.ndim - 1, connectivity)
-        return kernel(occupancy, start, goal, connectivity=conn, corner_cutting=bool(corner_cutting), max_len=max_len)
-
-    opts = dict(connectivity=connectivity, corner_cutting=bool(corner_cutting))
-    return GridPlanner(name, run, max_path_len=max_path_len, options=opts)
+        max_path_len = resolve_max_len(max_path_len, (1,))  # validates
+    return GridPlanner(name, kernel, movement, max_path_len, dict(options or {}), default_len, tuple(dims))

@@ -20,12 +20,12 @@ the neighbour with the lowest potential, ties going to the first move in
 A failure is reported as ``path_len = 0``; it never falls back to another planner and never
 retries. The walked trajectory stays in ``path`` (its length in ``extras["trajectory_len"]``) so
 that a "distance left" can be measured. ``visited`` = every cell whose potential the robot read
-(its positions and their legal neighbours), ``expansions`` = moves made.
+(its positions and their legal neighbours), ``expansions`` = moves made. Step costs do not
+enter the descent: the movement model's ``unit_cost`` only changes how its paths are judged.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -34,12 +34,12 @@ import numpy as np
 from jax import lax
 
 from pbjax.edt import distance_transform
-from pbjax.moves import check_connectivity, moves
-from pbjax.planners.astar import outgoing_move_bits
+from pbjax.grid.legal import outgoing_move_bits
+from pbjax.moves import MovementModel
+from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
-from pbjax.types import PlanResult, Problems, validate_problems
 
-__all__ = ["PotentialField", "potential_field", "potential"]
+__all__ = ["potential_field", "potential"]
 
 
 def potential(occupancy, goal, *, attractive=1.0, repulsive=1.0, influence=3.0) -> jax.Array:
@@ -81,21 +81,24 @@ def _step_one(off, pshape, max_steps, U, bits, goal, st):
     return nu, n + move.astype(jnp.int32), path, visited, going, stuck
 
 
-@functools.partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "max_steps", "attractive", "repulsive", "influence"))
-def _pf_jit(occupancy, start, goal, *, connectivity, corner_cutting, max_steps, attractive, repulsive, influence):
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "attractive", "repulsive", "influence"))
+def _pf_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, attractive, repulsive, influence) -> KernelOutput:
+    """Batched descent: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``; at most
+    ``max_len - 1`` moves (the path buffer holds ``max_len`` cells)."""
+    max_steps = max_len - 1
     B, shape = occupancy.shape[0], occupancy.shape[1:]
     nd = len(shape)
     pshape = tuple(s + 2 for s in shape)
     strides = np.asarray([int(np.prod(pshape[i + 1 :])) for i in range(nd)], np.int32)
-    mv = moves(nd, connectivity)
+    mv = movement.moves(nd)
     off = (mv @ strides).astype(np.int32)
     U = potential(occupancy, goal, attractive=attractive, repulsive=repulsive, influence=influence)
     U = jnp.pad(U, [(0, 0)] + [(1, 1)] * nd, constant_values=jnp.inf).reshape(B, -1)
     free = jnp.pad(~occupancy, [(0, 0)] + [(1, 1)] * nd, constant_values=False)
-    bits = jax.vmap(lambda f: outgoing_move_bits(f, mv, corner_cutting))(free).reshape(B, -1)
+    bits = outgoing_move_bits(free, mv, movement.corner_cutting, axis=1, dtype=jnp.int32).reshape(B, -1)
     flat = lambda c: jnp.sum((c + 1) * strides, -1)  # noqa: E731
     s, g = flat(start), flat(goal)
-    L = max_steps + 1
+    L = max_len
     path = jnp.broadcast_to(s[:, None], (B, L))
     visited = jnp.zeros((B, int(np.prod(pshape))), bool).at[jnp.arange(B), s].set(True)
     ok = free.reshape(B, -1)[jnp.arange(B), s]
@@ -116,48 +119,12 @@ def _pf_jit(occupancy, start, goal, *, connectivity, corner_cutting, max_steps, 
     visited = visited.reshape((B,) + pshape)[(slice(None),) + (slice(1, -1),) * nd]
     path_len = jnp.where(success, n + 1, 0).astype(jnp.int32)
     extras = {"stuck": stuck, "capped": capped, "trajectory_len": jnp.where(ok, n + 1, 0).astype(jnp.int32)}
-    return path, path_len, visited, n, extras
+    return KernelOutput(path, path_len, visited, n, extras)
 
 
-@dataclasses.dataclass(frozen=True)
-class PotentialField:
-    """Potential field descent (see the module docstring); ``make("potential_field", ...)``.
-
-    Attributes:
-      attractive: gain of the attractive (distance to goal) potential, per cell.
-      repulsive: gain ``eta`` of the repulsive potential ``eta / 2 (1/d - 1/d0)^2``.
-      influence: influence distance ``d0`` of obstacles, in cells.
-      max_steps: step cap (default ``4 * sum(S)``); the path buffer holds ``max_steps + 1``.
-      connectivity, corner_cutting: the movement model (DESIGN.md §3).
-    """
-
-    attractive: float = 1.0
-    repulsive: float = 1.0
-    influence: float = 3.0
-    max_steps: int | None = None
-    connectivity: int | None = None
-    corner_cutting: bool = False
-    name: str = "potential_field"
-
-    def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
-        """Descends the potential for every problem; ``key`` is ignored (deterministic)."""
-        del key
-        validate_problems(problems)
-        shape = problems.shape
-        conn = check_connectivity(len(shape), self.connectivity)
-        max_steps = int(self.max_steps if self.max_steps is not None else 4 * sum(shape))
-        path, n, visited, exp, extras = _pf_jit(
-            problems.occupancy,
-            problems.start,
-            problems.goal,
-            connectivity=conn,
-            corner_cutting=bool(self.corner_cutting),
-            max_steps=max_steps,
-            attractive=float(self.attractive),
-            repulsive=float(self.repulsive),
-            influence=float(self.influence),
-        )
-        return PlanResult(path=path, path_len=n, visited=visited, expansions=exp, extras=extras)
+def _default_len(shape) -> int:
+    """Path buffer length when ``max_steps`` is not given: ``4 * sum(S)`` moves, plus the start."""
+    return 4 * sum(shape) + 1
 
 
 @register("potential_field", family="potential", backend="jax", dims=(2, 3))
@@ -166,10 +133,18 @@ def potential_field(
     repulsive: float = 1.0,
     influence: float = 3.0,
     max_steps: int | None = None,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
-) -> PotentialField:
-    """Attractive + repulsive (exact EDT) potential, greedy descent; a local minimum is a failure."""
+    movement: MovementModel | None = None,
+) -> GridPlanner:
+    """Attractive + repulsive (exact EDT) potential, greedy descent; a local minimum is a failure.
+
+    Args:
+      attractive: gain of the attractive (distance to goal) potential, per cell.
+      repulsive: gain ``eta`` of the repulsive potential ``eta / 2 (1/d - 1/d0)^2``.
+      influence: influence distance ``d0`` of obstacles, in cells.
+      max_steps: step cap (default ``4 * sum(S)``); the path buffer holds ``max_steps + 1``
+        cells (the planner's ``max_path_len``).
+      movement: the movement model (None = MovingAI); ``make`` also takes its fields one by one.
+    """
     for name, val in (("attractive", attractive), ("repulsive", repulsive)):
         if not float(val) >= 0:
             raise ValueError(f"{name}: must be >= 0, got {val}")
@@ -177,4 +152,11 @@ def potential_field(
         raise ValueError(f"influence: must be > 0, got {influence}")
     if max_steps is not None and int(max_steps) < 0:
         raise ValueError(f"max_steps: must be >= 0, got {max_steps}")
-    return PotentialField(attractive, repulsive, influence, max_steps, connectivity, corner_cutting)
+    return make_grid_planner(
+        "potential_field",
+        _pf_jit,
+        movement,
+        None if max_steps is None else int(max_steps) + 1,
+        options={"attractive": float(attractive), "repulsive": float(repulsive), "influence": float(influence)},
+        default_len=_default_len,
+    )

@@ -15,30 +15,28 @@ Extras: ``truncated: bool[B]`` (path longer than ``L``: ``path_len`` 0) and
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
 import jax.numpy as jnp
 
-from pbjax.planners.common import GridPlanner, KernelOutput, gather_cells, make_grid_planner
-from pbjax.planners.field import _descend_jit, _distance_field_jit, default_chunk
+from pbjax.grid.cells import gather_cells
+from pbjax.grid.field import _descend_jit, _distance_field_jit, default_chunk
+from pbjax.moves import MovementModel
+from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
 
 __all__ = ["wavefront", "wavefront_kernel"]
 
 
-@functools.partial(jax.jit, static_argnames=("connectivity", "corner_cutting", "max_len"))
-def wavefront_kernel(occupancy, start, goal, *, connectivity: int, corner_cutting: bool, max_len: int) -> KernelOutput:
-    """Batched wavefront: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``."""
+@functools.partial(jax.jit, static_argnames=("movement", "max_len"))
+def wavefront_kernel(occupancy, start, goal, *, movement: MovementModel, max_len: int) -> KernelOutput:
+    """Batched wavefront: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``; ``movement``
+    resolved. Moves are counted whatever ``movement.unit_cost`` says."""
     shape = occupancy.shape[1:]
-    steps, _ = _distance_field_jit(
-        occupancy,
-        goal,
-        connectivity=connectivity,
-        corner_cutting=corner_cutting,
-        unit_cost=True,
-        chunk=default_chunk(shape, occupancy.shape[0]),
-    )
+    steps_model = dataclasses.replace(movement, unit_cost=True)
+    steps, _ = _distance_field_jit(occupancy, goal, movement=steps_model, chunk=default_chunk(shape, occupancy.shape[0]))
     ss = gather_cells(steps, start)
     visited = jnp.isfinite(steps) & (steps <= ss.reshape((-1,) + (1,) * len(shape)))
     path, n, truncated = _descend_jit(
@@ -46,9 +44,7 @@ def wavefront_kernel(occupancy, start, goal, *, connectivity: int, corner_cuttin
         occupancy,
         start,
         goal,
-        connectivity=connectivity,
-        corner_cutting=corner_cutting,
-        unit_cost=True,
+        movement=steps_model,
         max_len=max_len,
         use_goal=True,
         prefer_straight=True,
@@ -58,12 +54,12 @@ def wavefront_kernel(occupancy, start, goal, *, connectivity: int, corner_cuttin
 
 
 @register("wavefront", family="graph", backend="jax", dims=(2, 3))
-def wavefront(connectivity: int | None = None, corner_cutting: bool = False, max_path_len: int | None = None) -> GridPlanner:
+def wavefront(movement: MovementModel | None = None, max_path_len: int | None = None) -> GridPlanner:
     """Wavefront (PathBench): breadth-first step counts from the goal, descent from the start.
 
     Args:
-      connectivity: 4 or 8 in 2D, 6, 18 or 26 in 3D; None = 8 / 26.
-      corner_cutting: allow diagonal moves past blocked cells.
+      movement: the movement model whose moves the wave uses (None = MovingAI); the wave
+        counts moves whatever its ``unit_cost`` says, which only changes how paths are judged.
       max_path_len: path buffer length ``L`` (default as for ``dijkstra``).
     """
-    return make_grid_planner("wavefront", wavefront_kernel, connectivity, corner_cutting, max_path_len)
+    return make_grid_planner("wavefront", wavefront_kernel, movement, max_path_len)

@@ -16,7 +16,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 import pbjax.planners as planners
-from pbjax.moves import moves, path_cost, path_is_legal, step_is_legal
+from pbjax.moves import MovementModel, moves, path_cost, path_is_legal, step_is_legal
 from pbjax.planners import astar as astar_mod
 from pbjax.types import make_problems
 
@@ -25,16 +25,17 @@ from pbjax.types import make_problems
 # oracles and helpers
 
 
-def graph(occ, connectivity=None, corner_cutting=False):
+def graph(occ, connectivity=None, corner_cutting=False, unit_cost=False):
     """The legal move graph of one map, built cell by cell with the reference step checker."""
+    movement = MovementModel(connectivity=connectivity, corner_cutting=corner_cutting)
     rows, cols, w = [], [], []
     for c in np.argwhere(~occ):
         for d in moves(occ.ndim, connectivity):
             t = c + d
-            if step_is_legal(occ, c, t, connectivity=connectivity, corner_cutting=corner_cutting):
+            if step_is_legal(occ, c, t, movement=movement):
                 rows.append(np.ravel_multi_index(c, occ.shape))
                 cols.append(np.ravel_multi_index(t, occ.shape))
-                w.append(np.linalg.norm(d))
+                w.append(1.0 if unit_cost else np.linalg.norm(d))
     return csr_matrix((w, (rows, cols)), shape=(occ.size, occ.size))
 
 
@@ -53,10 +54,13 @@ def random_problems(rng, b, shape, density):
     return make_problems(occ, np.array(start), np.array(goal))
 
 
-def octile(delta, connectivity):
+def octile(delta, connectivity, unit_cost=False):
+    """The exact empty-grid cost of ``delta``: the A* heuristic (fewest moves with ``unit_cost``)."""
     d = np.sort(np.abs(np.asarray(delta, np.float64)), axis=-1)
     if connectivity in (4, 6):
         return d.sum(-1)
+    if unit_cost:  # a move changes each coordinate by at most 1, and at most 2 of them if 18-connected
+        return d[..., -1] if connectivity in (8, 26) else np.maximum(d[..., -1], np.ceil(d.sum(-1) / 2))
     if d.shape[-1] == 2:
         return d[..., 1] - d[..., 0] + math.sqrt(2) * d[..., 0]
     return math.sqrt(3) * d[..., 0] + math.sqrt(2) * (d[..., 1] - d[..., 0]) + d[..., 2] - d[..., 1]
@@ -81,11 +85,12 @@ def spread(k):
     return lambda n: sorted(set(np.linspace(0, n - 1, k).astype(int).tolist()))
 
 
-def check_against_scipy(problems, result, connectivity=None, corner_cutting=False):
+def check_against_scipy(problems, result, connectivity=None, corner_cutting=False, unit_cost=False):
     occs = np.asarray(problems.occupancy)
+    movement = MovementModel(connectivity=connectivity, corner_cutting=corner_cutting, unit_cost=unit_cost)
     for i in range(problems.batch_size):
         occ, s, g = occs[i], np.asarray(problems.start[i]), np.asarray(problems.goal[i])
-        dist = dijkstra(graph(occ, connectivity, corner_cutting), indices=np.ravel_multi_index(s, occ.shape))
+        dist = dijkstra(graph(occ, connectivity, corner_cutting, unit_cost), indices=np.ravel_multi_index(s, occ.shape))
         dist = dist.reshape(occ.shape)
         best = dist[tuple(g)]
         n = int(result.path_len[i])
@@ -96,13 +101,13 @@ def check_against_scipy(problems, result, connectivity=None, corner_cutting=Fals
             # A* exhausts the start's component: it closes exactly the reachable cells
             np.testing.assert_array_equal(visited, np.isfinite(dist))
             continue
-        assert path_is_legal(occ, result.path[i], n, start=s, goal=g, connectivity=connectivity, corner_cutting=corner_cutting)
-        cost = path_cost(result.path[i], n)
+        assert path_is_legal(occ, result.path[i], n, start=s, goal=g, movement=movement)
+        cost = n - 1 if unit_cost else path_cost(result.path[i], n)
         assert abs(cost - best) <= 1e-5 * max(best, 1.0), f"problem {i}: cost {cost} vs optimal {best}"
         # the closed set of A* with a consistent heuristic: all f < C*, none f > C*
         conn = connectivity or {2: 8, 3: 26}[occ.ndim]
         coords = np.stack(np.meshgrid(*[np.arange(n_) for n_ in occ.shape], indexing="ij"), -1)
-        f = dist + octile(coords - g, conn)
+        f = dist + octile(coords - g, conn, unit_cost)
         tol = 1e-4 * max(best, 1.0)
         assert visited[f < best - tol].all(), f"problem {i}: a cell with f < C* was not expanded"
         assert not visited[np.isinf(f) | (f > best + tol)].any(), f"problem {i}: a cell with f > C* was expanded"
@@ -116,7 +121,7 @@ def check_against_scipy(problems, result, connectivity=None, corner_cutting=Fals
 def test_registered_and_options():
     assert "astar" in planners.names()
     p = planners.make("astar", connectivity=4, corner_cutting=True)
-    assert p.connectivity == 4 and p.corner_cutting
+    assert p.movement == MovementModel(connectivity=4, corner_cutting=True)
     with pytest.raises(TypeError, match="astar"):
         planners.make("astar", heuristic="zero")
     with pytest.raises(ValueError, match="lanes"):
@@ -134,13 +139,15 @@ def test_registered_and_options():
         ((7, 8, 9), 0.3, {}),
         pytest.param((6, 6, 6), 0.3, {"connectivity": 6}, marks=pytest.mark.slow),
         pytest.param((6, 7, 6), 0.25, {"connectivity": 18, "corner_cutting": True}, marks=pytest.mark.slow),
+        ((16, 18), 0.3, {"unit_cost": True}),
+        pytest.param((6, 7, 6), 0.25, {"connectivity": 18, "unit_cost": True}, marks=pytest.mark.slow),
     ],
 )
 def test_costs_and_closed_set_vs_scipy(shape, density, options):
     rng = np.random.default_rng(abs(hash((shape, density))) % 2**32)
     problems = random_problems(rng, 12, shape, density)
     result = planners.make("astar", lanes=4, **options).plan(jax.random.key(0), problems)
-    check_against_scipy(problems, result, options.get("connectivity"), options.get("corner_cutting", False))
+    check_against_scipy(problems, result, options.get("connectivity"), options.get("corner_cutting", False), options.get("unit_cost", False))
 
 
 def test_lanes_do_not_change_results():

@@ -8,7 +8,7 @@ import pbjax.maps as maps
 import pbjax.planners as planners
 from field_oracle import random_maps, scipy_field
 from pbjax import make_problems
-from pbjax.moves import path_cost, path_is_legal
+from pbjax.moves import MovementModel, path_cost, path_is_legal
 from pbjax.types import validate_result
 
 
@@ -35,7 +35,7 @@ def _check(p, r, conn=None, cc=False):
             vis = np.isfinite(ref)  # Dijkstra runs until its queue is empty
         else:
             path = np.asarray(r.path[i])
-            assert path_is_legal(occ[i], path, n, start=st[i], goal=gl[i], connectivity=conn, corner_cutting=cc)
+            assert path_is_legal(occ[i], path, n, start=st[i], goal=gl[i], movement=MovementModel(connectivity=conn, corner_cutting=cc))
             assert abs(path_cost(path, n) - opt) <= 1e-9 * max(opt, 1)
             assert (path[n:] == path[n - 1]).all()
             vis = np.isfinite(ref) & (ref <= opt + 1e-4 * max(1, opt))
@@ -68,6 +68,23 @@ def test_random_3d_matches_scipy():
     _check(p, r)
     r = planners.make("dijkstra", connectivity=6).plan(jax.random.key(0), p)
     _check(p, r, 6)
+
+
+def test_unit_cost_counts_moves():
+    # under a unit-cost movement model Dijkstra finds the fewest moves (scipy BFS on the same graph)
+    occ, _ = random_maps(23, 6, (15, 17))
+    p = _problems(occ, np.random.default_rng(4))
+    r = planners.make("dijkstra", unit_cost=True).plan(jax.random.key(0), p)
+    validate_result(r, p)
+    occ, st, gl = map(np.asarray, (p.occupancy, p.start, p.goal))
+    for i in range(len(occ)):
+        steps = scipy_field(occ[i], st[i], 8, unit_cost=True)[tuple(gl[i])]
+        n = int(r.path_len[i])
+        if np.isinf(steps):
+            assert n == 0
+            continue
+        assert path_is_legal(occ[i], r.path[i], n, start=st[i], goal=gl[i])
+        assert n - 1 == steps and float(r.extras["cost"][i]) == steps
 
 
 def test_unreachable_goal_gives_empty_path():

@@ -1,4 +1,4 @@
-"""Distance-field kernel and descent against scipy's Dijkstra and hand-computed cases."""
+"""``pbjax.grid.field``: distance-field kernel and descent against scipy's Dijkstra and hand-computed cases."""
 
 import math
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from field_oracle import random_maps, scipy_field
-from pbjax.moves import path_cost, path_is_legal
-from pbjax.planners import field as F
+from pbjax.grid import field as F
+from pbjax.moves import MovementModel, path_cost, path_is_legal
 
 SQ2, SQ3 = math.sqrt(2), math.sqrt(3)
 
@@ -30,11 +30,11 @@ def test_hand_computed_2d():
     assert d[1, 0] == 1 and abs(d[1, 1] - 2) < 1e-6  # around the corner: down, right
     assert abs(d[2, 1] - (1 + SQ2)) < 1e-6 and abs(d[2, 2] - (2 + SQ2)) < 1e-6
     assert d[1, 2] == 3 and d[0, 2] == 4  # (1,1)->(0,2) would cut the blocked (0,1)
-    dc = np.asarray(F.distance_field(occ, src, corner_cutting=True))[0]
+    dc = np.asarray(F.distance_field(occ, src, movement=MovementModel(corner_cutting=True)))[0]
     assert abs(dc[1, 1] - SQ2) < 1e-6 and abs(dc[0, 2] - 2 * SQ2) < 1e-6
-    d4 = np.asarray(F.distance_field(occ, src, connectivity=4))[0]
+    d4 = np.asarray(F.distance_field(occ, src, movement=MovementModel(connectivity=4)))[0]
     assert d4[2, 2] == 4 and d4[0, 2] == 4
-    du = np.asarray(F.distance_field(occ, src, unit_cost=True))[0]
+    du = np.asarray(F.distance_field(occ, src, movement=MovementModel(unit_cost=True)))[0]
     assert du[1, 1] == 2 and du[2, 2] == 3 and du[0, 2] == 4
 
 
@@ -46,7 +46,7 @@ def test_hand_computed_3d_corner_rule():
     occ[0, 0, 0, 1] = True  # a cell of the corner move's box
     d = np.asarray(F.distance_field(occ, src))[0]
     assert abs(d[1, 1, 1] - (1 + SQ2)) < 1e-6
-    d6 = np.asarray(F.distance_field(occ, src, connectivity=6))[0]
+    d6 = np.asarray(F.distance_field(occ, src, movement=MovementModel(connectivity=6)))[0]
     assert d6[1, 1, 1] == 3
 
 
@@ -62,7 +62,7 @@ def test_blocked_or_outside_source_gives_inf():
 )
 def test_matches_scipy_2d(conn, cc, unit):
     occ, src = random_maps(1, 12, (23, 31))
-    d = F.distance_field(occ, src, connectivity=conn, corner_cutting=cc, unit_cost=unit)
+    d = F.distance_field(occ, src, movement=MovementModel(connectivity=conn, corner_cutting=cc, unit_cost=unit))
     for i in range(len(occ)):
         _compare(d[i], scipy_field(occ[i], src[i], conn, cc, unit))
 
@@ -70,7 +70,7 @@ def test_matches_scipy_2d(conn, cc, unit):
 @pytest.mark.parametrize("conn,cc", [(26, False), (18, False), (6, False), (26, True)])
 def test_matches_scipy_3d(conn, cc):
     occ, src = random_maps(2, 6, (9, 11, 10))
-    d = F.distance_field(occ, src, connectivity=conn, corner_cutting=cc)
+    d = F.distance_field(occ, src, movement=MovementModel(connectivity=conn, corner_cutting=cc))
     for i in range(len(occ)):
         _compare(d[i], scipy_field(occ[i], src[i], conn, cc))
 
@@ -108,7 +108,7 @@ def test_bad_inputs_name_the_argument():
     with pytest.raises(TypeError, match="occupancy"):
         F.distance_field(occ.astype(np.int32), np.zeros((2, 2), np.int32))
     with pytest.raises(ValueError, match="connectivity"):
-        F.distance_field(occ, np.zeros((2, 2), np.int32), connectivity=6)
+        F.distance_field(occ, np.zeros((2, 2), np.int32), movement=MovementModel(connectivity=6))
     with pytest.raises(ValueError, match="field"):
         F.descend(np.zeros((2, 3, 3), np.float32), np.zeros((2, 2), np.int32), occupancy=occ)
 
@@ -135,11 +135,11 @@ def test_descend_tie_breaking_rule():
     # empty 3x3, unit step counts from (2, 0); from (0, 1) both (1, 0) (diagonal, move
     # (1,-1), 6th in moves() order) and (1, 1) (straight, move (1,0), 7th) have 1 step left.
     occ = np.zeros((1, 3, 3), bool)
-    d = F.distance_field(occ, np.array([[2, 0]], np.int32), unit_cost=True)
+    d = F.distance_field(occ, np.array([[2, 0]], np.int32), movement=MovementModel(unit_cost=True))
     start = np.array([[0, 1]], np.int32)
-    path, n = F.descend(d, start, occupancy=occ, unit_cost=True)
+    path, n = F.descend(d, start, occupancy=occ, movement=MovementModel(unit_cost=True))
     assert np.asarray(path[0, : int(n[0])]).tolist() == [[0, 1], [1, 0], [2, 0]]  # first in order
-    path, n = F.descend(d, start, occupancy=occ, unit_cost=True, prefer_straight=True)
+    path, n = F.descend(d, start, occupancy=occ, movement=MovementModel(unit_cost=True), prefer_straight=True)
     assert np.asarray(path[0, : int(n[0])]).tolist() == [[0, 1], [1, 1], [2, 0]]  # straight first
     # with Euclidean scores on the Euclidean field from (2, 2), (0, 0) -> (1, 1) is the unique best
     de = F.distance_field(occ, np.array([[2, 2]], np.int32))

@@ -7,7 +7,7 @@ import pbjax.maps as maps
 import pbjax.planners as planners
 from field_oracle import random_maps, scipy_field
 from pbjax import make_problems
-from pbjax.moves import path_cost, path_is_legal
+from pbjax.moves import MovementModel, path_cost, path_is_legal
 from pbjax.types import validate_result
 
 
@@ -23,7 +23,7 @@ def _check(p, r, conn=8, cc=False):
             assert n == 0
             continue
         path = np.asarray(r.path[i])
-        assert path_is_legal(occ[i], path, n, start=st[i], goal=gl[i], connectivity=conn, corner_cutting=cc)
+        assert path_is_legal(occ[i], path, n, start=st[i], goal=gl[i], movement=MovementModel(connectivity=conn, corner_cutting=cc))
         assert n - 1 == steps[tuple(st[i])]  # breadth-first: the fewest moves
         vis = np.isfinite(steps) & (steps <= steps[tuple(st[i])])
         assert np.array_equal(np.asarray(r.visited[i]), vis)
