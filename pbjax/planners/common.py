@@ -138,6 +138,10 @@ class GridPlanner:
             extras=dict(out.extras),
         )
 
+    def __hash__(self) -> int:  # options is a dict; its values are hashable static options
+        opts = tuple(sorted(self.options.items()))
+        return hash((self.name, self.kernel, self.movement, self.max_path_len, opts, self.default_len, self.dims))
+
     def __repr__(self) -> str:
         opts = "".join(f", {k}={v!r}" for k, v in self.options.items())
         return f"{type(self).__name__}({self.name!r}, movement={self.movement!r}, max_path_len={self.max_path_len!r}{opts})"

@@ -147,7 +147,9 @@ def test_costs_and_closed_set_vs_scipy(shape, density, options):
     rng = np.random.default_rng(abs(hash((shape, density))) % 2**32)
     problems = random_problems(rng, 12, shape, density)
     result = planners.make("astar", lanes=4, **options).plan(jax.random.key(0), problems)
-    check_against_scipy(problems, result, options.get("connectivity"), options.get("corner_cutting", False), options.get("unit_cost", False))
+    check_against_scipy(
+        problems, result, options.get("connectivity"), options.get("corner_cutting", False), options.get("unit_cost", False)
+    )
 
 
 def test_lanes_do_not_change_results():

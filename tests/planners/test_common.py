@@ -45,6 +45,8 @@ def test_bug_moves_are_fixed(name):
 def test_repr_and_step_caps():
     r = repr(planners.make("astar", connectivity=4, lanes=8))
     assert "'astar'" in r and "connectivity=4" in r and "lanes=8" in r
+    a, b = planners.make("astar", lanes=8), planners.make("astar", lanes=8)
+    assert a == b and hash(a) == hash(b) and a != planners.make("astar", lanes=4)  # usable as keys
     assert planners.make("potential_field", max_steps=5).max_path_len == 6  # the start plus 5 moves
     assert planners.make("bug1", max_steps=7).max_path_len == 8
     with pytest.raises(ValueError, match="max_path_len"):
