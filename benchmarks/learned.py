@@ -55,7 +55,7 @@ def main(argv=None) -> int:
         cap = p.cap(problems.shape)
 
         def roll():
-            return rollout(logits, legal, problems.start, problems.goal, max_steps=cap, connectivity=p.config.connectivity)
+            return rollout(logits, legal, problems.start, problems.goal, max_steps=cap, movement=p.movement)
 
         jax.block_until_ready(roll())  # its own compile (a call outside plan's batching)
         t_roll = median_seconds(roll, args.repeats)

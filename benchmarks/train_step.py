@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pbjax.moves import moves
-from pbjax.nets import grid_inputs
+from pbjax.nets import GPPNConfig, VINConfig, grid_inputs
 from pbjax.timing import timed
 from pbjax.train import TrainConfig
 from pbjax.train.fit import _compile_key, _functions
@@ -72,11 +72,13 @@ def _time(step, params, opt_state, batch, repeats):
 
 
 def _plain_step(cfg, key):
-    from pbjax.train.fit import make_optimizer, make_train_step, pure_apply
+    from pbjax.train.fit import make_train_step, pure_apply
+    from pbjax.train.optim import make_optimizer
 
-    model = PlainVIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, rngs=nnx.Rngs(params=jax.random.key(0, impl="rbg")))
+    m = cfg.model
+    model = PlainVIN(k=m.k, h_channels=m.channels, q_channels=m.q_channels, rngs=nnx.Rngs(params=jax.random.key(0, impl="rbg")))
     apply, params = pure_apply(model)
-    tx = make_optimizer(cfg)
+    tx = make_optimizer(cfg.optim)
     return make_train_step(apply, tx, cfg), params, tx.init(params)
 
 
@@ -91,29 +93,29 @@ def main(argv=None):
     a = ap.parse_args(argv)
     shape = tuple(int(x) for x in a.shape.split("x"))
     configs = [
-        ("vin K=40 150ch", TrainConfig(model="vin", k=40, channels=150)),
-        ("vin K=40 32ch", TrainConfig(model="vin", k=40, channels=32)),
-        ("vin K=20 32ch", TrainConfig(model="vin", k=20, channels=32)),
-        ("gppn K=20 32h F=5", TrainConfig(model="gppn", k=20, channels=32, kernel=5)),
-        ("gppn K=16 16h F=5", TrainConfig(model="gppn", k=16, channels=16, kernel=5)),
-        ("gppn K=16 16h F=5 4in", TrainConfig(model="gppn", k=16, channels=16, kernel=5, lstm_inputs=4)),
-        ("gppn K=24 16h F=7 4in", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4)),
-        ("gppn K=24 F=7 4in goal", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True)),
-        ("gppn ... goal head3", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
-                                            policy_kernel=3)),
-        ("gppn ... head3 deep4", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
-                                             policy_kernel=3, deep_every=4)),
-        ("gppn ... head3 deep2", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
-                                             policy_kernel=3, deep_every=2)),
-        ("gppn ... value deep2", TrainConfig(model="gppn", k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
-                                             value_head=True, deep_every=2)),
-        ("gppn K=48 F=3 value deep2", TrainConfig(model="gppn", k=48, channels=16, kernel=3, lstm_inputs=4, goal_every_step=True,
-                                                  value_head=True, deep_every=2, deep_speed=1.0)),
+        ("vin K=40 150ch", TrainConfig(model=VINConfig(k=40, channels=150))),
+        ("vin K=40 32ch", TrainConfig(model=VINConfig(k=40, channels=32))),
+        ("vin K=20 32ch", TrainConfig(model=VINConfig(k=20, channels=32))),
+        ("gppn K=20 32h F=5", TrainConfig(model=GPPNConfig(k=20, channels=32, kernel=5))),
+        ("gppn K=16 16h F=5", TrainConfig(model=GPPNConfig(k=16, channels=16, kernel=5))),
+        ("gppn K=16 16h F=5 4in", TrainConfig(model=GPPNConfig(k=16, channels=16, kernel=5, lstm_inputs=4))),
+        ("gppn K=24 16h F=7 4in", TrainConfig(model=GPPNConfig(k=24, channels=16, kernel=7, lstm_inputs=4))),
+        ("gppn K=24 F=7 4in goal", TrainConfig(model=GPPNConfig(k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True))),
+        ("gppn ... goal head3", TrainConfig(model=GPPNConfig(k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
+                                            policy_kernel=3))),
+        ("gppn ... head3 deep4", TrainConfig(model=GPPNConfig(k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
+                                             policy_kernel=3, deep_every=4))),
+        ("gppn ... head3 deep2", TrainConfig(model=GPPNConfig(k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
+                                             policy_kernel=3, deep_every=2))),
+        ("gppn ... value deep2", TrainConfig(model=GPPNConfig(k=24, channels=16, kernel=7, lstm_inputs=4, goal_every_step=True,
+                                             value_head=True, deep_every=2))),
+        ("gppn K=48 F=3 value deep2", TrainConfig(model=GPPNConfig(k=48, channels=16, kernel=3, lstm_inputs=4, goal_every_step=True,
+                                                  value_head=True, deep_every=2, deep_speed=1.0))),
     ]
     if a.only:
         configs = [c for c in configs if a.only in c[0]]
     if a.full_gppn:
-        configs.append(("gppn K=20 150h F=9", TrainConfig(model="gppn", k=20, channels=150, kernel=9)))
+        configs.append(("gppn K=20 150h F=9", TrainConfig(model=GPPNConfig(k=20, channels=150, kernel=9))))
     batch = _batch(jax.random.key(0), a.batch, shape, 8)
     print(f"device {jax.devices()[0].device_kind}; shape {shape}; batch {a.batch}; median of {a.repeats} steps")
     print(f"{'config':<26} {'compile s':>9} {'ms/step':>9} {'ms/map':>8}")

@@ -29,12 +29,16 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from pbjax.train import TrainConfig, epochs_for_budget, generate_dataset, load_dataset, save_dataset, train_and_evaluate
+from pbjax.nets import GPPNConfig
+from pbjax.train import (DataConfig, OptimConfig, ScheduleConfig, TrainConfig, epochs_for_budget, generate_dataset, load_dataset,
+                         save_dataset, train_and_evaluate)
 
 FAMILIES = ("uniform", "block", "house")
-BASE = TrainConfig(model="gppn", k=16, channels=16, kernel=5, lstm_inputs=1, policy_kernel=1, forget_bias=0.0, batch_size=16,
-                   epochs=12, learning_rate=3e-3, shape=(28, 28), families=FAMILIES)
+BASE = TrainConfig(model=GPPNConfig(k=16, channels=16, kernel=5, lstm_inputs=1, policy_kernel=1, forget_bias=0.0),
+                   optim=OptimConfig(learning_rate=3e-3), data=DataConfig(shape=(28, 28), families=FAMILIES),
+                   schedule=ScheduleConfig(batch_size=16, epochs=12))
 BOTH = dict(policy_kernel=3, forget_bias=1.0)
+# each variant: changes to BASE's model fields
 VARIANTS = {
     "paper": {},
     "head3": dict(policy_kernel=3),
@@ -76,7 +80,7 @@ VARIANTS = {
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--variants", default="paper,head3,fb1,both", help=f"comma list of {', '.join(VARIANTS)}")
-    ap.add_argument("--epochs", type=int, default=BASE.epochs)
+    ap.add_argument("--epochs", type=int, default=BASE.schedule.epochs)
     ap.add_argument("--time-budget", type=float, default=None,
                     help="seconds of training per variant: sets each variant's epochs (instead of --epochs)")
     ap.add_argument("--n-maps", type=int, default=1000, help="generated maps per family (60/20/20 split)")
@@ -97,14 +101,14 @@ def main(argv=None) -> int:
     if data.is_file():
         ds = load_dataset(data)
     else:
-        ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 28), families=FAMILIES, n_maps=n_maps, shape=BASE.shape,
+        ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 28), families=FAMILIES, n_maps=n_maps, shape=BASE.data.shape,
                               fields=("labels", "cost_to_go"))
         save_dataset(data, ds)
     rows = []
     for name in names:
-        cfg = BASE.replace(epochs=epochs, n_maps=n_maps, seed=a.seed, **{**VARIANTS[name], **extra})
+        cfg = BASE.replace(model={**VARIANTS[name], **extra}, data=dict(n_maps=n_maps), schedule=dict(epochs=epochs, seed=a.seed))
         if a.time_budget is not None:
-            cfg = cfg.replace(epochs=epochs_for_budget(cfg, a.time_budget, n_maps_total=len(ds)))
+            cfg = cfg.replace(schedule=dict(epochs=epochs_for_budget(cfg, a.time_budget, n_maps_total=len(ds))))
         cfg = cfg.with_cosine_decay(len(ds))
         print(f"== {name}: {cfg}", flush=True)
         t0 = time.perf_counter()
@@ -113,7 +117,7 @@ def main(argv=None) -> int:
         rows.append({"variant": name, "changes": VARIANTS[name], "accuracy": out["test"]["accuracy"],
                      **{f: s for f, s in zip(FAMILIES, succ)}, "mean": float(np.mean(succ)),
                      "optimal": float(np.mean([out["rollout"][f]["optimal"] for f in FAMILIES])),
-                     "epochs": cfg.epochs, "train_seconds": out["train_seconds"], "n_test": sum(out["rollout"][f]["n"] for f in FAMILIES)})
+                     "epochs": cfg.schedule.epochs, "train_seconds": out["train_seconds"], "n_test": sum(out["rollout"][f]["n"] for f in FAMILIES)})
         print(f"{name}: {time.perf_counter() - t0:.0f} s", flush=True)
     budget = f"a {a.time_budget:g} s budget" if a.time_budget is not None else f"{epochs} epochs"
     print(f"\n{budget}, {n_maps} maps per family; rollout success on the test split ({rows[0]['n_test']} maps)")

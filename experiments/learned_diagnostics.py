@@ -31,7 +31,8 @@ import numpy as np
 from flax import nnx
 
 from pbjax.planners.learned import LearnedPlanner, shipped_weights
-from pbjax.train import TrainConfig, build_model, generate_dataset, load_model, rollout_metrics
+from pbjax.nets import config_class
+from pbjax.train import DataConfig, TrainConfig, build_model, generate_dataset, load_model, rollout_metrics
 from pbjax.train.diagnose import accuracy_by_cost, rollout_failures
 
 FAMILIES = ("uniform", "block", "house")
@@ -40,13 +41,14 @@ BINS = (0, 1.1, 1.5, 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 1e9)
 
 
 def reach(cfg: TrainConfig) -> int:
-    """Cells a goal's influence can travel in ``cfg.k`` iterations (Chebyshev distance)."""
-    return cfg.k if cfg.model == "vin" else cfg.k * (cfg.kernel - 1) // 2
+    """Cells a goal's influence can travel in ``model.k`` iterations (Chebyshev distance)."""
+    m = cfg.model
+    return m.k if m.name == "vin" else m.k * (m.kernel - 1) // 2
 
 
 def with_k(model, cfg: TrainConfig, k: int):
     """The same weights run with ``k`` iterations (the networks' parameters do not depend on k)."""
-    cfg_k = cfg.replace(k=k)
+    cfg_k = cfg.replace(model=dict(k=k))
     net = build_model(cfg_k, jax.random.key(0))
     nnx.update(net, nnx.state(model, nnx.Param))
     return net, cfg_k
@@ -69,7 +71,7 @@ def main(argv=None) -> int:
     if any(k < 1 for k in ks):
         ap.error(f"--k: iteration counts must be >= 1, got {ks}")
     if a.quick:
-        cfg = TrainConfig(model=a.planner, k=4, channels=8, kernel=3, shape=(16, 16))
+        cfg = TrainConfig(model=config_class(a.planner)(k=4, channels=8, kernel=3), data=DataConfig(shape=(16, 16)))
         model, n_maps = build_model(cfg, jax.random.key(a.seed)), 6
         src = "untrained (--quick)"
     else:
@@ -79,10 +81,12 @@ def main(argv=None) -> int:
         except FileNotFoundError as e:
             ap.error(f"--model-dir: {e}")
         n_maps = a.n_maps
-    ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 7919), families=FAMILIES, n_maps=n_maps, shape=cfg.shape,
-                          connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, fields=("labels", "cost_to_go"))
-    planner = LearnedPlanner(cfg.model, model, cfg, batch_size=a.batch_size)
-    print(f"{cfg.model} from {src}: {cfg.shape[0]}x{cfg.shape[1]}, k={cfg.k}, reach {reach(cfg)} cells; {n_maps} maps per family")
+    ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 7919), families=FAMILIES, n_maps=n_maps, shape=cfg.data.shape,
+                          movement=cfg.movement, fields=("labels", "cost_to_go"))
+    planner = LearnedPlanner(cfg.model.name, model, cfg.network, batch_size=a.batch_size)
+    h, w = cfg.data.shape
+    print(f"{cfg.model.name} from {src}: {h}x{w}, k={cfg.model.k}, reach {reach(cfg)} cells; {n_maps} maps per family "
+          f"({cfg.movement})")
 
     fam = np.asarray(ds["family_id"])
     print("\nsuccess and optimal rate: one rollout per map (from its start) | from every free cell (the GPPN paper's)")
@@ -125,7 +129,7 @@ def main(argv=None) -> int:
         print(f"{'k':>5} {'reach':>6} " + " ".join(f"{n:>8}" for n in FAMILIES) + f" {'mean':>7}")
         for k in ks:
             net, cfg_k = with_k(model, cfg, k)
-            pl = LearnedPlanner(cfg.model, net, cfg_k, batch_size=a.batch_size)
+            pl = LearnedPlanner(cfg.model.name, net, cfg_k.network, batch_size=a.batch_size)
             succ = [rollout_metrics(pl, ds, np.nonzero(fam == f)[0])["success"] for f in range(len(FAMILIES))]
             print(f"{k:>5} {reach(cfg_k):>6} " + " ".join(f"{s:>8.3f}" for s in succ) + f" {np.mean(succ):>7.3f}", flush=True)
     return 0

@@ -42,10 +42,21 @@ from pathlib import Path
 
 import jax
 
+from pbjax.moves import MovementModel
+from pbjax.nets import GPPNConfig, VINConfig
 from pbjax.planners.learned import LearnedPlanner, shipped_weights
-from pbjax.train import TrainConfig, epochs_for_budget, generate_dataset, load_model, rollout_metrics, train_and_evaluate
+from pbjax.train import (DataConfig, OptimConfig, ScheduleConfig, TrainConfig, epochs_for_budget, generate_dataset, load_model,
+                         rollout_metrics, train_and_evaluate)
 
 FAMILIES = ("uniform", "block", "house")
+
+
+def run(model, *, shape, batch_size: int, epochs: int, learning_rate: float) -> TrainConfig:
+    """A setup's config: the network, its map size and schedule (the rest at the defaults)."""
+    return TrainConfig(model=model, optim=OptimConfig(learning_rate=learning_rate), data=DataConfig(shape=shape),
+                       schedule=ScheduleConfig(batch_size=batch_size, epochs=epochs))
+
+
 # Full-size configs (``--preset gpu``): the papers' channel counts, sized for a GPU run (not yet
 # run: no session had a GPU). The 64x64 VIN keeps the CPU VIN's k=128, which covers the long
 # routes of house maps (90th percentile of the optimal path: 115). The GPPNs take the value
@@ -55,14 +66,14 @@ FAMILIES = ("uniform", "block", "house")
 # (``pbjax.nets.GPPN``), and, like the shipped CPU GPPNs, zero the state of blocked cells
 # (mask_blocked) and take a legal move into the goal (goal_step, parameter-free).
 GPU_CONFIGS = {
-    ("64", "vin"): TrainConfig(model="vin", k=128, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(64, 64)),
-    ("64", "gppn"): TrainConfig(model="gppn", k=40, channels=64, kernel=9, value_head=True, goal_every_step=True, mask_blocked=True,
-                                goal_step=True, deep_every=2, deep_speed=2.0, batch_size=32, epochs=30, learning_rate=1e-3,
-                                shape=(64, 64)),
-    ("28", "vin"): TrainConfig(model="vin", k=28, channels=150, batch_size=32, epochs=30, learning_rate=3e-3, shape=(28, 28)),
-    ("28", "gppn"): TrainConfig(model="gppn", k=20, channels=150, kernel=11, value_head=True, goal_every_step=True, mask_blocked=True,
-                                goal_step=True, deep_every=2, deep_speed=2.0, batch_size=32, epochs=30, learning_rate=1e-3,
-                                shape=(28, 28)),
+    ("64", "vin"): run(VINConfig(k=128, channels=150), shape=(64, 64), batch_size=32, epochs=30, learning_rate=3e-3),
+    ("64", "gppn"): run(GPPNConfig(k=40, channels=64, kernel=9, value_head=True, goal_every_step=True, mask_blocked=True,
+                                   goal_step=True, deep_every=2, deep_speed=2.0), shape=(64, 64), batch_size=32, epochs=30,
+                        learning_rate=1e-3),
+    ("28", "vin"): run(VINConfig(k=28, channels=150), shape=(28, 28), batch_size=32, epochs=30, learning_rate=3e-3),
+    ("28", "gppn"): run(GPPNConfig(k=20, channels=150, kernel=11, value_head=True, goal_every_step=True, mask_blocked=True,
+                                   goal_step=True, deep_every=2, deep_speed=2.0), shape=(28, 28), batch_size=32, epochs=30,
+                        learning_rate=1e-3),
 }
 # CPU-sized configs (``--preset cpu``, the default), sized so that both 64x64 models train in
 # well under an hour on the 2-core CPU. VIN's cost is its k value-iteration steps (h channels
@@ -77,7 +88,7 @@ CPU_CONFIGS = {
     # 0.952, 861 s (stage 1 included). The 'bellman' start of the rewards (vin_init) made the
     # difference: from the 'shift' start, two 64x64 stages (8 then 20 epochs, 2574 s) reached
     # 85.0 / 99.5 / 62.2 %, optimal 38.4 / 67.2 / 38.8 %, 0.886.
-    ("64", "vin"): TrainConfig(model="vin", k=128, channels=32, batch_size=16, epochs=8, learning_rate=1e-3, shape=(64, 64)),
+    ("64", "vin"): run(VINConfig(k=128, channels=32), shape=(64, 64), batch_size=16, epochs=8, learning_rate=1e-3),
     # held-out success 99.9 / 100.0 / 99.4 %, optimal 67.1 / 95.9 / 98.0 %, per-cell accuracy
     # 0.986, 2720 s: the 28x28 GPPN (its four stages, k=32 / 64 / 96 on 28x28 maps, then
     # goal_step, 2221 s), then this stage at k=160 (499 s). Without goal_step (from the 28x28
@@ -104,10 +115,10 @@ CPU_CONFIGS = {
     # 25.9 %), but a 64x64 stage at k=96 straight from it diverged at learning rate 3e-4 (train
     # loss 1.8 to 10 in 6 steps) and at 1e-4 ended at 0.758, test split 40.3 / 64.4 / 32.6 %
     # (1178 s); the 32x32 stages at k=96..160 in between fixed that
-    ("64", "gppn"): TrainConfig(model="gppn", k=160, channels=16, kernel=3, value_head=True, goal_every_step=True,
-                                mask_blocked=True, goal_step=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2,
-                                learning_rate=1e-4, shape=(64, 64)),
-    ("28", "vin"): TrainConfig(model="vin", k=56, channels=32, batch_size=16, epochs=12, learning_rate=3e-3, shape=(28, 28)),
+    ("64", "gppn"): run(GPPNConfig(k=160, channels=16, kernel=3, value_head=True, goal_every_step=True, mask_blocked=True,
+                                   goal_step=True, deep_every=2, deep_speed=1.0), shape=(64, 64), batch_size=16, epochs=2,
+                        learning_rate=1e-4),
+    ("28", "vin"): run(VINConfig(k=56, channels=32), shape=(28, 28), batch_size=16, epochs=12, learning_rate=3e-3),
     # held-out success 99.8 / 100.0 / 100.0 %, optimal 91.3 / 99.5 / 100.0 %, per-cell accuracy
     # 0.993, 2221 s (from every free cell: success 99.8 / 100.0 / 100.0 %, optimal 92.3 / 99.3
     # / 100.0 %): the stages at k=32 (1179 s), 64 (295 s; epochs 2 and 3 at the higher learning
@@ -147,13 +158,13 @@ CPU_CONFIGS = {
     # 0.816, but 58.6 / 82.3 / 24.2 % in 973 s. F=11 for 24 epochs (same time, 1143 s): 0.844,
     # 65.3 / 91.7 / 31.1 %; after 12 epochs F=5 / 7 / 11 were within 3 points of each other
     # (`experiments/gppn_ablation.py --variants both,f7,f11`: mean success 55.0 / 56.9 / 52.1 %)
-    ("28", "gppn"): TrainConfig(model="gppn", k=96, channels=16, kernel=3, value_head=True, mask_blocked=True, goal_every_step=True,
-                                goal_step=True, deep_every=2, deep_speed=1.0, batch_size=16, epochs=2, learning_rate=3e-4,
-                                shape=(28, 28)),
+    ("28", "gppn"): run(GPPNConfig(k=96, channels=16, kernel=3, value_head=True, mask_blocked=True, goal_every_step=True,
+                                   goal_step=True, deep_every=2, deep_speed=1.0), shape=(28, 28), batch_size=16, epochs=2,
+                        learning_rate=3e-4),
 }
 CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 150, ("28", "vin"): 1000, ("28", "gppn"): 1000}
-# the stages of the CPU curriculum before the final config: (config changes, maps per family,
-# learning rate decays along a cosine over the stage), on smaller maps. A GPPN's
+# the stages of the CPU curriculum before the final config: (config changes, as TrainConfig.replace
+# takes them, maps per family, learning rate decays along a cosine over the stage), on smaller maps. A GPPN's
 # LSTM recurrence does not settle to a fixed point, so a GPPN trained at one k is worse at
 # another (a 28x28 GPPN trained at k=16, F=9: per-cell accuracy 0.768 at k=16, 0.660 at k=24,
 # 0.523 at k=32); without deep supervision both stages ran at k=24. With it, the first stage
@@ -165,11 +176,12 @@ CPU_TRAIN_MAPS = {("64", "vin"): 1000, ("64", "gppn"): 150, ("28", "vin"): 1000,
 # The VIN's 64x64 stage is 8 epochs with a cosine (from the 'shift' start it took two, 8 and
 # then 20 epochs, for less: see its config).
 CPU_PRETRAIN = {
-    ("64", "vin"): [(dict(shape=(32, 32), k=64, epochs=10, learning_rate=3e-3), 1000, False)],
+    ("64", "vin"): [(dict(data=dict(shape=(32, 32)), model=dict(k=64), schedule=dict(epochs=10), optim=dict(learning_rate=3e-3)),
+                     1000, False)],
     # without goal_step: trained before it existed
-    ("28", "gppn"): [(dict(k=32, epochs=24, learning_rate=3e-3, goal_step=False), 1000, True),
-                     (dict(k=64, epochs=3, learning_rate=1e-3, goal_step=False), 1000, True),
-                     (dict(k=96, epochs=2, learning_rate=3e-4, goal_step=False), 1000, True)],
+    ("28", "gppn"): [(dict(model=dict(k=32, goal_step=False), schedule=dict(epochs=24), optim=dict(learning_rate=3e-3)), 1000, True),
+                     (dict(model=dict(k=64, goal_step=False), schedule=dict(epochs=3), optim=dict(learning_rate=1e-3)), 1000, True),
+                     (dict(model=dict(k=96, goal_step=False), schedule=dict(epochs=2), optim=dict(learning_rate=3e-4)), 1000, True)],
 }
 # CPU setups whose model goes on from another setup's trained model (its whole recipe, trained
 # or resumed in <workdir>/<that setup>_<model>/, where that setup's own run finds it): the
@@ -182,16 +194,16 @@ CPU_DECAY = {("64", "vin"), ("64", "gppn"), ("28", "gppn")}
 # maps: success 99.9 / 100.0 / 100.0 %, optimal 99.3 / 100.0 / 100.0 % (from the start 100.0 /
 # 100.0 / 100.0 %, 99.4 / 100.0 / 100.0 %), per-cell accuracy 1.000, 2693 s (stages 1502 / 426
 # / 386 / 379 s); after stage 1, per-cell validation accuracy 0.992 (the 28 setup: 0.964)
-PAPER_MODEL = dict(corner_cutting=True, unit_cost=True)
+PAPER_MOVEMENT = MovementModel(corner_cutting=True, unit_cost=True)
 for _table in (CPU_CONFIGS, GPU_CONFIGS):
-    _table.update({("28g", m): c.replace(**PAPER_MODEL) for (s, m), c in list(_table.items()) if s == "28"})
+    _table.update({("28g", m): c.replace(movement=PAPER_MOVEMENT) for (s, m), c in list(_table.items()) if s == "28"})
 CPU_TRAIN_MAPS.update({("28g", m): n for (s, m), n in list(CPU_TRAIN_MAPS.items()) if s == "28"})
 CPU_PRETRAIN.update({("28g", m): st for (s, m), st in list(CPU_PRETRAIN.items()) if s == "28"})
 CPU_DECAY |= {("28g", m) for s, m in CPU_DECAY if s == "28"}
 SIZE = {"64": 64, "28": 28, "28g": 28}
 
 
-QUICK = dict(vin=dict(k=12, channels=16), gppn=dict(k=8, channels=16, kernel=5))
+QUICK = dict(vin=dict(k=12, channels=16), gppn=dict(k=8, channels=16, kernel=5))  # model fields of --quick
 TARGETS = {("64", "gppn"): {"success": 0.90}, ("64", "vin"): {"success": 0.80},
            ("28g", "gppn"): {"all_success": 0.979, "all_optimal": 0.965}}
 
@@ -206,19 +218,31 @@ def portable_config(path: Path, heldout=None, init=None) -> None:
     now. The chain is followed back through each stage's ``init_from`` until a stage that
     already records its ``curriculum`` (a shipped model) or has no ``init_from``."""
     blob = json.loads(path.read_text())
-    src = blob["config"].get("init_from")
+    src = init_from(blob["config"])
     if src:
         stages = [init if init is not None else json.loads((Path(src) / "config.json").read_text())]  # nearest first
-        while not stages[-1].get("curriculum") and stages[-1]["config"].get("init_from"):
-            stages.append(json.loads((Path(stages[-1]["config"]["init_from"]) / "config.json").read_text()))
+        while not stages[-1].get("curriculum") and init_from(stages[-1]["config"]):
+            stages.append(json.loads((Path(init_from(stages[-1]["config"])) / "config.json").read_text()))
         chain = dict(stages[-1].get("curriculum", {}))
         for stage in reversed(stages):
-            chain[f"stage{len(chain) + 1}"] = {k: v for k, v in stage["config"].items() if k != "init_from"}
+            chain[f"stage{len(chain) + 1}"] = init_from(stage["config"], drop=True)
         blob["curriculum"] = chain
-        blob["config"]["init_from"] = ""
+        c = blob["config"]
+        (c["schedule"] if isinstance(c.get("schedule"), dict) else c)["init_from"] = ""
     if heldout is not None:
         blob["heldout"] = heldout
     path.write_text(json.dumps(blob, indent=1))
+
+
+def init_from(config: dict, *, drop: bool = False):
+    """A saved config's ``init_from`` (``schedule.init_from``, or a top-level key in the one-table
+    form of older files, shipped curricula among them); with ``drop``, the config without it."""
+    nested = isinstance(config.get("schedule"), dict)
+    if not drop:
+        return (config["schedule"] if nested else config).get("init_from", "")
+    if nested:
+        return {**config, "schedule": {k: v for k, v in config["schedule"].items() if k != "init_from"}}
+    return {k: v for k, v in config.items() if k != "init_from"}
 
 
 def trained_seconds(model_dir: Path, blob: dict) -> float:
@@ -246,19 +270,20 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict
     n_train = a.n_train or (CPU_TRAIN_MAPS[(setup, model)] if a.preset == "cpu" else 3000)
     if a.quick:
         n_train = 40
-    cfg = configs[(setup, model)].replace(families=FAMILIES, n_maps=n_train, seed=a.seed)
+    cfg = configs[(setup, model)].replace(data=dict(families=FAMILIES, n_maps=n_train), schedule=dict(seed=a.seed))
     if a.quick:
-        cfg = cfg.replace(shape=(16, 16) if setup == "64" else (28, 28), epochs=2, batch_size=8, **QUICK[model])
+        cfg = cfg.replace(data=dict(shape=(16, 16) if setup == "64" else (28, 28)), schedule=dict(epochs=2, batch_size=8),
+                          model=QUICK[model])
     if a.epochs is not None:
-        cfg = cfg.replace(epochs=a.epochs)
+        cfg = cfg.replace(schedule=dict(epochs=a.epochs))
     elif a.time_budget is not None:
-        cfg = cfg.replace(epochs=epochs_for_budget(cfg, a.time_budget))
+        cfg = cfg.replace(schedule=dict(epochs=epochs_for_budget(cfg, a.time_budget)))
     wd = root / f"{setup}_{model}"
     pre_seconds = 0.0
     init_blob = None  # the started-from model's config.json (read before --ship replaces it)
     curriculum = a.preset == "cpu" and not a.quick
     if a.init_from:
-        cfg = cfg.replace(init_from=str(Path(a.init_from).resolve()))
+        cfg = cfg.replace(schedule=dict(init_from=str(Path(a.init_from).resolve())))
         init_blob = json.loads((Path(a.init_from) / "config.json").read_text())
         pre_seconds = trained_seconds(Path(a.init_from), init_blob)
     elif curriculum and (setup, model) in CPU_CONTINUES:
@@ -266,14 +291,14 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict
         print(f"== {setup} {model} continues the {base} setup's model", flush=True)
         base_wd, _, base_out, _ = train_setup(base, model, a, configs, root, done)
         pre_seconds = base_out["train_seconds"]
-        cfg = cfg.replace(init_from=str(base_wd / "best"))
+        cfg = cfg.replace(schedule=dict(init_from=str(base_wd / "best")))
     elif curriculum and (setup, model) in CPU_PRETRAIN:
         for j, (changes, n_pre, decay) in enumerate(CPU_PRETRAIN[(setup, model)], 1):
-            pre = cfg.replace(n_maps=n_pre, **changes)
+            pre = cfg.replace(**changes).replace(data=dict(n_maps=n_pre))
             pre = pre.with_cosine_decay() if decay else pre
             print(f"== {setup} {model}, stage {j}: {pre}", flush=True)
             pre_seconds += train_and_evaluate(pre, wd / f"stage{j}", progress=True)["train_seconds"]
-            cfg = cfg.replace(init_from=str(wd / f"stage{j}" / "best"))
+            cfg = cfg.replace(schedule=dict(init_from=str(wd / f"stage{j}" / "best")))
     if curriculum and (setup, model) in CPU_DECAY:
         cfg = cfg.with_cosine_decay()
     print(f"== {setup} {model}: {cfg}", flush=True)
@@ -321,10 +346,10 @@ def main(argv=None) -> int:
         for model in models:
             wd, cfg, out, init_blob = train_setup(setup, model, a, configs, root, done)
             net, cfg_best, _ = load_model(wd / "best")
-            planner = LearnedPlanner(model, net, cfg_best, batch_size=cfg.batch_size)
+            planner = LearnedPlanner(model, net, cfg_best.network, batch_size=cfg.schedule.batch_size)
             test_ds = generate_dataset(jax.random.fold_in(jax.random.key(a.seed), 1000 + SIZE[setup]), families=FAMILIES,
-                                       n_maps=16 if a.quick else a.n_test, shape=cfg.shape if a.quick else (SIZE[setup],) * 2,
-                                       connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, unit_cost=cfg.unit_cost,
+                                       n_maps=16 if a.quick else a.n_test, shape=cfg.data.shape if a.quick else (SIZE[setup],) * 2,
+                                       movement=cfg.movement,
                                        fields=("cost_to_go",))
             for f, fam in enumerate(FAMILIES):
                 idx = (test_ds["family_id"] == f).nonzero()[0]

@@ -36,15 +36,17 @@ def test_train_vin_gppn_28g_is_the_28_recipe_under_the_gppn_papers_movement_mode
     from pbjax.train import load_dataset
 
     mod = _load("train_vin_gppn")
+    from pbjax.moves import MovementModel
+
     for table in (mod.CPU_CONFIGS, mod.GPU_CONFIGS):
         cfg = table[("28g", "gppn")]
-        assert cfg.unit_cost and cfg.corner_cutting
-        assert cfg.replace(unit_cost=False, corner_cutting=False) == table[("28", "gppn")]
+        assert cfg.movement.unit_cost and cfg.movement.corner_cutting
+        assert cfg.replace(movement=MovementModel()) == table[("28", "gppn")]
     assert mod.CPU_PRETRAIN[("28g", "gppn")] == mod.CPU_PRETRAIN[("28", "gppn")]
     assert mod.main(["--quick", "--setups", "28g", "--models", "gppn", "--workdir", str(tmp_path)]) == 0
     assert "all_optimal>=0.965:" in capsys.readouterr().out  # the paper's target is checked on this setup
-    meta = load_dataset(tmp_path / "28g_gppn" / "dataset.npz").meta
-    assert meta["unit_cost"] and meta["corner_cutting"]
+    movement = load_dataset(tmp_path / "28g_gppn" / "dataset.npz").movement
+    assert movement.unit_cost and movement.corner_cutting
     with pytest.raises(SystemExit):
         mod.main(["--setups", "32", "--workdir", str(tmp_path)])
     assert "--setups / --models: unknown '32'" in capsys.readouterr().err
@@ -81,6 +83,26 @@ def test_portable_config_follows_a_chain_of_stage_folders(tmp_path):
     assert blob["curriculum"] == {"stage1": {"k": 64, "shape": [32, 32]}, "stage2": {"k": 128, "shape": [64, 64], "epochs": 8}}
 
 
+def test_portable_config_reads_nested_stage_configs(tmp_path):
+    """Stages saved with nested configs (``schedule.init_from``) chain the same way, back to a
+    shipped model whose config and curriculum are in the one-table form."""
+    mod = _load("train_vin_gppn")
+    shipped = {"config": {"k": 64, "init_from": ""}, "curriculum": {"stage1": {"k": 32}}}
+    (tmp_path / "shipped").mkdir()
+    (tmp_path / "shipped" / "config.json").write_text(json.dumps(shipped))
+    s2 = {"model": {"name": "vin", "k": 96}, "schedule": {"epochs": 3, "init_from": str(tmp_path / "shipped")}}
+    (tmp_path / "s2").mkdir()
+    (tmp_path / "s2" / "config.json").write_text(json.dumps({"config": s2}))
+    final = tmp_path / "config.json"
+    final.write_text(json.dumps({"config": {"model": {"name": "vin", "k": 128},
+                                            "schedule": {"epochs": 8, "init_from": str(tmp_path / "s2")}}}))
+    mod.portable_config(final)
+    blob = json.loads(final.read_text())
+    assert blob["config"]["schedule"] == {"epochs": 8, "init_from": ""} and str(tmp_path) not in final.read_text()
+    assert blob["curriculum"] == {"stage1": {"k": 32}, "stage2": {"k": 64},
+                                  "stage3": {"model": {"name": "vin", "k": 96}, "schedule": {"epochs": 3}}}
+
+
 def test_gppn_ablation_quick(tmp_path, capsys):
     mod = _load("gppn_ablation")
     assert mod.main(["--quick", "--variants", "paper,both", "--workdir", str(tmp_path)]) == 0
@@ -90,7 +112,7 @@ def test_gppn_ablation_quick(tmp_path, capsys):
     for r in rows:
         assert 0 <= r["accuracy"] <= 1 and r["mean"] == sum(r[f] for f in ("uniform", "block", "house")) / 3
     both = json.loads((tmp_path / "both" / "results.json").read_text())["config"]
-    assert (both["policy_kernel"], both["forget_bias"], both["k"], both["epochs"]) == (3, 1.0, 4, 1)
+    assert (both["model"]["policy_kernel"], both["model"]["forget_bias"], both["model"]["k"], both["schedule"]["epochs"]) == (3, 1.0, 4, 1)
     assert "variant" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         mod.main(["--variants", "nope", "--workdir", str(tmp_path)])
@@ -135,15 +157,18 @@ def test_a_continued_setup_trains_its_base_in_the_base_setups_folder(tmp_path, m
     28_gppn/ (all its stages), the 64x64 stage starts from its best/ and counts its time, and a
     later run of the 28 setup resumes it instead of training it again."""
     mod = _load("train_vin_gppn")
-    tiny = dict(model="gppn", channels=4, batch_size=4, epochs=1, shape=(8, 8), learning_rate=1e-3)
-    monkeypatch.setattr(mod, "CPU_CONFIGS", {("64", "gppn"): mod.TrainConfig(k=4, **tiny), ("28", "gppn"): mod.TrainConfig(k=3, **tiny)})
-    monkeypatch.setattr(mod, "CPU_PRETRAIN", {("28", "gppn"): [(dict(k=2), 10, False)]})
+    from pbjax.nets import GPPNConfig
+
+    tiny = dict(shape=(8, 8), batch_size=4, epochs=1, learning_rate=1e-3)
+    monkeypatch.setattr(mod, "CPU_CONFIGS", {("64", "gppn"): mod.run(GPPNConfig(k=4, channels=4), **tiny),
+                                             ("28", "gppn"): mod.run(GPPNConfig(k=3, channels=4), **tiny)})
+    monkeypatch.setattr(mod, "CPU_PRETRAIN", {("28", "gppn"): [(dict(model=dict(k=2)), 10, False)]})
     monkeypatch.setattr(mod, "CPU_TRAIN_MAPS", {("64", "gppn"): 10, ("28", "gppn"): 10})
     assert mod.main(["--setups", "64", "--models", "gppn", "--n-test", "1", "--workdir", str(tmp_path)]) == 0
     cfg64 = json.loads((tmp_path / "64_gppn" / "best" / "config.json").read_text())["config"]
-    assert cfg64["k"] == 4 and cfg64["init_from"] == str(tmp_path / "28_gppn" / "best")
+    assert cfg64["model"]["k"] == 4 and cfg64["schedule"]["init_from"] == str(tmp_path / "28_gppn" / "best")
     cfg28 = json.loads((tmp_path / "28_gppn" / "best" / "config.json").read_text())["config"]
-    assert cfg28["k"] == 3 and cfg28["init_from"] == str(tmp_path / "28_gppn" / "stage1" / "best")
+    assert cfg28["model"]["k"] == 3 and cfg28["schedule"]["init_from"] == str(tmp_path / "28_gppn" / "stage1" / "best")
     assert not (tmp_path / "64_gppn" / "stage1").exists()
     stages = [json.loads((tmp_path / d / "results.json").read_text())["train_seconds"] for d in ("28_gppn/stage1", "28_gppn", "64_gppn")]
     row = json.loads((tmp_path / "64_gppn" / "heldout.json").read_text())[0]

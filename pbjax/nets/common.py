@@ -5,7 +5,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["grid_inputs", "shift_cells", "neighbours", "take_goal_step", "GOAL_LOGIT"]
+from pbjax.grid.cells import neighbours
+
+__all__ = ["grid_inputs", "take_goal_step", "GOAL_LOGIT"]
 
 # the logit a legal move into the goal gets under ``goal_step`` (about; a GPPN value head's
 # goal cost to go is its negative): above any score a network gives
@@ -25,21 +27,6 @@ def grid_inputs(occupancy: jax.Array, goal: jax.Array) -> jax.Array:
     b = occupancy.shape[0]
     g = jnp.zeros(occupancy.shape, jnp.float32).at[jnp.arange(b), goal[:, 0], goal[:, 1]].set(1.0)
     return jnp.stack([(~occupancy).astype(jnp.float32), g], -1)
-
-
-def shift_cells(x: jax.Array, move, fill=0.0) -> jax.Array:
-    """``out[..., i, j] = x[..., i + dy, j + dx]`` for one move ``(dy, dx)`` (each in -1..1) over
-    the last two axes (the map's rows and columns), ``fill`` off the map."""
-    dy, dx = int(move[0]), int(move[1])
-    hh, ww = x.shape[-2:]
-    xp = jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(1, 1), (1, 1)], constant_values=fill)
-    return xp[..., 1 + dy : 1 + dy + hh, 1 + dx : 1 + dx + ww]
-
-
-def neighbours(x: jax.Array, moves, fill=0.0) -> jax.Array:
-    """``out[b, i, j, m] = x[b, i + dy_m, j + dx_m]`` for the moves ``(dy, dx)`` (each in -1..1),
-    ``fill`` off the map: ``x: [B, H, W] -> [B, H, W, len(moves)]``."""
-    return jnp.stack([shift_cells(x, m, fill) for m in moves], -1)
 
 
 def take_goal_step(logits: jax.Array, goal: jax.Array, moves) -> jax.Array:

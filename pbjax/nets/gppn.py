@@ -19,7 +19,7 @@ Options beyond the paper (arguments of :class:`GPPN`):
   through a wall; ``legal_reads`` also drops diagonal reads past a blocked corner.
 - ``goal_step``: a legal move into the goal wins at every cell next to it.
 - ``steps``: the policy after intermediate steps too, for deep supervision
-  (``TrainConfig.deep_every``, ``deep_speed``).
+  (:class:`GPPNConfig` ``deep_every``, ``deep_speed``).
 
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
@@ -31,14 +31,21 @@ The shipped model, its training recipe and the ablations behind each option are 
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from pbjax.moves import move_costs, moves
-from pbjax.nets.common import GOAL_LOGIT, grid_inputs, neighbours, shift_cells, take_goal_step
+from pbjax.grid.cells import neighbours, shift
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
+from pbjax.nets.common import GOAL_LOGIT, grid_inputs, take_goal_step
+from pbjax.nets.config import ModelConfig, init_only
+from pbjax.nets.registry import register_model
 
-__all__ = ["GPPN"]
+__all__ = ["GPPN", "GPPNConfig"]
 
 DIAGONALS = ((-1, -1), (-1, 1), (1, -1), (1, 1))  # (row, col) steps
 
@@ -76,7 +83,7 @@ class GPPN(nnx.Module):
         instead, so those moves score ``GOAL_LOGIT - beta * |a|``.
       legal_reads: a cell reads a diagonal neighbour's state only where the diagonal move
         between them is legal under the movement model without corner cutting (both cells
-        beside the diagonal free; with ``connectivity`` 4, never). Needs ``kernel`` 3 (each
+        beside the diagonal free; with 4-connected moves, never). Needs ``kernel`` 3 (each
         tap one move) and ``mask_blocked`` (which already zeroes what a blocked neighbour
         gives), so every read follows a legal move. A plain conv reads a diagonal neighbour
         past a blocked corner, and a linear read cannot drop it only when the corner is
@@ -84,9 +91,9 @@ class GPPN(nnx.Module):
         optimal if paths could cut corners (with it, fewer, but not many fewer:
         ``docs/learned-planners.md``).
         No parameters: a model trained without it may go on with it.
-      unit_cost: the value head's step costs ``|a|`` are 1 for every move (the movement model
-        that counts moves) instead of the moves' Euclidean lengths.
-      connectivity: 4 or 8, the number of policy outputs.
+      movement: the movement model: its moves (4 or 8 in 2D) are the policy outputs, and with
+        ``unit_cost`` the value head's step costs ``|a|`` are 1 for every move (counting moves)
+        instead of the moves' Euclidean lengths.
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
     Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``.
@@ -95,10 +102,10 @@ class GPPN(nnx.Module):
     float32[len(steps), B, H, W, K_moves]`` (for deep supervision; the final step is ``k``).
     """
 
-    def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, connectivity: int = 8, inputs: int = 1,
+    def __init__(self, *, k: int = 20, hidden: int = 150, kernel: int = 9, movement: MovementModel = MOVINGAI, inputs: int = 1,
                  policy_kernel: int = 1, forget_bias: float = 1.0, goal_every_step: bool = False, value_head: bool = False,
-                 mask_blocked: bool = False, goal_step: bool = False, legal_reads: bool = False, unit_cost: bool = False,
-                 rngs: nnx.Rngs):
+                 mask_blocked: bool = False, goal_step: bool = False, legal_reads: bool = False, rngs: nnx.Rngs):
+        movement = as_movement(movement).resolve(2)
         if k < 1:
             raise ValueError(f"k: must be >= 1, got {k}")
         if inputs < 1:
@@ -113,12 +120,12 @@ class GPPN(nnx.Module):
             raise ValueError(f"legal_reads: needs kernel 3 and mask_blocked, got kernel {kernel}, mask_blocked {mask_blocked}")
         self.k = int(k)
         self.legal_reads = bool(legal_reads)
-        self.connectivity = int(connectivity)
+        self.connectivity = movement.connectivity
         self.hidden = int(hidden)
         self.value_head = bool(value_head)
         self.goal_every_step = bool(goal_every_step)
         self.mask_blocked = bool(mask_blocked)
-        self.n_actions = len(moves(2, connectivity))
+        self.n_actions = len(movement.moves(2))
         self.hid = nnx.Conv(2, hidden, (3, 3), rngs=rngs)
         self.h0 = nnx.Conv(hidden, hidden, (3, 3), rngs=rngs)
         self.c0 = nnx.Conv(hidden, hidden, (3, 3), rngs=rngs)
@@ -129,11 +136,11 @@ class GPPN(nnx.Module):
         self.w_x = nnx.Param(init(rngs.params(), (4 * hidden, inputs)))
         self.w_h = nnx.Param(init(rngs.params(), (4 * hidden, hidden)))
         self.b_gates = nnx.Param(jnp.zeros((4 * hidden,)).at[hidden : 2 * hidden].set(forget_bias))  # gates i, f, o, u
-        self.moves = tuple(map(tuple, moves(2, connectivity).tolist()))
+        self.moves = tuple(map(tuple, movement.moves(2).tolist()))
         self.goal_step = bool(goal_step)
         # 1x1: a Linear, as the checkpoints saved before policy_kernel existed
         if value_head:
-            self.step_cost = (1.0,) * self.n_actions if unit_cost else tuple(float(x) for x in move_costs(2, connectivity))
+            self.step_cost = tuple(float(x) for x in movement.costs(2))
             self.value = nnx.Linear(2 * hidden, 1, rngs=rngs)
             self.cost_scale = nnx.Param(jnp.ones(()))
         else:
@@ -146,7 +153,8 @@ class GPPN(nnx.Module):
         weights on the hidden channels at those taps, ``[4, inputs, hidden]``; and the conv's
         weights with those taps zeroed (the plain conv then reads only the other cells)."""
         f = free[:, None]
-        legal = [shift_cells(f, (m[0], 0)) * shift_cells(f, (0, m[1])) if self.connectivity == 8 else jnp.zeros_like(f) for m in DIAGONALS]
+        legal = [shift(f, (m[0], 0), 0.0, axis=-2) * shift(f, (0, m[1]), 0.0, axis=-2) if self.connectivity == 8 else jnp.zeros_like(f)
+                 for m in DIAGONALS]
         w_diag = jnp.stack([w_conv[:, : self.hidden, 1 + m[0], 1 + m[1]] for m in DIAGONALS])
         for m in DIAGONALS:
             w_conv = w_conv.at[:, : self.hidden, 1 + m[0], 1 + m[1]].set(0.0)
@@ -194,7 +202,7 @@ class GPPN(nnx.Module):
                 # the diagonal neighbours' share of the conv, where the move to them is legal:
                 # projected at the neighbour (inputs channels, not hidden), then shifted
                 p = jnp.einsum("dih,bhyx->bdiyx", w_diag, h)
-                inp = inp + sum(legal[:, d] * shift_cells(p[:, d], m) for d, m in enumerate(DIAGONALS))
+                inp = inp + sum(legal[:, d] * shift(p[:, d], m, 0.0, axis=-2) for d, m in enumerate(DIAGONALS))
             g = jnp.einsum("oi,bihw->bohw", w_x, inp) + jnp.einsum("oi,bihw->bohw", w_h, h) + b
             i, f, o, u = (g[:, j * n : (j + 1) * n] for j in range(4))
             c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(u)
@@ -212,3 +220,90 @@ class GPPN(nnx.Module):
         flat = lambda a: None if a is None else a[idx].reshape((-1,) + a.shape[2:])  # noqa: E731  [S*B, C, H, W]
         out = self._head(flat(hs), flat(cs), jnp.tile(goal, (len(steps), 1)))
         return out.reshape((len(steps), h.shape[0]) + out.shape[1:])
+
+
+@dataclasses.dataclass(frozen=True)
+class GPPNConfig(ModelConfig):
+    """A GPPN's config (the arguments of :class:`GPPN`) and its deep supervision.
+
+    Attributes:
+      k: recurrence steps.
+      channels: LSTM hidden channels.
+      kernel: odd side ``F`` of the recurrence convolution.
+      lstm_inputs: recurrence-conv channels, the LSTM's input (the paper: 1).
+      policy_kernel: odd side of the policy head's conv (the paper: 1, per cell).
+      forget_bias: initial bias of the LSTM forget gate (1: cells start out keeping their state).
+      goal_every_step: the recurrence conv also reads the goal at every step.
+      value_head: move logits from a learned cost to go read from each cell's ``[h, c]``
+        (``policy_kernel`` must be 1).
+      mask_blocked: blocked cells hold a zero LSTM state at every step.
+      goal_step: a legal move into the goal wins at every cell next to it. A GPPN's learned
+        cost to go can put the goal above its neighbours: on 28x28 uniform maps whose goal has
+        a single legal move into it, every path of such a model looped beside the goal.
+      legal_reads: the recurrence reads a diagonal neighbour only through a legal move (no
+        corner cut): needs ``kernel`` 3, ``mask_blocked`` and a movement model without corner
+        cutting.
+      deep_every: deep supervision: 0 off; n > 0 also scores the policy after every n-th
+        recurrence step before ``k`` (the mean of those losses is added to the final one). At
+        step ``s`` only the cells within cost ``deep_speed * s`` of the goal are scored, so the
+        recurrence learns to settle cells outward from the goal, as a wavefront. The history's
+        train loss then includes the intermediate terms; validation scores the final step.
+      deep_speed: cost-to-goal added to the scored disc per step (> 0); it cannot usefully
+        exceed the recurrence's reach, ``(kernel - 1) / 2`` cells per step.
+
+    ``k``, ``forget_bias``, ``goal_step``, ``legal_reads`` and the deep supervision leave the
+    parameters' shapes as they are, so a model trained with other values may go on with these.
+    """
+
+    name: ClassVar[str] = "gppn"
+    k: int = init_only(40)
+    channels: int = 150
+    kernel: int = 3
+    lstm_inputs: int = 1
+    policy_kernel: int = 1
+    forget_bias: float = init_only(1.0)
+    goal_every_step: bool = False
+    value_head: bool = False
+    mask_blocked: bool = False
+    goal_step: bool = init_only(False)
+    legal_reads: bool = init_only(False)
+    deep_every: int = init_only(0)
+    deep_speed: float = init_only(2.0)
+
+    def validate(self):
+        for f in ("k", "channels", "lstm_inputs"):
+            if getattr(self, f) < 1:
+                self.bad(f, "an integer >= 1")
+        for f in ("kernel", "policy_kernel"):
+            if getattr(self, f) < 1 or getattr(self, f) % 2 == 0:
+                self.bad(f, "a positive odd integer")
+        if not math.isfinite(self.forget_bias):
+            self.bad("forget_bias", "a finite number")
+        if self.value_head and self.policy_kernel != 1:
+            self.bad("value_head", "False, or True with policy_kernel 1 (it replaces the policy head)")
+        if self.legal_reads and (self.kernel != 3 or not self.mask_blocked):
+            self.bad("legal_reads", _LEGAL_READS)
+        if not 0 <= self.deep_every < self.k:
+            self.bad("deep_every", f"0 (off), or an integer in 1..k-1 (k={self.k})")
+        if not (self.deep_speed > 0 and math.isfinite(self.deep_speed)):
+            self.bad("deep_speed", "a finite number > 0")
+
+    def deep_supervision(self) -> tuple[tuple[int, float], ...]:
+        return tuple((s, self.deep_speed * s) for s in range(self.deep_every, self.k, self.deep_every)) if self.deep_every else ()
+
+    def check_movement(self, movement):
+        if self.legal_reads and movement.corner_cutting:
+            self.bad("legal_reads", _LEGAL_READS)
+
+
+_LEGAL_READS = "False, or True with kernel 3, mask_blocked True and movement.corner_cutting False"
+
+
+def _build(cfg: GPPNConfig, movement: MovementModel, *, rngs: nnx.Rngs) -> GPPN:
+    return GPPN(k=cfg.k, hidden=cfg.channels, kernel=cfg.kernel, movement=movement, inputs=cfg.lstm_inputs,
+                policy_kernel=cfg.policy_kernel, forget_bias=cfg.forget_bias, goal_every_step=cfg.goal_every_step,
+                value_head=cfg.value_head, mask_blocked=cfg.mask_blocked, goal_step=cfg.goal_step, legal_reads=cfg.legal_reads,
+                rngs=rngs)
+
+
+register_model("gppn", _build, GPPNConfig)

@@ -20,16 +20,20 @@ The shipped model, its training recipe and the experiments behind these choices 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from pbjax.moves import moves
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.nets.common import grid_inputs, take_goal_step
+from pbjax.nets.config import ModelConfig, init_only
+from pbjax.nets.registry import register_model
 
-__all__ = ["VIN", "INITS"]
+__all__ = ["VIN", "VINConfig", "INITS"]
 
 INITS = ("bellman", "shift", "random")
 
@@ -47,7 +51,7 @@ class VIN(nnx.Module):
       h_channels: channels of the first conv ``h``.
       q_channels: channels of ``q`` (the "actions" of the value iteration).
       kernel: odd side of the ``q`` convolution.
-      connectivity: 4 or 8, the number of policy outputs.
+      movement: the movement model whose moves (4 or 8 in 2D) the policy scores.
       w_init: standard deviation of the random part of the initial ``q`` kernels.
       init: ``"shift"`` starts the ``q`` kernels on ``v`` and the policy head at the value
         iteration structure (q channel a = v at the neighbour of move a, plus a "stay"
@@ -68,12 +72,12 @@ class VIN(nnx.Module):
       rngs: ``nnx.Rngs`` for initialisation (keyword).
 
     Call: ``model(occupancy: bool[B, H, W], goal: int[B, 2]) -> float32[B, H, W, K_moves]``
-    logits over ``pbjax.moves.moves(2, connectivity)``.
+    logits over ``movement.moves(2)``.
     """
 
-    def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3, connectivity: int = 8,
-                 w_init: float = 0.1, init: str = "bellman", reward_scale: float = 30.0, wall_cost: float = 20.0,
-                 goal_step: bool = False, rngs: nnx.Rngs):
+    def __init__(self, *, k: int = 40, h_channels: int = 150, q_channels: int = 10, kernel: int = 3,
+                 movement: MovementModel = MOVINGAI, w_init: float = 0.1, init: str = "bellman", reward_scale: float = 30.0,
+                 wall_cost: float = 20.0, goal_step: bool = False, rngs: nnx.Rngs):
         if init not in INITS:
             raise ValueError(f"init: must be one of {', '.join(map(repr, INITS))}, got {init!r}")
         if not (wall_cost >= 0 and math.isfinite(wall_cost)):
@@ -84,7 +88,7 @@ class VIN(nnx.Module):
             raise ValueError(f"kernel: must be a positive odd size, got {kernel}")
         self.k = int(k)
         self.reward_scale = float(reward_scale)
-        mv = moves(2, connectivity)
+        mv = as_movement(movement).moves(2)
         self.moves = tuple(map(tuple, mv.tolist()))
         self.goal_step = bool(goal_step)
         self.n_actions = len(mv)
@@ -155,3 +159,48 @@ class VIN(nnx.Module):
         q, _ = self.values(occupancy, goal)
         out = self.policy(q)
         return take_goal_step(out, goal, self.moves) if self.goal_step else out
+
+
+@dataclasses.dataclass(frozen=True)
+class VINConfig(ModelConfig):
+    """A VIN's config (the arguments of :class:`VIN`).
+
+    Attributes:
+      k: value-iteration steps.
+      channels: ``h`` channels.
+      q_channels: ``q`` channels.
+      kernel: odd side of the ``q`` convolution.
+      vin_init: the initialisation, one of :data:`INITS` (``"bellman"``: the value iteration
+        structure including the rewards, walls cost ``wall_cost``; ``"shift"``: the structure
+        without the rewards; ``"random"``: the textbook start; see :class:`VIN`).
+      goal_step: a legal move into the goal wins at every cell next to it (always optimal
+        under the movement model; :func:`pbjax.nets.common.take_goal_step`).
+
+    ``k``, ``vin_init`` and ``goal_step`` leave the parameters' shapes as they are, so a model
+    trained with other values may go on with these (``init_from``).
+    """
+
+    name: ClassVar[str] = "vin"
+    k: int = init_only(40)
+    channels: int = 150
+    q_channels: int = 10
+    kernel: int = 3
+    vin_init: str = init_only("bellman")
+    goal_step: bool = init_only(False)
+
+    def validate(self):
+        for f in ("k", "channels", "q_channels"):
+            if getattr(self, f) < 1:
+                self.bad(f, "an integer >= 1")
+        if self.kernel < 1 or self.kernel % 2 == 0:
+            self.bad("kernel", "a positive odd integer")
+        if self.vin_init not in INITS:
+            self.bad("vin_init", f"one of {', '.join(map(repr, INITS))}")
+
+
+def _build(cfg: VINConfig, movement: MovementModel, *, rngs: nnx.Rngs) -> VIN:
+    return VIN(k=cfg.k, h_channels=cfg.channels, q_channels=cfg.q_channels, kernel=cfg.kernel, movement=movement, init=cfg.vin_init,
+               goal_step=cfg.goal_step, rngs=rngs)
+
+
+register_model("vin", _build, VINConfig)

@@ -2,8 +2,8 @@
 
 One forward pass gives move logits at every cell of every map; the rollout then follows the
 arg-max legal move (illegal moves are masked under the movement model the network was trained
-for) from the start, batched as one ``vmap``-ed ``while_loop``. A rollout stops at the goal,
-when it would re-enter a cell it has visited (a deterministic policy then loops forever), when
+for, which is also the planner's ``movement``, the model it is judged under) from the start,
+batched as one ``vmap``-ed ``while_loop``. A rollout stops at the goal, when it would re-enter a cell it has visited (a deterministic policy then loops forever), when
 no move is legal, or at a step cap of ``max_steps_factor * (H + W)`` steps, a function of the
 map size only, never of the optimal path.
 
@@ -15,11 +15,13 @@ from __future__ import annotations
 import math
 from functools import partial
 from pathlib import Path
+from typing import Mapping
 
 import jax
 import jax.numpy as jnp
 
-from pbjax.moves import moves
+from pbjax.grid.legal import legal_moves
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.planners.registry import register
 from pbjax.types import PlanResult, Problems
 
@@ -34,8 +36,8 @@ def shipped_weights(name: str) -> Path:
     return _WEIGHTS / name
 
 
-@partial(jax.jit, static_argnames=("max_steps", "connectivity"))
-def rollout(logits, legal, start, goal, *, max_steps: int, connectivity: int):
+@partial(jax.jit, static_argnames=("max_steps", "movement"))
+def rollout(logits, legal, start, goal, *, max_steps: int, movement: MovementModel):
     """Greedy rollouts of per-cell policies.
 
     Args:
@@ -43,13 +45,13 @@ def rollout(logits, legal, start, goal, *, max_steps: int, connectivity: int):
       legal: ``bool[B, H, W, K]`` legal moves (masked before the arg-max).
       start, goal: ``int32[B, 2]``.
       max_steps: static step cap.
-      connectivity: the moves ``K`` index (``pbjax.moves.moves(2, connectivity)``).
+      movement: the movement model whose moves ``K`` indexes (``movement.moves(2)``).
 
     Returns:
       ``(path int32[B, max_steps + 1, 2], path_len int32[B], visited bool[B, H, W],
       steps int32[B], stop int32[B])``.
     """
-    mv = jnp.asarray(moves(2, connectivity))
+    mv = jnp.asarray(movement.moves(2))
     neg = jnp.finfo(jnp.float32).min
     act = jnp.argmax(jnp.where(legal, logits, neg), -1)
     has = jnp.any(legal, -1)
@@ -94,31 +96,40 @@ class LearnedPlanner:
     Args:
       name: planner name.
       model: an ``nnx`` module ``model(occupancy, goal) -> logits[B, H, W, K]``.
-      config: its :class:`pbjax.train.config.TrainConfig` (movement model, step cap).
+      config: its :class:`pbjax.nets.NetworkConfig` (model config, the movement model it was
+        trained under, step cap; ``TrainConfig.network``).
       max_steps: fixed step cap; default ``ceil(config.max_steps_factor * (H + W))``.
       batch_size: maps per network forward pass (bounds memory).
+
+    ``movement`` is ``config.movement``: the planner's paths follow it and are judged under it.
     """
 
     def __init__(self, name, model, config, *, max_steps: int | None = None, batch_size: int = 64):
         from flax import nnx
 
+        from pbjax.nets import NetworkConfig
+
+        if not isinstance(config, NetworkConfig):
+            raise TypeError(f"config: expected a pbjax.nets.NetworkConfig (TrainConfig.network), "
+                            f"got {type(config).__name__}")
         if max_steps is not None and int(max_steps) < 1:
             raise ValueError(f"max_steps: must be >= 1, got {max_steps}")
         if int(batch_size) < 1:
             raise ValueError(f"batch_size: must be >= 1, got {batch_size}")
         self.name = name
         self.config = config
+        self.movement = config.movement
         self.max_steps = None if max_steps is None else int(max_steps)
         self.batch_size = int(batch_size)
         graphdef, state = nnx.split(model)
         self._params = state
 
+        movement = config.movement
+
         @jax.jit
         def forward(state, occ, goal):
-            from pbjax.train.label import legal_moves
-
             logits = nnx.merge(graphdef, state)(occ, goal)
-            return logits, legal_moves(occ, connectivity=config.connectivity, corner_cutting=config.corner_cutting)
+            return logits, legal_moves(occ, movement=movement)
 
         self._forward = forward
 
@@ -156,11 +167,11 @@ class LearnedPlanner:
             logits, legal = self.policy(problems)
         else:
             logits, legal = policy
-            want = (problems.batch_size, *problems.shape, len(moves(2, self.config.connectivity)))
+            want = (problems.batch_size, *problems.shape, len(self.movement.moves(2)))
             if tuple(logits.shape) != want or tuple(legal.shape) != want:
                 raise ValueError(f"policy: expected logits and legal of shape {want}, got {tuple(logits.shape)} and {tuple(legal.shape)}")
         path, n, vis, steps, stop = rollout(
-            logits, legal, problems.start, problems.goal, max_steps=self.cap(problems.shape), connectivity=self.config.connectivity
+            logits, legal, problems.start, problems.goal, max_steps=self.cap(problems.shape), movement=self.movement
         )
         return PlanResult(
             path=path.astype(jnp.float32),
@@ -171,9 +182,26 @@ class LearnedPlanner:
         )
 
 
-def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None, max_steps: int | None = None, batch_size: int = 64):
-    from pbjax.train import checkpoint as ckpt
-    from pbjax.train.config import TrainConfig
+def _network_config(name: str, config, movement):
+    """The :class:`pbjax.nets.NetworkConfig` of an untrained network named ``name``."""
+    from pbjax.nets import ModelConfig, NetworkConfig, config_class, network_config_from_dict
+
+    if config is None:
+        config = config_class(name)()
+    elif isinstance(config, Mapping):
+        config = network_config_from_dict(config, where="config")
+    elif hasattr(config, "network"):  # a pbjax.train.TrainConfig
+        config = config.network
+    if isinstance(config, ModelConfig):
+        config = NetworkConfig(config, MOVINGAI if movement is None else movement)
+    if not isinstance(config, NetworkConfig):
+        raise TypeError(f"config: expected a network's ModelConfig, a NetworkConfig or a TrainConfig, got {config!r}")
+    return config
+
+
+def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None, max_steps: int | None = None, batch_size: int = 64,
+          movement: MovementModel | None = None):
+    from pbjax.nets import build, load_network, model_dir
 
     if checkpoint is None and config is None and init_seed is None:
         checkpoint = shipped_weights(name)
@@ -183,25 +211,28 @@ def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None,
                 f"(`pbjax train {name} --config FILE`) and pass checkpoint='<workdir>/best', or pass init_seed=0 for an untrained network"
             )
     if checkpoint is not None:
-        path = ckpt.model_dir(checkpoint)  # a model folder or a training workdir
-        model, cfg, _ = ckpt.load_model(path)
-        if cfg.model != name:
-            raise ValueError(f"checkpoint: {str(path)!r} holds a {cfg.model!r} model, not {name!r}")
+        path = model_dir(checkpoint)  # a model folder or a training workdir
+        model, net, _ = load_network(path)
+        if net.model.name != name:
+            raise ValueError(f"checkpoint: {str(path)!r} holds a {net.model.name!r} model, not {name!r}")
     else:
-        cfg = config if config is not None else TrainConfig(model=name)
-        if cfg.model != name:
-            raise ValueError(f"config: model is {cfg.model!r}, not {name!r}")
-        model = ckpt.build_model(cfg, jax.random.key(0 if init_seed is None else int(init_seed)))
-    return LearnedPlanner(name, model, cfg, max_steps=max_steps, batch_size=batch_size)
+        net = _network_config(name, config, movement)
+        if net.model.name != name:
+            raise ValueError(f"config: model is {net.model.name!r}, not {name!r}")
+        model = build(net.model, jax.random.key(0 if init_seed is None else int(init_seed)), movement=net.movement)
+    if movement is not None and as_movement(movement).resolve(2) != net.movement:
+        raise ValueError(f"movement: planner {name!r} was trained under {net.movement} and plans under that model only, "
+                         f"not {as_movement(movement).resolve(2)}")
+    return LearnedPlanner(name, model, net, max_steps=max_steps, batch_size=batch_size)
 
 
 @register("vin", family="learned", backend="jax", dims=(2,))
-def make_vin(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64):
+def make_vin(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64, movement=None):
     """Value Iteration Network (Tamar et al. 2016), greedy rollout of its dense policy."""
-    return _make("vin", checkpoint, config, init_seed, max_steps, batch_size)
+    return _make("vin", checkpoint, config, init_seed, max_steps, batch_size, movement)
 
 
 @register("gppn", family="learned", backend="jax", dims=(2,))
-def make_gppn(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64):
+def make_gppn(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64, movement=None):
     """Gated Path Planning Network (Lee et al. 2018), greedy rollout of its dense policy."""
-    return _make("gppn", checkpoint, config, init_seed, max_steps, batch_size)
+    return _make("gppn", checkpoint, config, init_seed, max_steps, batch_size, movement)

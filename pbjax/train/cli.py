@@ -24,7 +24,7 @@ def _setting(text: str):
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Adds the ``train`` sub-command to an ``argparse`` sub-parser set."""
-    from pbjax.train.config import MODELS
+    from pbjax.nets import model_names
 
     p = subparsers.add_parser(
         "train",
@@ -33,10 +33,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "validation model in WORKDIR/best (load it with pbjax.planners.make(MODEL, checkpoint=WORKDIR)), and prints "
         "the test results. An interrupted run resumes from WORKDIR/checkpoints.",
     )
-    p.add_argument("model", choices=MODELS, help="network to train")
-    p.add_argument("--config", default=None, help="TOML or JSON config file (fields of pbjax.train.TrainConfig)")
+    p.add_argument("model", choices=model_names(), help="network to train")
+    p.add_argument("--config", default=None,
+                   help="TOML or JSON config file: one table per part of pbjax.train.TrainConfig ([model], [optim], [data], "
+                        "[schedule], [movement]), or the one-table form of older files")
     p.add_argument("--set", dest="sets", action="append", type=_setting, default=[], metavar="FIELD=VALUE",
-                   help="override one config field (repeatable), e.g. --set epochs=3 --set shape=[28,28]")
+                   help="override one config field (repeatable), as part.field or by its one-table name, e.g. "
+                        "--set schedule.epochs=3 --set data.shape=[28,28] --set k=12")
     p.add_argument("--workdir", default=None, help="run folder (default runs/MODEL)")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (resume later)")
     p.add_argument("--no-resume", action="store_true", help="ignore existing checkpoints in WORKDIR")
@@ -52,10 +55,9 @@ def run(args) -> int:
     from pbjax.train.config import TrainConfig, load_config
     from pbjax.train.fit import train_and_evaluate
 
-    overrides = dict(args.sets)
-    overrides["model"] = args.model
+    overrides = [*args.sets, ("model.name", args.model)]
     try:
-        cfg = load_config(args.config, **overrides) if args.config else TrainConfig.from_dict(overrides, source="--set")
+        cfg = load_config(args.config, **dict(overrides)) if args.config else TrainConfig.from_dict(overrides, source="--set")
     except (ValueError, TypeError, FileNotFoundError) as e:
         print(f"pbjax train: {e}", file=sys.stderr)
         return 2
@@ -70,13 +72,13 @@ def run(args) -> int:
         if "RESOURCE_EXHAUSTED" not in str(e):
             raise
         # the default config is the paper's size (a GPU's): say which fields set the memory
-        print(f"pbjax train: out of memory for {cfg.model} with batch_size={cfg.batch_size}, channels={cfg.channels}, "
-              f"k={cfg.k}, shape={list(cfg.shape)} ({str(e).splitlines()[0]}); lower them, e.g. --set batch_size=4 "
-              f"--set channels=16", file=sys.stderr)
+        print(f"pbjax train: out of memory for {cfg.model.name} with batch_size={cfg.schedule.batch_size}, "
+              f"channels={cfg.model.channels}, k={cfg.model.k}, shape={list(cfg.data.shape)} ({str(e).splitlines()[0]}); "
+              f"lower them, e.g. --set schedule.batch_size=4 --set model.channels=16", file=sys.stderr)
         return 1
     finally:
         log.removeHandler(console)
-    print(f"trained {cfg.model} for {out['steps']} steps in {out['train_seconds']:.1f} s "
+    print(f"trained {cfg.model.name} for {out['steps']} steps in {out['train_seconds']:.1f} s "
           f"(data {out['data_seconds']:.1f} s); best epoch {out['best_epoch']}")
     if out["test"]:
         print(f"test per-cell: loss {out['test']['loss']:.4f}, accuracy {out['test']['accuracy']:.4f}")

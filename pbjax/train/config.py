@@ -1,245 +1,298 @@
-"""The training configuration: one frozen, validated dataclass per run.
+"""The training configuration: one frozen, validated dataclass per run, in parts.
 
-A config is written as TOML or JSON (a flat table of the fields below) and read with
-:func:`load_config`; every field is checked on construction and a wrong one raises a
-``ValueError`` naming the field, its value and what is allowed.
+A config is written as TOML or JSON with one table per part (``[model]``, ``[optim]``,
+``[data]``, ``[schedule]``, ``[movement]``) and read with :func:`load_config`; the one-table
+form of older files (every field at the top level) still loads. Every field is checked on
+construction and a wrong one raises a ``ValueError`` naming it (``model.k``), its value and
+what is allowed.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, Iterable, Mapping
 
-__all__ = ["TrainConfig", "load_config", "MODELS", "OPTIMIZERS", "VAL_METRICS"]
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
+from pbjax.nets.config import ConfigPart, ModelConfig
+from pbjax.nets.registry import config_class, model_config_from_dict, model_field_names
+from pbjax.nets.saved import NetworkConfig
+from pbjax.nets.vin import VINConfig
+from pbjax.train.optim import OPTIMIZERS
 
-MODELS = ("vin", "gppn")
-OPTIMIZERS = ("adam", "adamw", "sgd", "rmsprop")
+__all__ = ["TrainConfig", "OptimConfig", "DataConfig", "ScheduleConfig", "load_config", "nest_config", "VAL_METRICS", "PARTS"]
+
 VAL_METRICS = ("accuracy", "loss")
-VIN_INITS = ("bellman", "shift", "random")  # pbjax.nets.vin.INITS (kept light: no jax import here)
+PARTS = ("model", "optim", "data", "schedule", "movement")
+_MOVEMENT_KEYS = tuple(f.name for f in dataclasses.fields(MovementModel))
+# keys of the one-table form named otherwise in the parts
+_RENAMED = {"model": ("model", "name"), "optimizer": ("optim", "name")}
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """Hyperparameters of one training run.
+class OptimConfig(ConfigPart):
+    """The optimiser.
 
     Attributes:
-      model: ``"vin"`` or ``"gppn"``.
-      k: recurrence iterations of the network.
-      channels: VIN ``h`` channels / GPPN hidden channels.
-      q_channels: VIN ``q`` channels (ignored by GPPN).
-      kernel: VIN ``q`` kernel / GPPN recurrence kernel ``F`` (odd).
-      vin_init: VIN initialisation, one of ``pbjax.nets.vin.INITS`` (``"bellman"``: the value
-        iteration structure including the rewards, walls cost ``wall_cost``; ``"shift"``:
-        the structure without the rewards, this library's default before; ``"random"``: the
-        textbook start; see ``pbjax.nets.VIN``). It only sets the initialisation, so it is
-        not part of the architecture that ``init_from`` checks (ignored by GPPN).
-      lstm_inputs: GPPN recurrence-conv channels, the LSTM's input (the paper: 1; ignored by
-        VIN).
-      policy_kernel: GPPN policy-head conv side, odd (the paper: 1, per cell; 3 also reads
-        the neighbouring cells; ignored by VIN).
-      forget_bias: GPPN initial bias of the LSTM forget gate (1: cells start out keeping their
-        state; 0 is the value this library used before; ignored by VIN). It only sets the
-        initialisation, so it is not part of the architecture that ``init_from`` checks.
-      goal_every_step: GPPN recurrence conv also reads the goal at every step (the paper's
-        does not; ignored by VIN).
-      value_head: GPPN move logits from a learned cost to go read from each cell's LSTM state
-        ``[h, c]``: the greedy step ``-(beta * |a| + d(s + a))`` (``pbjax.nets.GPPN``), in
-        place of the policy conv (``policy_kernel`` must be 1; gppn only).
-      mask_blocked: GPPN blocked cells hold a zero LSTM state at every step, so nothing
-        passes through walls (``pbjax.nets.GPPN``; gppn only).
-      goal_step: a legal move into the goal wins at every cell next to it (always optimal
-        under the movement model; ``pbjax.nets.common.take_goal_step``). It has no
-        parameters, so it is not part of the architecture that ``init_from`` checks: a model
-        trained without it may go on with it. A GPPN's learned cost to go can put the goal
-        above its neighbours: on 28x28 uniform maps whose goal has a single legal move into
-        it, every path of such a model looped beside the goal (11 of the 14 such maps among
-        300, and no other map failed).
-      legal_reads: GPPN recurrence conv reads a diagonal neighbour only through a legal move
-        (no corner cut; ``pbjax.nets.GPPN``): gppn only, with ``kernel`` 3, ``mask_blocked``
-        and ``corner_cutting`` False. No parameters, so not part of the architecture that
-        ``init_from`` checks.
-      deep_every: GPPN deep supervision: 0 off; n > 0 also scores the policy after every n-th
-        recurrence step before ``k`` (the mean of those losses is added to the final one). At
-        step ``s`` only the cells within cost ``deep_speed * s`` of the goal are scored, so the
-        recurrence learns to settle cells outward from the goal, as a wavefront, and to keep
-        them settled. A training setting: it does not change the architecture. The history's
-        train loss then includes the intermediate terms; validation scores the final step.
-      deep_speed: cost-to-goal added to the scored disc per step (> 0). It cannot usefully
-        exceed the recurrence's reach, ``(kernel - 1) / 2`` cells per step.
-      connectivity: 4 or 8 moves (labels, masks and the policy head).
-      corner_cutting: movement model of labels and rollouts.
-      unit_cost: every move costs 1, so an optimal path is one with the fewest moves: the
-        movement model of the GPPN paper's results (its 8-connected "Moore" moves also cut
-        corners, ``corner_cutting`` True). False (default): a move costs its Euclidean
-        length, MovingAI's model. Labels, rollout optimality and a GPPN value head's step
-        costs follow it.
-      optimizer: one of ``adam, adamw, sgd, rmsprop``.
+      name: one of :data:`pbjax.train.optim.OPTIMIZERS` (``adam, adamw, sgd, rmsprop``).
       learning_rate: > 0.
       decay_steps: 0 keeps ``learning_rate`` constant; > 0 decays it along a cosine to 0 over
         this many steps (then stays at 0). Learned costs must be precise for far cells, where
         routes of nearly equal length compete, and a decaying rate sharpens them.
       weight_decay: >= 0 (adamw only; must be 0 otherwise).
-      momentum: sgd momentum in [0, 1).
+      momentum: sgd / rmsprop momentum in [0, 1).
       grad_clip: global-norm clip; 0 disables it.
-      batch_size: maps per step.
-      epochs: passes over the training split.
-      seed: seeds the split, the initialisation and the batch order.
-      split: train / validation / test fractions (sum 1).
-      val_metric: ``"accuracy"`` (higher is better) or ``"loss"`` (lower is better) keeps
-        the best model.
-      checkpoint_every: also checkpoint every this many steps (0: only at epoch ends).
-      max_to_keep: checkpoints kept (the best model is kept separately).
-      dataset: path of a saved dataset (``.npz``); empty to generate one from the fields below.
-      families: map families to generate (``pbjax.maps.generate``).
-      n_maps: maps per family to generate.
-      shape: generated map shape ``(H, W)``.
-      max_steps_factor: learned-planner rollout cap as a multiple of ``H + W`` (not of the
-        optimal path).
-      init_from: a saved model (a :func:`pbjax.train.save_model` folder or a training
-        workdir) whose parameters start this run instead of a random initialisation: fine-
-        tuning, or a curriculum from small maps to large ones. Its architecture (model,
-        channels, q_channels, kernel, lstm_inputs, policy_kernel, goal_every_step,
-        value_head, mask_blocked, connectivity) must match;
-        ``k`` and ``shape`` may differ.
     """
 
-    model: str = "vin"
-    k: int = 40
-    channels: int = 150
-    q_channels: int = 10
-    kernel: int = 3
-    vin_init: str = "bellman"
-    lstm_inputs: int = 1
-    policy_kernel: int = 1
-    forget_bias: float = 1.0
-    goal_every_step: bool = False
-    value_head: bool = False
-    mask_blocked: bool = False
-    goal_step: bool = False
-    legal_reads: bool = False
-    deep_every: int = 0
-    deep_speed: float = 2.0
-    connectivity: int = 8
-    corner_cutting: bool = False
-    unit_cost: bool = False
-    optimizer: str = "adam"
+    part: ClassVar[str] = "optim"
+    name: str = "adam"
     learning_rate: float = 1e-3
     decay_steps: int = 0
     weight_decay: float = 0.0
     momentum: float = 0.0
     grad_clip: float = 1.0
-    batch_size: int = 32
-    epochs: int = 10
-    seed: int = 0
-    split: tuple = (0.6, 0.2, 0.2)
-    val_metric: str = "accuracy"
-    checkpoint_every: int = 0
-    max_to_keep: int = 2
+
+    def validate(self):
+        if self.name not in OPTIMIZERS:
+            self.bad("name", f"one of {tuple(OPTIMIZERS)}")
+        if not self.learning_rate > 0:
+            self.bad("learning_rate", "a number > 0")
+        if self.weight_decay < 0 or (self.weight_decay > 0 and self.name != "adamw"):
+            self.bad("weight_decay", ">= 0, and > 0 only with optim.name 'adamw'")
+        if not 0 <= self.momentum < 1:
+            self.bad("momentum", "a number in [0, 1)")
+        if self.grad_clip < 0:
+            self.bad("grad_clip", "a number >= 0 (0 disables clipping)")
+        if self.decay_steps < 0:
+            self.bad("decay_steps", "an integer >= 0 (0: constant learning rate)")
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig(ConfigPart):
+    """The dataset and its split.
+
+    Attributes:
+      dataset: path of a saved dataset (``.npz``); empty to generate one from the fields below.
+      families: map families to generate (``pbjax.maps.generate``).
+      n_maps: maps per family to generate.
+      shape: generated map shape ``(H, W)``.
+      split: train / validation / test fractions (sum 1).
+    """
+
+    part: ClassVar[str] = "data"
     dataset: str = ""
     families: tuple = ("uniform",)
     n_maps: int = 1000
     shape: tuple = (64, 64)
-    max_steps_factor: float = 8.0
+    split: tuple = (0.6, 0.2, 0.2)
+
+    def validate(self):
+        if self.n_maps < 1:
+            self.bad("n_maps", "an integer >= 1")
+        s = self.split
+        if len(s) != 3 or any(isinstance(x, bool) or not isinstance(x, (int, float)) or x < 0 for x in s) or abs(sum(s) - 1) > 1e-6:
+            self.bad("split", "three non-negative fractions (train, validation, test) summing to 1")
+        if s[0] == 0 or s[1] == 0:
+            self.bad("split", "non-zero train and validation fractions")
+        if len(self.shape) != 2 or any(isinstance(x, bool) or not isinstance(x, int) or x < 2 for x in self.shape):
+            self.bad("shape", "two integers >= 2, (H, W)")
+        if not self.families or any(not isinstance(x, str) for x in self.families):
+            self.bad("families", "a non-empty list of family names")
+
+
+@dataclasses.dataclass(frozen=True)
+class ScheduleConfig(ConfigPart):
+    """How the run goes: batches, epochs, seeds, which model is kept, checkpoints.
+
+    Attributes:
+      batch_size: maps per step.
+      epochs: passes over the training split.
+      seed: seeds the split, the initialisation and the batch order.
+      val_metric: ``"accuracy"`` (higher is better) or ``"loss"`` (lower is better) keeps
+        the best model.
+      checkpoint_every: also checkpoint every this many steps (0: only at epoch ends).
+      max_to_keep: checkpoints kept (the best model is kept separately).
+      init_from: a saved model (a :func:`pbjax.train.save_model` folder or a training
+        workdir) whose parameters start this run instead of a random initialisation: fine-
+        tuning, or a curriculum from small maps to large ones. Its architecture
+        (:func:`pbjax.nets.architecture`: the model's fields that fix the parameters' shapes
+        and ``movement.connectivity``) must match; ``model.k`` and ``data.shape`` may differ.
+    """
+
+    part: ClassVar[str] = "schedule"
+    batch_size: int = 32
+    epochs: int = 10
+    seed: int = 0
+    val_metric: str = "accuracy"
+    checkpoint_every: int = 0
+    max_to_keep: int = 2
     init_from: str = ""
 
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.type == "tuple" and isinstance(v, list):
-                object.__setattr__(self, f.name, tuple(v))
-        self._validate()
-
-    def _validate(self):
-        def bad(name, allowed):
-            raise ValueError(f"config field {name!r}: got {getattr(self, name)!r}; expected {allowed}")
-
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            want = {"int": int, "float": (int, float), "bool": bool, "str": str, "tuple": tuple}[f.type]
-            if f.type in ("int", "float") and isinstance(v, bool) or not isinstance(v, want):
-                bad(f.name, f"a value of type {f.type}")
-        if self.model not in MODELS:
-            bad("model", f"one of {MODELS}")
-        if self.optimizer not in OPTIMIZERS:
-            bad("optimizer", f"one of {OPTIMIZERS}")
-        if self.val_metric not in VAL_METRICS:
-            bad("val_metric", f"one of {VAL_METRICS}")
-        if self.connectivity not in (4, 8):
-            bad("connectivity", "4 or 8 (2D maps)")
-        for name in ("k", "channels", "q_channels", "lstm_inputs", "batch_size", "epochs", "max_to_keep", "n_maps"):
+    def validate(self):
+        for name in ("batch_size", "epochs", "max_to_keep"):
             if getattr(self, name) < 1:
-                bad(name, "an integer >= 1")
-        for name in ("kernel", "policy_kernel"):
-            if getattr(self, name) < 1 or getattr(self, name) % 2 == 0:
-                bad(name, "a positive odd integer")
-        if not self.learning_rate > 0:
-            bad("learning_rate", "a number > 0")
-        if self.weight_decay < 0 or (self.weight_decay > 0 and self.optimizer != "adamw"):
-            bad("weight_decay", ">= 0, and > 0 only with optimizer 'adamw'")
-        if not 0 <= self.momentum < 1:
-            bad("momentum", "a number in [0, 1)")
-        if self.grad_clip < 0:
-            bad("grad_clip", "a number >= 0 (0 disables clipping)")
-        if self.decay_steps < 0:
-            bad("decay_steps", "an integer >= 0 (0: constant learning rate)")
-        if self.checkpoint_every < 0 or self.seed < 0:
-            bad("checkpoint_every" if self.checkpoint_every < 0 else "seed", "an integer >= 0")
-        if len(self.split) != 3 or any(not isinstance(x, (int, float)) or x < 0 for x in self.split) or abs(sum(self.split) - 1) > 1e-6:
-            bad("split", "three non-negative fractions (train, validation, test) summing to 1")
-        if self.split[0] == 0 or self.split[1] == 0:
-            bad("split", "non-zero train and validation fractions")
-        if len(self.shape) != 2 or any(not isinstance(x, int) or x < 2 for x in self.shape):
-            bad("shape", "two integers >= 2, (H, W)")
-        if not self.families or any(not isinstance(x, str) for x in self.families):
-            bad("families", "a non-empty list of family names")
-        if self.value_head and (self.model != "gppn" or self.policy_kernel != 1):
-            bad("value_head", "False, or True for model 'gppn' with policy_kernel 1 (it replaces the policy head)")
-        if self.mask_blocked and self.model != "gppn":
-            bad("mask_blocked", "False, or True for model 'gppn'")
-        if self.legal_reads and (self.model != "gppn" or self.kernel != 3 or not self.mask_blocked or self.corner_cutting):
-            bad("legal_reads", "False, or True for model 'gppn' with kernel 3, mask_blocked True and corner_cutting False")
-        if self.vin_init not in VIN_INITS:
-            bad("vin_init", f"one of {', '.join(map(repr, VIN_INITS))}")
-        if not math.isfinite(self.forget_bias):
-            bad("forget_bias", "a finite number")
-        if self.deep_every < 0 or (self.deep_every and (self.model != "gppn" or self.deep_every >= self.k)):
-            bad("deep_every", f"0 (off), or for model 'gppn' an integer in 1..k-1 (k={self.k})")
-        if not (self.deep_speed > 0 and math.isfinite(self.deep_speed)):
-            bad("deep_speed", "a finite number > 0")
-        if not self.max_steps_factor > 0:
-            bad("max_steps_factor", "a number > 0")
+                self.bad(name, "an integer >= 1")
+        for name in ("checkpoint_every", "seed"):
+            if getattr(self, name) < 0:
+                self.bad(name, "an integer >= 0")
+        if self.val_metric not in VAL_METRICS:
+            self.bad("val_metric", f"one of {VAL_METRICS}")
 
-    def replace(self, **kw) -> "TrainConfig":
-        """A copy with fields changed (validated)."""
-        return dataclasses.replace(self, **kw)
+
+_CLASSES = {"optim": OptimConfig, "data": DataConfig, "schedule": ScheduleConfig}
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything one training run depends on.
+
+    Attributes:
+      model: the network's config (:class:`pbjax.nets.VINConfig`, :class:`pbjax.nets.GPPNConfig`,
+        or any registered one; a name or a dict of its fields is converted).
+      optim: :class:`OptimConfig`.
+      data: :class:`DataConfig`.
+      schedule: :class:`ScheduleConfig`.
+      movement: the movement model of labels, legal-move masks, the policy head and rollouts
+        (:class:`pbjax.moves.MovementModel`, 4- or 8-connected: the networks are 2D; held with
+        a concrete connectivity). ``unit_cost`` makes every move cost 1, so an optimal path is
+        one with the fewest moves: the GPPN paper's model (its 8-connected "Moore" moves also
+        cut corners, ``corner_cutting``).
+      max_steps_factor: learned-planner rollout cap as a multiple of ``H + W`` (not of the
+        optimal path).
+
+    The compiled training functions depend on ``model``, ``optim`` and ``movement`` only
+    (:data:`COMPILE_PARTS`).
+    """
+
+    model: ModelConfig = dataclasses.field(default_factory=VINConfig)
+    optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)
+    data: DataConfig = dataclasses.field(default_factory=DataConfig)
+    schedule: ScheduleConfig = dataclasses.field(default_factory=ScheduleConfig)
+    movement: MovementModel = MOVINGAI
+    max_steps_factor: float = 8.0
+
+    COMPILE_PARTS: ClassVar[tuple] = ("model", "optim", "movement")
+
+    def __post_init__(self):
+        m = self.model
+        if isinstance(m, str):
+            m = config_class(m)()
+        elif isinstance(m, Mapping):
+            m = model_config_from_dict(m)
+        if not isinstance(m, ModelConfig):
+            raise TypeError(f"config field 'model': expected a network config (pbjax.nets.VINConfig, ...), got {m!r}")
+        object.__setattr__(self, "model", m)
+        for name, cls in _CLASSES.items():
+            v = getattr(self, name)
+            if isinstance(v, Mapping):
+                v = cls.from_dict(v)
+            if not isinstance(v, cls):
+                raise TypeError(f"config field {name!r}: expected a {cls.__name__}, got {v!r}")
+            object.__setattr__(self, name, v)
+        try:
+            mv = as_movement(self.movement, where="config field 'movement'")
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"config field 'movement': {e}") from None
+        if mv.connectivity not in (None, 4, 8):
+            raise ValueError(f"config field 'movement.connectivity': got {mv.connectivity!r}; expected 4 or 8 (2D maps)")
+        object.__setattr__(self, "movement", mv.resolve(2))
+        v = self.max_steps_factor
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            raise ValueError(f"config field 'max_steps_factor': got {v!r}; expected a number > 0")
+        self.model.check_movement(self.movement)
+
+    @property
+    def network(self) -> NetworkConfig:
+        """What a planner runs of this config: the model, the movement model, the step cap."""
+        return NetworkConfig(self.model, self.movement, self.max_steps_factor)
+
+    def replace(self, **changes) -> "TrainConfig":
+        """A copy with parts changed (validated): a part's value replaces it, a dict of its
+        fields changes those (``cfg.replace(model=dict(k=3), schedule=dict(epochs=2))``; a
+        ``model`` dict with another ``name`` starts from that network's defaults)."""
+        new = {}
+        for k, v in changes.items():
+            cur = getattr(self, k, None) if k in PARTS else None
+            if isinstance(v, Mapping) and cur is not None:
+                if k == "model":
+                    v = model_config_from_dict({**cur.to_dict(), **v} if v.get("name", cur.name) == cur.name else v)
+                elif k == "movement":
+                    v = dataclasses.replace(cur, **v)
+                else:
+                    v = cur.replace(**v)
+            new[k] = v
+        return dataclasses.replace(self, **new)
 
     def with_cosine_decay(self, n_maps_total: int | None = None) -> "TrainConfig":
-        """A copy whose learning rate decays along a cosine over the whole run: ``decay_steps``
-        = train steps per epoch x ``epochs``, for a dataset of ``n_maps_total`` maps (default:
-        the generated one, ``n_maps`` per family) split by ``split`` as
-        :func:`pbjax.train.split_indices` does."""
-        n = self.n_maps * len(self.families) if n_maps_total is None else int(n_maps_total)
-        return self.replace(decay_steps=(int(round(self.split[0] * n)) // self.batch_size) * self.epochs)
+        """A copy whose learning rate decays along a cosine over the whole run:
+        ``optim.decay_steps`` = train steps per epoch x ``schedule.epochs``, for a dataset of
+        ``n_maps_total`` maps (default: the generated one, ``data.n_maps`` per family) split by
+        ``data.split`` as :func:`pbjax.train.split_indices` does."""
+        d, s = self.data, self.schedule
+        n = d.n_maps * len(d.families) if n_maps_total is None else int(n_maps_total)
+        return self.replace(optim=dict(decay_steps=(int(round(d.split[0] * n)) // s.batch_size) * s.epochs))
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable dict (tuples become lists)."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        """JSON-serialisable nested dict, one entry per part (tuples become lists)."""
+        return {**{p: getattr(self, p).to_dict() for p in PARTS}, "max_steps_factor": self.max_steps_factor}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], *, source: str = "config") -> "TrainConfig":
-        """Builds a config from a flat dict, rejecting unknown keys by name."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"{source}: unknown config field(s) {unknown}; valid fields: {', '.join(sorted(names))}")
-        return cls(**d)
+    def from_dict(cls, d: Mapping[str, Any] | Iterable[tuple[str, Any]], *, source: str = "config") -> "TrainConfig":
+        """Builds a config from a dict in any form :func:`nest_config` reads (nested, dotted
+        keys, or the one-table form), rejecting unknown keys by name."""
+        n = nest_config(d, where=source)
+        return cls(model=model_config_from_dict(n["model"], where=source),
+                   **{p: c.from_dict(n[p], where=source) for p, c in _CLASSES.items()},
+                   movement=n["movement"], **({"max_steps_factor": n["max_steps_factor"]} if "max_steps_factor" in n else {}))
+
+
+def _flat_keys() -> dict[str, tuple[str, str]]:
+    """Each key of the one-table form -> ``(part, field)``."""
+    table = dict(_RENAMED)
+    table.update({f: ("model", f) for f in model_field_names()})
+    for part, c in _CLASSES.items():
+        table.update({f: (part, f) for f in c.field_names() if f != "name"})
+    table.update({f: ("movement", f) for f in _MOVEMENT_KEYS})
+    return table
+
+
+def nest_config(d: Mapping[str, Any] | Iterable[tuple[str, Any]], *, where: str = "config") -> dict[str, Any]:
+    """Sorts a config's entries into its parts: ``{"model": {...}, ..., "movement": {...}}``
+    (and ``max_steps_factor`` when given).
+
+    Reads, in order (a later entry wins): part tables (``"model": {"name": "vin", "k": 40}``),
+    dotted keys (``"model.k": 40``) and the keys of the one-table form of older files
+    (``"model": "vin"``, ``"k": 40``, ``"optimizer": "adam"``, ``"connectivity": 8``, ...).
+
+    Raises:
+      ValueError: for a key that is none of these, naming it.
+    """
+    table = _flat_keys()
+    out: dict[str, Any] = {p: {} for p in PARTS}
+    unknown = []
+    for key, v in d.items() if isinstance(d, Mapping) else d:
+        if key in PARTS and isinstance(v, Mapping):
+            out[key].update(v)
+        elif key == "max_steps_factor":
+            out[key] = v
+        elif "." in key and key.partition(".")[0] in PARTS:
+            part, _, field = key.partition(".")
+            out[part][field] = v
+        elif key in table:
+            part, field = table[key]
+            out[part][field] = v
+        else:
+            unknown.append(key)
+    if unknown:
+        raise ValueError(f"{where}: unknown config field(s) {sorted(unknown)}; valid fields: {', '.join(sorted(table))} "
+                         f"(or tables / dotted keys of the parts {', '.join(PARTS)})")
+    return out
 
 
 def load_config(path, **overrides) -> TrainConfig:
-    """Reads a TOML (``.toml``) or JSON (``.json``) config file; ``overrides`` win.
+    """Reads a TOML (``.toml``) or JSON (``.json``) config file; ``overrides`` win (part
+    tables, dotted keys written ``**{"model.k": 12}``, or one-table keys such as ``epochs=3``).
 
     Raises:
       FileNotFoundError: when ``path`` does not exist.
@@ -260,9 +313,9 @@ def load_config(path, **overrides) -> TrainConfig:
             raise ValueError(f"{path}: config files must end in .toml or .json")
     except (ValueError, json.JSONDecodeError) as e:
         raise ValueError(f"{path}: cannot parse config: {e}") from None
-    d.update(overrides)
     try:
-        return TrainConfig.from_dict(d, source=str(path))
+        return TrainConfig.from_dict([*d.items(), *overrides.items()], source=str(path))
     except (TypeError, ValueError) as e:
         msg = str(e)
         raise ValueError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+

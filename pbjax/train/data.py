@@ -1,7 +1,7 @@
 """Datasets for learned planners: labelling a batch of problems, augmentation, splits, batches.
 
-A :class:`Dataset` is a dict of numpy arrays with a leading map axis ``N`` plus a small JSON
-``meta`` dict (movement model, label settings). It always holds the arrays of its
+A :class:`Dataset` is a dict of numpy arrays with a leading map axis ``N``, the movement model
+its labels follow and a small JSON ``meta`` dict (label settings, name tables). It always holds the arrays of its
 :class:`pbjax.Problems` (``occupancy``, ``start``, ``goal``, ...); the label fields are added by
 :func:`augment`, which computes only what is missing, so an existing dataset gains features
 or labels without regenerating its maps.
@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pbjax.fileio import atomic_path
-from pbjax.moves import check_connectivity
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.train import label as L
 from pbjax.types import Problems, make_problems
 
@@ -58,14 +58,17 @@ _REQUIRES = {"cost_to_go": (), "labels": ("cost_to_go",), "trajectories": ("labe
 
 @dataclasses.dataclass(frozen=True)
 class Dataset:
-    """Arrays with a leading map axis ``N`` and JSON-serialisable ``meta``.
+    """Arrays with a leading map axis ``N``, JSON-serialisable ``meta`` and the movement model.
 
-    ``meta`` holds ``connectivity``, ``corner_cutting``, ``unit_cost``, ``tol``, ``max_len``, ``view``,
-    ``families`` and ``map_names`` (the name tables of ``family_id`` / ``map_id``).
+    ``movement`` is the model of the labels and the start/goal sampling (a
+    :class:`pbjax.moves.MovementModel` with a concrete connectivity); ``meta`` holds ``tol``,
+    ``max_len``, ``view``, ``families`` and ``map_names`` (the name tables of ``family_id`` /
+    ``map_id``).
     """
 
     arrays: dict
     meta: dict
+    movement: MovementModel
 
     def __post_init__(self):
         missing = [k for k in PROBLEM_KEYS if k not in self.arrays]
@@ -74,6 +77,8 @@ class Dataset:
         n = {k: int(v.shape[0]) for k, v in self.arrays.items()}
         if len(set(n.values())) > 1:
             raise ValueError(f"arrays: leading axes differ: {n}")
+        if not isinstance(self.movement, MovementModel):
+            raise TypeError(f"movement: expected a pbjax.moves.MovementModel, got {self.movement!r}")
 
     def __len__(self) -> int:
         return int(self.arrays["occupancy"].shape[0])
@@ -103,16 +108,14 @@ class Dataset:
 
     def take(self, idx) -> "Dataset":
         """The maps at ``idx`` (an int array or slice)."""
-        return Dataset({k: v[idx] for k, v in self.arrays.items()}, dict(self.meta))
+        return Dataset({k: v[idx] for k, v in self.arrays.items()}, dict(self.meta), self.movement)
 
 
 def from_problems(
     problems: Problems,
     *,
     fields: Sequence[str] = ("cost_to_go", "labels"),
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
-    unit_cost: bool = False,
+    movement: MovementModel = MOVINGAI,
     tol: float = L.DEFAULT_TOL,
     max_len: int | None = None,
     view: int = 5,
@@ -123,19 +126,14 @@ def from_problems(
     Args:
       problems: the maps with start and goal.
       fields: which of :data:`FIELDS` to compute (their prerequisites are added too).
-      connectivity, corner_cutting: the movement model of the labels.
-      unit_cost: every move costs 1 (the GPPN paper's model) instead of its Euclidean length.
+      movement: the movement model of the labels (``unit_cost``: every move costs 1, the GPPN
+        paper's model, instead of its Euclidean length).
       tol: optimality tolerance of :func:`pbjax.train.label.dense_labels`.
       max_len: trajectory pad length; default ``4 * max(S)``.
       view: local view side for the features.
       chunk: maps labelled per compiled call (bounds memory).
     """
-    nd = problems.ndim
-    conn = check_connectivity(nd, connectivity)
     meta = {
-        "connectivity": conn,
-        "corner_cutting": bool(corner_cutting),
-        "unit_cost": bool(unit_cost),
         "tol": float(tol),
         "max_len": int(max_len if max_len is not None else 4 * max(problems.shape)),
         "view": int(view),
@@ -143,23 +141,21 @@ def from_problems(
         "map_names": list(problems.map_names),
     }
     arrays = {k: np.asarray(getattr(problems, k)) for k in PROBLEM_KEYS}
-    return augment(Dataset(arrays, meta), fields, chunk=chunk)
+    return augment(Dataset(arrays, meta, as_movement(movement).resolve(problems.ndim)), fields, chunk=chunk)
 
 
-def _compute(field: str, part: dict, meta: dict) -> dict:
-    conn, cc, unit = meta["connectivity"], meta["corner_cutting"], meta.get("unit_cost", False)
+def _compute(field: str, part: dict, meta: dict, movement: MovementModel) -> dict:
     occ = jnp.asarray(part["occupancy"])
     if field == "cost_to_go":
-        return {"cost_to_go": L.cost_to_go(occ, part["goal"], connectivity=conn, corner_cutting=cc, unit_cost=unit)}
+        return {"cost_to_go": L.cost_to_go(occ, part["goal"], movement=movement)}
     if field == "labels":
-        return {"labels": L.dense_labels(occ, part["cost_to_go"], connectivity=conn, corner_cutting=cc, tol=meta["tol"],
-                                         unit_cost=unit)}
+        return {"labels": L.dense_labels(occ, part["cost_to_go"], movement=movement, tol=meta["tol"])}
     if field == "trajectories":
-        t = L.optimal_trajectories(part["labels"], part["start"], part["goal"], max_len=meta["max_len"], connectivity=conn)
+        t = L.optimal_trajectories(part["labels"], part["start"], part["goal"], max_len=meta["max_len"], movement=movement)
         return {f"traj_{k}": v for k, v in t.items()}
     if field == "features":
         pos = jnp.asarray(part["traj_cells"])[:, :-1]
-        f = L.step_features(occ, pos, part["goal"], view=meta["view"], connectivity=conn, corner_cutting=cc)
+        f = L.step_features(occ, pos, part["goal"], view=meta["view"], movement=movement)
         return {f"feat_{k}": v for k, v in f.items()}
     raise ValueError(f"fields: unknown field {field!r}; valid: {', '.join(FIELDS)}")
 
@@ -205,17 +201,18 @@ def augment(ds: Dataset, fields: Sequence[str], *, chunk: int = 256, overwrite: 
         parts = []
         for lo in range(0, n, chunk):
             part = {k: v[lo : lo + chunk] for k, v in arrays.items()}
-            parts.append(jax.device_get(_compute(f, part, meta)))
+            parts.append(jax.device_get(_compute(f, part, meta, ds.movement)))
         for k in _FIELD_KEYS[f]:
             arrays[k] = np.concatenate([p[k] for p in parts], 0)
-    return Dataset(arrays, meta)
+    return Dataset(arrays, meta, ds.movement)
 
 
 def save_dataset(path, ds: Dataset) -> Path:
     """Writes ``ds`` in the foundation's dataset file format, with the label arrays added.
 
     The file is a ``pbjax.problems`` v1 ``.npz`` (:func:`pbjax.maps.io.save_problems`: maps,
-    starts, goals and a JSON header whose metadata holds ``meta`` under ``"pbjax.train"``),
+    starts, goals and a JSON header whose metadata holds ``meta`` and ``movement`` under
+    ``"pbjax.train"``),
     plus one extra ``.npy`` member per label array, so ``load_problems`` still reads it.
     Written to a temporary file and renamed, so a crash never leaves a half-written dataset.
     """
@@ -225,7 +222,8 @@ def save_dataset(path, ds: Dataset) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     extra = {k: v for k, v in ds.arrays.items() if k not in PROBLEM_KEYS}
     with atomic_path(path) as tmp:
-        save_problems(tmp, ds.problems(), metadata={"pbjax.train": {**ds.meta, "arrays": sorted(extra)}})
+        header = {"movement": ds.movement.to_dict(), **ds.meta, "arrays": sorted(extra)}
+        save_problems(tmp, ds.problems(), metadata={"pbjax.train": header})
         with zipfile.ZipFile(tmp, "a", compression=zipfile.ZIP_DEFLATED) as z:
             for k, v in extra.items():
                 with z.open(f"{k}.npy", "w", force_zip64=True) as f:
@@ -235,16 +233,16 @@ def save_dataset(path, ds: Dataset) -> Path:
 
 def load_dataset(path) -> Dataset:
     """Reads a dataset written by :func:`save_dataset` (or a plain ``pbjax.problems`` file,
-    which gives a dataset without labels; add them with :func:`augment`)."""
+    which gives a dataset without labels; add them with :func:`augment`). Older files keep the
+    movement model's fields at the top of the header; they are read too."""
     from pbjax.maps.io import load_problems
 
     path = Path(path)
     problems, metadata = load_problems(path)
     meta = dict(metadata.get("pbjax.train", {}))
     names = meta.pop("arrays", [])
-    meta.setdefault("connectivity", check_connectivity(problems.ndim, None))
-    meta.setdefault("corner_cutting", False)
-    meta.setdefault("unit_cost", False)
+    flat = {k: meta.pop(k) for k in ("connectivity", "corner_cutting", "unit_cost") if k in meta}
+    movement = MovementModel.from_dict(meta.pop("movement", flat), where=f"{path}: movement").resolve(problems.ndim)
     meta.setdefault("tol", L.DEFAULT_TOL)
     meta.setdefault("max_len", 4 * max(problems.shape))
     meta.setdefault("view", 5)
@@ -255,7 +253,7 @@ def load_dataset(path) -> Dataset:
         if missing:
             raise ValueError(f"{path}: label arrays {missing} named in the header are missing")
         arrays.update({k: z[k] for k in names})
-    return Dataset(arrays, meta)
+    return Dataset(arrays, meta, movement)
 
 
 def augment_file(path, fields: Sequence[str], **kw) -> Dataset:
@@ -296,9 +294,8 @@ def batches(key: jax.Array | None, n: int, batch_size: int, *, drop_last: bool =
         yield order[lo : lo + batch_size]
 
 
-def generate_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, shape, connectivity: int = 8,
-                     corner_cutting: bool = False, unit_cost: bool = False, fields: Sequence[str] = ("labels",),
-                     **family_options) -> Dataset:
+def generate_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, shape, movement: MovementModel = MOVINGAI,
+                     fields: Sequence[str] = ("labels",), **family_options) -> Dataset:
     """Generates ``n_maps`` maps per family with ``pbjax.maps.generate`` and labels them.
 
     Args:
@@ -306,17 +303,17 @@ def generate_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, sh
       families: generator family names (``pbjax.maps.generator_names()``).
       n_maps: maps per family.
       shape: map shape ``(H, W)``.
-      connectivity, corner_cutting: movement model of the start/goal sampling and the labels.
-      unit_cost: the labels' moves cost 1 each (the GPPN paper's model), not their length.
+      movement: the movement model of the start/goal sampling (connectivity, corner cutting)
+        and of the labels (also ``unit_cost``: moves cost 1 each, the GPPN paper's model).
       fields: label fields to compute.
       **family_options: passed to every ``generate`` call.
     """
     from pbjax import maps
 
+    movement = as_movement(movement).resolve(len(shape))
     batches = [
-        maps.generate(f, jax.random.fold_in(key, i), int(n_maps), shape=tuple(shape), connectivity=connectivity,
-                      corner_cutting=corner_cutting, **family_options)
+        maps.generate(f, jax.random.fold_in(key, i), int(n_maps), shape=tuple(shape), movement=movement, **family_options)
         for i, f in enumerate(families)
     ]
     problems = batches[0] if len(batches) == 1 else maps.stack_problems(batches)
-    return from_problems(problems, fields=fields, connectivity=connectivity, corner_cutting=corner_cutting, unit_cost=unit_cost)
+    return from_problems(problems, fields=fields, movement=movement)

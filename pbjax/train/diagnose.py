@@ -5,7 +5,7 @@
   are the metrics behind the paper's 28x28 numbers (96.5 % optimal, 97.9 % success); their
   code scores each maze by the fraction of its free cells whose policy path reaches the goal
   (is as short as the optimum), then averages over mazes. Its 8-connected lengths count moves
-  and let diagonals cut corners: ``TrainConfig(unit_cost=True, corner_cutting=True)``.
+  and let diagonals cut corners: ``MovementModel(corner_cutting=True, unit_cost=True)``.
 - :func:`accuracy_by_cost` and :func:`rollout_failures`: where the policy goes wrong (by the
   distance to the goal) and how rollouts end.
 
@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from pbjax.moves import move_costs, moves
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.planners.learned import STOP_CAP, STOP_GOAL, STOP_LOOP, STOP_STUCK
 
 __all__ = ["policy_path_costs", "all_states_metrics", "accuracy_by_cost", "rollout_failures", "STOP_NAMES"]
@@ -33,7 +33,7 @@ def _greedy(logits, legal) -> np.ndarray:
     return np.where(legal, np.asarray(logits, np.float32), -np.inf).argmax(-1)
 
 
-def policy_path_costs(logits, legal, goal, *, connectivity: int, unit_cost: bool = False) -> np.ndarray:
+def policy_path_costs(logits, legal, goal, *, movement: MovementModel = MOVINGAI) -> np.ndarray:
     """Cost of the greedy policy's path from every cell to the goal (``inf`` where it loops).
 
     The policy moves from each cell by the arg-max of ``logits`` over its ``legal`` moves (a
@@ -45,8 +45,8 @@ def policy_path_costs(logits, legal, goal, *, connectivity: int, unit_cost: bool
     Args:
       logits, legal: ``[B, H, W, K]`` move scores and legal moves.
       goal: ``int[B, 2]``.
-      connectivity: 4 or 8, the moves ``K`` index (``pbjax.moves.moves(2, connectivity)``).
-      unit_cost: count the moves instead of their Euclidean lengths.
+      movement: the movement model: its moves are the ``K`` the logits index, their costs the
+        path's (with ``unit_cost`` the number of moves instead of their Euclidean lengths).
 
     Returns:
       ``float64[B, H, W]``: the Euclidean length (or the number of moves) of the policy's
@@ -54,10 +54,11 @@ def policy_path_costs(logits, legal, goal, *, connectivity: int, unit_cost: bool
     """
     legal = np.asarray(legal, bool)
     b, h, w, k = legal.shape
-    mv = moves(2, connectivity)
-    mc = np.ones(len(mv)) if unit_cost else move_costs(2, connectivity)
+    movement = as_movement(movement).resolve(2)
+    mv, mc = movement.moves(2), movement.costs(2)
     if np.shape(logits) != legal.shape or k != len(mv):
-        raise ValueError(f"logits {np.shape(logits)} and legal {legal.shape}: expected [B, H, W, {len(mv)}] for connectivity {connectivity}")
+        raise ValueError(f"logits {np.shape(logits)} and legal {legal.shape}: expected [B, H, W, {len(mv)}] for connectivity "
+                         f"{movement.connectivity}")
     goal = np.asarray(goal).astype(int).reshape(b, 2)
     act = _greedy(logits, legal)
     has = legal.any(-1)

@@ -27,47 +27,30 @@ import numpy as np
 import optax
 from flax import nnx
 
+from pbjax.grid.legal import legal_moves
 from pbjax.progress import Progress
 from pbjax.train import checkpoint as ckpt
 from pbjax.train.config import TrainConfig
 from pbjax.train.data import Dataset, split_indices
-from pbjax.train.label import legal_moves
+from pbjax.train.optim import make_optimizer
+from pbjax.train.plots import plot_history
 
 __all__ = [
-    "make_optimizer",
     "model_fns",
+    "pure_apply",
     "loss_and_metrics",
-    "deep_steps",
     "make_train_step",
     "make_eval_step",
     "evaluate",
     "epochs_for_budget",
     "fit",
     "FitResult",
-    "plot_history",
     "rollout_metrics",
     "train_and_evaluate",
 ]
 
 log = logging.getLogger("pbjax.train")
 log.propagate = False  # the run's log goes to its train.log (the CLI adds a console handler)
-
-
-def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
-    """The optax optimiser of ``cfg`` (with global-norm clipping when ``grad_clip > 0``, and a
-    cosine learning-rate decay when ``decay_steps > 0``)."""
-    lr = optax.cosine_decay_schedule(cfg.learning_rate, cfg.decay_steps) if cfg.decay_steps else cfg.learning_rate
-    if cfg.optimizer == "adam":
-        tx = optax.adam(lr)
-    elif cfg.optimizer == "adamw":
-        tx = optax.adamw(lr, weight_decay=cfg.weight_decay)
-    elif cfg.optimizer == "sgd":
-        tx = optax.sgd(lr, momentum=cfg.momentum or None)
-    elif cfg.optimizer == "rmsprop":
-        tx = optax.rmsprop(lr, momentum=cfg.momentum)
-    else:
-        raise ValueError(f"optimizer: unknown optimizer {cfg.optimizer!r}")
-    return optax.chain(optax.clip_by_global_norm(cfg.grad_clip), tx) if cfg.grad_clip > 0 else tx
 
 
 def model_fns(cfg: TrainConfig, key: jax.Array) -> tuple[Callable, dict]:
@@ -118,25 +101,19 @@ def loss_and_metrics(logits: jax.Array, labels: jax.Array, legal: jax.Array, wei
     }
 
 
-def deep_steps(cfg: TrainConfig) -> tuple[int, ...]:
-    """The recurrence steps whose policy a deep-supervised run scores (every ``deep_every``-th
-    step before ``k``; ``()`` when deep supervision is off)."""
-    return tuple(range(cfg.deep_every, cfg.k, cfg.deep_every)) if cfg.deep_every else ()
-
-
 def _batch_terms(apply, cfg, params, batch, weight=None, deep=False):
     occ, goal, labels = batch["occupancy"], batch["goal"], batch["labels"]
-    legal = legal_moves(occ, connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting)
-    steps = deep_steps(cfg) if deep else ()
+    legal = legal_moves(occ, movement=cfg.movement)
+    steps = cfg.model.deep_supervision() if deep else ()
     if not steps:
         return loss_and_metrics(apply(params, occ, goal), labels, legal, weight)
-    logits = apply(params, occ, goal, steps=steps + (cfg.k,))
+    logits = apply(params, occ, goal, steps=tuple(s for s, _ in steps) + (cfg.model.k,))
     t = loss_and_metrics(logits[-1], labels, legal, weight)
-    # step s scores only the cells within deep_speed * s of the goal: the goal's influence
-    # can have reached them, and once scored a cell is scored at every later step
+    # step s scores only the cells within its radius of the goal: the goal's influence can
+    # have reached them, and once scored a cell is scored at every later step
     inter = 0.0
-    for j, s in enumerate(steps):
-        near = (batch["cost_to_go"] <= cfg.deep_speed * s)[..., None]
+    for j, (_, radius) in enumerate(steps):
+        near = (batch["cost_to_go"] <= radius)[..., None]
         inter += loss_and_metrics(logits[j], labels & near, legal, weight)["loss_sum"]
     return {**t, "loss_sum": t["loss_sum"] + inter / len(steps)}
 
@@ -145,7 +122,7 @@ def make_train_step(apply: Callable, tx: optax.GradientTransformation, cfg: Trai
     """The jitted ``step(params, opt_state, batch) -> (params, opt_state, metrics)``.
 
     ``batch`` holds ``occupancy: bool[B, H, W]``, ``goal: int32[B, 2]``,
-    ``labels: bool[B, H, W, K]`` (and ``cost_to_go: float[B, H, W]`` with ``cfg.deep_every``);
+    ``labels: bool[B, H, W, K]`` (and ``cost_to_go: float[B, H, W]`` under deep supervision);
     ``metrics`` has ``loss`` and ``accuracy`` of the batch (the accuracy of the final step;
     the loss adds the mean of the intermediate steps' losses under deep supervision).
     """
@@ -203,7 +180,7 @@ def epochs_for_budget(cfg: TrainConfig, seconds: float, *, n_maps_total: int | N
     Args:
       cfg: the training config (model, sizes, batch size, split).
       seconds: the training budget, > 0.
-      n_maps_total: dataset size (default: ``n_maps`` per family, as generated).
+      n_maps_total: dataset size (default: ``data.n_maps`` per family, as generated).
       step_seconds, eval_seconds: one train / eval step's time, instead of timing them.
 
     Returns:
@@ -211,22 +188,23 @@ def epochs_for_budget(cfg: TrainConfig, seconds: float, *, n_maps_total: int | N
     """
     if not (seconds > 0 and math.isfinite(seconds)):
         raise ValueError(f"seconds: expected a finite budget > 0, got {seconds}")
-    n = cfg.n_maps * len(cfg.families) if n_maps_total is None else int(n_maps_total)
-    n_train, n_val = int(round(cfg.split[0] * n)), int(round(cfg.split[1] * n))
-    spe = n_train // cfg.batch_size
+    data, bs = cfg.data, cfg.schedule.batch_size
+    n = data.n_maps * len(data.families) if n_maps_total is None else int(n_maps_total)
+    n_train, n_val = int(round(data.split[0] * n)), int(round(data.split[1] * n))
+    spe = n_train // bs
     if spe == 0:
-        raise ValueError(f"batch_size: {cfg.batch_size} exceeds the {n_train} training maps")
+        raise ValueError(f"batch_size: {bs} exceeds the {n_train} training maps")
     if step_seconds is None or eval_seconds is None:
         _, init, tx, step_fn, eval_fn = _functions(_compile_key(cfg))
-        k_occ, k_lab = jax.random.split(jax.random.key(cfg.seed))
-        occ = jax.random.uniform(k_occ, (cfg.batch_size,) + tuple(cfg.shape)) < 0.2
-        goal = jnp.zeros((cfg.batch_size, 2), jnp.int32)
-        legal = legal_moves(occ, connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting)
+        k_occ, k_lab = jax.random.split(jax.random.key(cfg.schedule.seed))
+        occ = jax.random.uniform(k_occ, (bs,) + tuple(data.shape)) < 0.2
+        goal = jnp.zeros((bs, 2), jnp.int32)
+        legal = legal_moves(occ, movement=cfg.movement)
         batch = {"occupancy": occ, "goal": goal, "labels": legal & (jax.random.uniform(k_lab, legal.shape) < 0.3),
                  "cost_to_go": jnp.zeros(occ.shape, jnp.float32)}
-        params = init(jax.random.key(cfg.seed))
+        params = init(jax.random.key(cfg.schedule.seed))
         opt_state = tx.init(params)
-        weight = jnp.ones(cfg.batch_size, jnp.float32)
+        weight = jnp.ones(bs, jnp.float32)
 
         def median_time(call):
             jax.block_until_ready(call())  # compile
@@ -241,7 +219,7 @@ def epochs_for_budget(cfg: TrainConfig, seconds: float, *, n_maps_total: int | N
             step_seconds = median_time(lambda: step_fn(params, opt_state, batch)[2])
         if eval_seconds is None:
             eval_seconds = median_time(lambda: eval_fn(params, batch, weight))
-    per_epoch = spe * step_seconds + math.ceil(n_val / cfg.batch_size) * eval_seconds
+    per_epoch = spe * step_seconds + math.ceil(n_val / bs) * eval_seconds
     return max(1, int(seconds // per_epoch))
 
 
@@ -267,16 +245,10 @@ class FitResult:
     workdir: Path
 
 
-_COMPILE_FIELDS = ("model", "k", "channels", "q_channels", "kernel", "vin_init", "lstm_inputs", "policy_kernel", "forget_bias",
-                   "goal_every_step", "value_head", "mask_blocked", "goal_step", "legal_reads", "deep_every", "deep_speed",
-                   "connectivity", "corner_cutting", "unit_cost", "optimizer", "learning_rate", "decay_steps", "weight_decay",
-                   "momentum", "grad_clip")
-
-
 def _compile_key(cfg: TrainConfig) -> TrainConfig:
-    """``cfg`` with the fields that do not affect the compiled functions set to defaults."""
-    base = TrainConfig()
-    return base.replace(**{f: getattr(cfg, f) for f in _COMPILE_FIELDS})
+    """``cfg`` with the parts that do not affect the compiled functions (all but
+    :attr:`TrainConfig.COMPILE_PARTS`) set to defaults."""
+    return TrainConfig(**{p: getattr(cfg, p) for p in TrainConfig.COMPILE_PARTS})
 
 
 @functools.lru_cache(maxsize=8)
@@ -286,7 +258,7 @@ def _functions(cfg: TrainConfig):
     model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))
     apply, _ = pure_apply(model)
     init = jax.jit(lambda k: nnx.to_pure_dict(nnx.state(ckpt.build_model(cfg, k))))
-    tx = make_optimizer(cfg)
+    tx = make_optimizer(cfg.optim)
     return apply, init, tx, make_train_step(apply, tx, cfg), make_eval_step(apply, cfg)
 
 
@@ -332,16 +304,11 @@ def fit(
     """
     if "labels" not in dataset:
         raise ValueError("dataset: needs the 'labels' field (pbjax.train.data.augment(ds, ['labels']))")
-    if cfg.deep_every and "cost_to_go" not in dataset:
-        raise ValueError("dataset: deep supervision (deep_every > 0) needs the 'cost_to_go' field")
-    m = dataset.meta
-    if (m.get("connectivity") != cfg.connectivity or bool(m.get("corner_cutting")) != cfg.corner_cutting
-            or bool(m.get("unit_cost", False)) != cfg.unit_cost):
-        raise ValueError(
-            f"dataset: labelled with connectivity={m.get('connectivity')}, corner_cutting={m.get('corner_cutting')}, "
-            f"unit_cost={bool(m.get('unit_cost', False))} but the config asks for connectivity={cfg.connectivity}, "
-            f"corner_cutting={cfg.corner_cutting}, unit_cost={cfg.unit_cost}"
-        )
+    if cfg.model.deep_supervision() and "cost_to_go" not in dataset:
+        raise ValueError("dataset: deep supervision (model.deep_every > 0) needs the 'cost_to_go' field")
+    if dataset.movement != cfg.movement:
+        fields = lambda m: ", ".join(f"{k}={v}" for k, v in m.to_dict().items())  # noqa: E731
+        raise ValueError(f"dataset: labelled with {fields(dataset.movement)} but the config asks for {fields(cfg.movement)}")
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(workdir / "train.log")
@@ -356,21 +323,23 @@ def fit(
 
 
 def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
-    key = jax.random.key(cfg.seed)
+    sched = cfg.schedule
+    bs = sched.batch_size
+    key = jax.random.key(sched.seed)
     k_split, k_init, k_shuffle = jax.random.split(key, 3)
-    train_idx, val_idx, test_idx = split_indices(k_split, len(dataset), cfg.split)
-    spe = len(train_idx) // cfg.batch_size
+    train_idx, val_idx, test_idx = split_indices(k_split, len(dataset), cfg.data.split)
+    spe = len(train_idx) // bs
     if spe == 0:
-        raise ValueError(f"batch_size: {cfg.batch_size} exceeds the {len(train_idx)} training maps")
-    total = spe * cfg.epochs
+        raise ValueError(f"batch_size: {bs} exceeds the {len(train_idx)} training maps")
+    total = spe * sched.epochs
     apply, init_fn, tx, step_fn, eval_fn = _functions(_compile_key(cfg))
-    manager = ckpt.checkpoint_manager(workdir / "checkpoints", max_to_keep=cfg.max_to_keep)
+    manager = ckpt.checkpoint_manager(workdir / "checkpoints", max_to_keep=sched.max_to_keep)
     resuming = resume and manager.latest_step() is not None
     params = init_fn(k_init)
-    if cfg.init_from and not resuming:  # a resumed run restores its own parameters
-        start = ckpt.load_init_params(cfg.init_from, cfg)
+    if sched.init_from and not resuming:  # a resumed run restores its own parameters
+        start = ckpt.load_init_params(sched.init_from, cfg)
         params = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), params, start)
-        log.info("parameters from %s", cfg.init_from)
+        log.info("parameters from %s", sched.init_from)
     state = {"params": params, "opt_state": tx.init(params), "best_params": params, "step": jnp.asarray(0, jnp.int32)}
     meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
     if resuming:
@@ -384,7 +353,8 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     params, opt_state = state["params"], state["opt_state"]
     best_params = state["best_params"]
     history, best, running = meta["history"], meta["best"], list(meta["running"])
-    log.info("model %s, %d/%d/%d maps, %d steps/epoch, %d epochs", cfg.model, len(train_idx), len(val_idx), len(test_idx), spe, cfg.epochs)
+    log.info("model %s, %d/%d/%d maps, %d steps/epoch, %d epochs", cfg.model.name, len(train_idx), len(val_idx), len(test_idx), spe,
+             sched.epochs)
 
     def snapshot():
         s = {"params": params, "opt_state": opt_state, "best_params": best_params, "step": jnp.asarray(step, jnp.int32)}
@@ -400,17 +370,17 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
         if perm_epoch != epoch:
             perm = np.asarray(jax.random.permutation(jax.random.fold_in(k_shuffle, epoch), len(train_idx)))
             perm_epoch = epoch
-        idx = train_idx[perm[i * cfg.batch_size : (i + 1) * cfg.batch_size]]
-        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx, cost=cfg.deep_every > 0))
+        idx = train_idx[perm[i * bs : (i + 1) * bs]]
+        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx, cost=bool(cfg.model.deep_supervision())))
         mt = jax.device_get(mt)
         running = [running[0] + float(mt["loss"]), running[1] + float(mt["accuracy"]), running[2] + 1]
         step += 1
         if bar is not None:
-            bar.update(1, f"train {cfg.model} loss {float(mt['loss']):.4f} acc {float(mt['accuracy']):.3f}")
+            bar.update(1, f"train {cfg.model.name} loss {float(mt['loss']):.4f} acc {float(mt['accuracy']):.3f}")
         if not math.isfinite(float(mt["loss"])):
             raise FloatingPointError(f"training diverged at step {step}: loss {mt['loss']}; lower learning_rate")
         if step % spe == 0:
-            v = evaluate(eval_fn, params, dataset, val_idx, cfg.batch_size)
+            v = evaluate(eval_fn, params, dataset, val_idx, bs)
             rec = {
                 "epoch": epoch + 1,
                 "step": step,
@@ -422,8 +392,8 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
             }
             t_epoch = time.perf_counter()
             running = [0.0, 0.0, 0]
-            score = v[cfg.val_metric]
-            if _better(cfg.val_metric, score, None if best is None else best["score"]):
+            score = v[sched.val_metric]
+            if _better(sched.val_metric, score, None if best is None else best["score"]):
                 best = {"score": score, "epoch": epoch + 1, "val": v}
                 best_params = params
             history.append(rec)
@@ -434,7 +404,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
             if plot:
                 plot_history(history, workdir / "curves.png")
             snapshot()
-        elif cfg.checkpoint_every and step % cfg.checkpoint_every == 0:
+        elif sched.checkpoint_every and step % sched.checkpoint_every == 0:
             snapshot()
     if bar is not None:
         bar.close()
@@ -444,27 +414,6 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     if best is not None:
         ckpt.save_model(workdir / "best", best_params, cfg, extra={"epoch": best["epoch"], "val": best["val"]})
     return FitResult(params, best_params, history, step, step >= total, (train_idx, val_idx, test_idx), apply, workdir)
-
-
-def plot_history(history: list, path) -> None:
-    """Loss and accuracy per epoch (train and validation) as a two-panel PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ep = [h["epoch"] for h in history]
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
-    for j, name in enumerate(("loss", "accuracy")):
-        ax[j].plot(ep, [h[f"train_{name}"] for h in history], "o-", label="train")
-        ax[j].plot(ep, [h[f"val_{name}"] for h in history], "s-", label="validation")
-        ax[j].set_xlabel("epoch")
-        ax[j].set_ylabel(name)
-        ax[j].grid(alpha=0.3)
-        ax[j].legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_states: bool = False) -> dict:
@@ -500,13 +449,12 @@ def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_st
     path, n = np.asarray(res.path), np.asarray(res.path_len)
     occ, start, goal = sub["occupancy"], sub["start"], sub["goal"]
     opt = sub["cost_to_go"][np.arange(len(idx)), start[:, 0], start[:, 1]].astype(np.float64)
-    conn, cc, unit = ds.meta["connectivity"], ds.meta["corner_cutting"], bool(ds.meta.get("unit_cost", False))
     succ = np.zeros(len(idx), bool)
     dev = np.full(len(idx), np.nan)
     for i in range(len(idx)):
-        succ[i] = bool(path_is_legal(occ[i], path[i], int(n[i]), start=start[i], goal=goal[i], connectivity=conn, corner_cutting=cc))
+        succ[i] = bool(path_is_legal(occ[i], path[i], int(n[i]), start=start[i], goal=goal[i], movement=ds.movement))
         if succ[i]:
-            cost = int(n[i]) - 1 if unit else path_cost(path[i], int(n[i]))
+            cost = int(n[i]) - 1 if ds.movement.unit_cost else path_cost(path[i], int(n[i]))
             dev[i] = (cost - opt[i]) / max(opt[i], 1e-9) * 100.0
     solvable = np.isfinite(opt)
     out = {
@@ -520,7 +468,7 @@ def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_st
     if all_states:
         from pbjax.train.diagnose import all_states_metrics, policy_path_costs
 
-        pc = policy_path_costs(np.asarray(policy[0]), np.asarray(policy[1]), goal, connectivity=conn, unit_cost=unit)
+        pc = policy_path_costs(np.asarray(policy[0]), np.asarray(policy[1]), goal, movement=ds.movement)
         every = all_states_metrics(pc, sub["cost_to_go"], goal, tol=tol)
         out.update(all_success=every["success"], all_optimal=every["optimal"])
     return out
@@ -531,12 +479,12 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     """Dataset (load, or generate and save), :func:`fit`, then test-split results.
 
     Args:
-      cfg: the config; ``cfg.dataset`` names a saved dataset, else ``cfg.n_maps`` maps of each
-        of ``cfg.families`` at ``cfg.shape`` are generated (and saved as
-        ``workdir/dataset.npz``, reused by a resumed run).
+      cfg: the config; ``cfg.data.dataset`` names a saved dataset, else ``data.n_maps`` maps of
+        each of ``data.families`` at ``data.shape`` are generated under ``cfg.movement`` (and
+        saved as ``workdir/dataset.npz``, reused by a resumed run).
       workdir: the run folder (see :func:`fit`); ``results.json`` is written there.
       dataset: use this dataset instead.
-      key: generation key; default ``fold_in(key(cfg.seed), 1)``.
+      key: generation key; default ``fold_in(key(schedule.seed), 1)``.
 
     Returns:
       dict with ``config``, ``train_seconds`` (of the whole run: a resumed run counts the
@@ -552,16 +500,16 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    data, bs = cfg.data, cfg.schedule.batch_size
     if dataset is None:
-        saved = Path(cfg.dataset) if cfg.dataset else workdir / "dataset.npz"
+        saved = Path(data.dataset) if data.dataset else workdir / "dataset.npz"
         if saved.is_file():
             dataset = load_dataset(saved)
-        elif cfg.dataset:
-            raise FileNotFoundError(f"config field 'dataset': {cfg.dataset!r} not found")
+        elif data.dataset:
+            raise FileNotFoundError(f"config field 'data.dataset': {data.dataset!r} not found")
         else:
-            gkey = jax.random.fold_in(jax.random.key(cfg.seed), 1) if key is None else key
-            dataset = generate_dataset(gkey, families=cfg.families, n_maps=cfg.n_maps, shape=cfg.shape,
-                                       connectivity=cfg.connectivity, corner_cutting=cfg.corner_cutting, unit_cost=cfg.unit_cost,
+            gkey = jax.random.fold_in(jax.random.key(cfg.schedule.seed), 1) if key is None else key
+            dataset = generate_dataset(gkey, families=data.families, n_maps=data.n_maps, shape=data.shape, movement=cfg.movement,
                                        fields=("labels",))
             save_dataset(saved, dataset)
     if "labels" not in dataset:
@@ -572,18 +520,19 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     t_train = time.perf_counter() - t1
     _, _, test_idx = r.split
     _, _, _, _, eval_fn = _functions(_compile_key(cfg))
-    test = evaluate(eval_fn, r.best_params, dataset, test_idx, cfg.batch_size) if len(test_idx) else {}
+    test = evaluate(eval_fn, r.best_params, dataset, test_idx, bs) if len(test_idx) else {}
     model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))
     state = nnx.state(model, nnx.Param)
     nnx.replace_by_pure_dict(state, r.best_params)
     nnx.update(model, state)
-    planner = LearnedPlanner(cfg.model, model, cfg, batch_size=cfg.batch_size)
+    planner = LearnedPlanner(cfg.model.name, model, cfg.network, batch_size=bs)
     fams = dataset.meta.get("families") or ["all"]
     rollout = {}
     for f, name in enumerate(fams):
         idx = test_idx[dataset["family_id"][test_idx] == f] if dataset.meta.get("families") else test_idx
         if len(idx):
             rollout[name] = rollout_metrics(planner, dataset, idx)
+    vm = cfg.schedule.val_metric
     out = {
         "config": cfg.to_dict(),
         "data_seconds": t_data,
@@ -591,7 +540,7 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
         "steps": r.step,
         "finished": r.finished,
         "history": r.history,
-        "best_epoch": max(r.history, key=lambda h: h["val_" + cfg.val_metric] * (1 if cfg.val_metric == "accuracy" else -1))["epoch"] if r.history else None,
+        "best_epoch": max(r.history, key=lambda h: h["val_" + vm] * (1 if vm == "accuracy" else -1))["epoch"] if r.history else None,
         "test": test,
         "rollout": rollout,
     }

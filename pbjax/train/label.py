@@ -2,7 +2,7 @@
 
 Everything here is batched JAX on fixed shapes (one compile per map shape):
 
-- :func:`legal_moves` — which moves of :func:`pbjax.moves.moves` are legal at every cell;
+- :func:`legal_moves` — which moves are legal at every cell (:func:`pbjax.grid.legal_moves`);
 - :func:`cost_to_go` — the exact distance to the goal (the distance field from the goal;
   moves are symmetric, so cost-to-go to the goal equals the field from the goal);
 - :func:`dense_labels` — the multi-hot set of optimal moves at every free cell, so tied
@@ -25,11 +25,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pbjax.moves import check_connectivity, move_costs, moves, sweep_offsets
-from pbjax.planners.field import distance_field
+from pbjax.grid.cells import check_occupancy, shift
+from pbjax.grid.field import distance_field
+from pbjax.grid.legal import legal_moves
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
 
 __all__ = [
-    "shift",
     "legal_moves",
     "cost_to_go",
     "dense_labels",
@@ -43,78 +44,27 @@ __all__ = [
 DEFAULT_TOL = 1e-3
 
 
-def shift(x: jax.Array, offset, fill) -> jax.Array:
-    """``out[b, c] = x[b, c + offset]``, with ``fill`` where ``c + offset`` leaves the map.
-
-    Args:
-      x: ``[B, *S, ...]`` array; the spatial axes are ``1 .. len(offset)``.
-      offset: ``int[nd]`` static cell offset.
-      fill: value for cells whose source lies outside the map.
-    """
-    nd = len(offset)
-    pad = [(0, 0)] + [(1, 1)] * nd + [(0, 0)] * (x.ndim - 1 - nd)
-    xp = jnp.pad(x, pad, constant_values=fill)
-    idx = (slice(None),) + tuple(slice(1 + int(o), 1 + int(o) + n) for o, n in zip(offset, x.shape[1 : 1 + nd]))
-    return xp[idx]
-
-
-def _check_occupancy(occupancy) -> jax.Array:
-    occ = jnp.asarray(occupancy)
-    if occ.ndim not in (3, 4):
-        raise ValueError(f"occupancy: expected bool[B, H, W] or bool[B, D, H, W], got shape {occ.shape}")
-    if occ.dtype != jnp.bool_:
-        raise TypeError(f"occupancy: expected dtype bool (True = blocked), got {occ.dtype}")
-    return occ
-
-
-def legal_moves(occupancy, *, connectivity: int | None = None, corner_cutting: bool = False) -> jax.Array:
-    """Legality of every move at every cell, under the movement model (DESIGN.md §3).
-
-    Args:
-      occupancy: ``bool[B, *S]``; True = blocked (outside the map counts as blocked).
-      connectivity: 4/8 in 2D, 6/18/26 in 3D; default 8 / 26.
-      corner_cutting: when False (default) every cell a move sweeps must be free.
-
-    Returns:
-      ``bool[B, *S, K]``, False at blocked cells; move ``k`` is ``moves(nd, connectivity)[k]``.
-    """
-    occ = _check_occupancy(occupancy)
-    nd = occ.ndim - 1
-    mv = moves(nd, connectivity)
-    free = ~occ
-    out = []
-    for m in mv:
-        ok = free & ~shift(occ, m, True)
-        if not corner_cutting:
-            for s in sweep_offsets(m):
-                ok = ok & ~shift(occ, s, True)
-        out.append(ok)
-    return jnp.stack(out, axis=-1)
-
-
-def cost_to_go(occupancy, goal, *, connectivity: int | None = None, corner_cutting: bool = False,
-               unit_cost: bool = False) -> jax.Array:
+def cost_to_go(occupancy, goal, *, movement: MovementModel = MOVINGAI) -> jax.Array:
     """Exact shortest-path cost from every cell to ``goal`` under the movement model.
 
-    The distance field from the goal (``pbjax.planners.field.distance_field``): moves are
+    The distance field from the goal (:func:`pbjax.grid.distance_field`): moves are
     symmetric, so the field from the goal is the cost-to-go to it.
 
     Args:
       occupancy: ``bool[B, *S]``; True = blocked.
       goal: ``int[B, nd]`` goal cells.
-      unit_cost: every move costs 1 (the number of moves; the GPPN paper's movement model)
-        instead of its Euclidean length.
+      movement: the movement model (``unit_cost``: every move costs 1, the number of moves,
+        the GPPN paper's model, instead of its Euclidean length).
 
     Returns:
       ``float32[B, *S]``; 0 at the goal, ``inf`` at unreachable and blocked cells.
     """
-    occ = _check_occupancy(occupancy)
+    occ = check_occupancy(occupancy)
     goal = jnp.asarray(goal, jnp.int32)
     nd = occ.ndim - 1
     if goal.shape != (occ.shape[0], nd):
         raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
-    conn = check_connectivity(nd, connectivity)
-    d = distance_field(occ, goal, connectivity=conn, corner_cutting=bool(corner_cutting), unit_cost=bool(unit_cost))
+    d = distance_field(occ, goal, movement=as_movement(movement))
     return jnp.where(occ, jnp.inf, jnp.asarray(d, jnp.float32))
 
 
@@ -122,32 +72,31 @@ def dense_labels(
     occupancy,
     dist,
     *,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
+    movement: MovementModel = MOVINGAI,
     tol: float = DEFAULT_TOL,
-    unit_cost: bool = False,
 ) -> jax.Array:
     """The multi-hot set of optimal moves at every cell.
 
     Args:
       occupancy: ``bool[B, *S]``; True = blocked.
-      dist: ``float[B, *S]`` cost-to-go to the goal (:func:`cost_to_go`).
+      dist: ``float[B, *S]`` cost-to-go to the goal (:func:`cost_to_go` under ``movement``).
+      movement: the movement model (its moves, their legality and costs).
       tol: absolute tolerance of the optimality test ``cost(m) + d(c + m) == d(c)``. The
         default 1e-3 separates distinct path costs ``a + b·sqrt(2)`` for paths up to a few
         hundred cells while absorbing float32 rounding in the field.
-      unit_cost: moves cost 1 each, as the field (:func:`cost_to_go` with ``unit_cost``).
 
     Returns:
       ``bool[B, *S, K]``; all False at blocked, unreachable and goal cells.
     """
-    occ = _check_occupancy(occupancy)
+    occ = check_occupancy(occupancy)
     dist = jnp.asarray(dist, jnp.float32)
     if dist.shape != occ.shape:
         raise ValueError(f"dist: expected shape {tuple(occ.shape)} (same as occupancy), got {tuple(dist.shape)}")
     nd = occ.ndim - 1
-    mv = moves(nd, connectivity)
-    cost = np.ones(len(mv), np.float32) if unit_cost else move_costs(nd, connectivity).astype(np.float32)
-    legal = legal_moves(occ, connectivity=connectivity, corner_cutting=corner_cutting)
+    movement = as_movement(movement)
+    mv = movement.moves(nd)
+    cost = movement.costs(nd).astype(np.float32)
+    legal = legal_moves(occ, movement=movement)
     finite = jnp.isfinite(dist)
     out = []
     for k, m in enumerate(mv):
@@ -157,10 +106,10 @@ def dense_labels(
     return jnp.stack(out, axis=-1)
 
 
-@partial(jax.jit, static_argnames=("max_len", "connectivity"))
-def _follow(labels, start, goal, max_len, connectivity):
+@partial(jax.jit, static_argnames=("max_len", "movement"))
+def _follow(labels, start, goal, max_len, movement):
     nd = start.shape[-1]
-    mv = jnp.asarray(moves(nd, connectivity))
+    mv = jnp.asarray(movement.moves(nd))
 
     def one(lab, s, g):
         def step(pos, _):
@@ -180,7 +129,7 @@ def _follow(labels, start, goal, max_len, connectivity):
     return jax.vmap(one)(labels, start, goal)
 
 
-def optimal_trajectories(labels, start, goal, *, max_len: int, connectivity: int | None = None):
+def optimal_trajectories(labels, start, goal, *, max_len: int, movement: MovementModel = MOVINGAI):
     """Optimal start-to-goal trajectories as padded sequences, following the dense labels.
 
     At each step the lowest-index optimal move is taken (a fixed tie-break), so the path is
@@ -191,7 +140,7 @@ def optimal_trajectories(labels, start, goal, *, max_len: int, connectivity: int
       start, goal: ``int[B, nd]``.
       max_len: static number of steps (pad length); trajectories longer than this are cut
         (``reached`` is then False).
-      connectivity: must match the labels' ``K``.
+      movement: the labels' movement model (its moves must match their ``K``).
 
     Returns:
       dict with ``cells: int32[B, max_len + 1, nd]`` (padded by repeating the last cell),
@@ -202,12 +151,14 @@ def optimal_trajectories(labels, start, goal, *, max_len: int, connectivity: int
     start = jnp.asarray(start, jnp.int32)
     goal = jnp.asarray(goal, jnp.int32)
     nd = start.shape[-1]
-    k = len(moves(nd, connectivity))
+    movement = as_movement(movement).resolve(nd)
+    k = len(movement.moves(nd))
     if labels.ndim != nd + 2 or labels.shape[-1] != k:
-        raise ValueError(f"labels: expected bool[B, *S, K={k}] for {nd}D connectivity {connectivity}, got {tuple(labels.shape)}")
+        raise ValueError(f"labels: expected bool[B, *S, K={k}] for {nd}D connectivity {movement.connectivity}, "
+                         f"got {tuple(labels.shape)}")
     if int(max_len) < 1:
         raise ValueError(f"max_len: must be >= 1, got {max_len}")
-    cells, acts, valid, n, reached = _follow(labels, start, goal, int(max_len), check_connectivity(nd, connectivity))
+    cells, acts, valid, n, reached = _follow(labels, start, goal, int(max_len), movement)
     return {"cells": cells, "actions": acts.astype(jnp.int32), "mask": valid, "length": n.astype(jnp.int32), "reached": reached}
 
 
@@ -256,11 +207,11 @@ FEATURE_NAMES = (
 )
 
 
-@partial(jax.jit, static_argnames=("view", "connectivity", "corner_cutting"))
-def _features(occ, pos, goal, view, connectivity, corner_cutting):
+@partial(jax.jit, static_argnames=("view", "movement"))
+def _features(occ, pos, goal, view, movement):
     nd = occ.ndim - 1
     shape = jnp.asarray(occ.shape[1:], jnp.float32)
-    legal = legal_moves(occ, connectivity=connectivity, corner_cutting=corner_cutting)
+    legal = legal_moves(occ, movement=movement)
     rays = ray_distances(occ)
     half = view // 2
     occ_pad = jnp.pad(occ, [(0, 0)] + [(half, half)] * nd, constant_values=True)
@@ -306,8 +257,7 @@ def step_features(
     goal,
     *,
     view: int = 5,
-    connectivity: int | None = None,
-    corner_cutting: bool = False,
+    movement: MovementModel = MOVINGAI,
 ) -> dict:
     """Per-step features of PathBench's generator at given agent positions.
 
@@ -316,6 +266,7 @@ def step_features(
       positions: ``int[B, T, nd]`` agent cells (e.g. a trajectory's ``cells``).
       goal: ``int[B, nd]``.
       view: odd side ``k`` of the local ``k x k`` (``k^3`` in 3D) view; outside is blocked.
+      movement: the movement model of ``valid_moves``.
 
     Returns:
       dict of ``[B, T, ...]`` float32/bool arrays named in :data:`FEATURE_NAMES`:
@@ -325,7 +276,7 @@ def step_features(
       (azimuth, elevation); ``rays`` ``[.., R]`` obstacle distances; ``valid_moves``
       ``bool[.., K]``; ``local_view`` ``bool[.., k, k]``.
     """
-    occ = _check_occupancy(occupancy)
+    occ = check_occupancy(occupancy)
     nd = occ.ndim - 1
     positions = jnp.asarray(positions, jnp.int32)
     goal = jnp.asarray(goal, jnp.int32)
@@ -335,4 +286,4 @@ def step_features(
         raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
     if view < 1 or view % 2 == 0:
         raise ValueError(f"view: must be a positive odd window side, got {view}")
-    return _features(occ, positions, goal, int(view), check_connectivity(nd, connectivity), bool(corner_cutting))
+    return _features(occ, positions, goal, int(view), as_movement(movement).resolve(nd))

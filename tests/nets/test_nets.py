@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from flax import nnx
 
+from pbjax.moves import MovementModel
 from pbjax.nets import GPPN, VIN, grid_inputs
 
 
@@ -53,7 +54,7 @@ def test_vin_recurrence_matches_numpy_value_iteration(kernel):
 def test_vin_shift_init_reads_each_moves_neighbour(conn, kernel):
     from pbjax.moves import moves
 
-    m = VIN(k=3, h_channels=4, q_channels=conn + 2, kernel=kernel, connectivity=conn, rngs=rngs(0))
+    m = VIN(k=3, h_channels=4, q_channels=conn + 2, kernel=kernel, movement=MovementModel(conn), rngs=rngs(0))
     w_v, c = np.asarray(m.w_v[...]), kernel // 2
     for a, (dy, dx) in enumerate(moves(2, conn)):  # channel a = v at the neighbour of move a, exactly
         want = np.zeros((kernel, kernel))
@@ -73,10 +74,10 @@ def test_vin_shift_init_reads_each_moves_neighbour(conn, kernel):
 
 def test_vin_bellman_init_starts_walls_at_wall_cost_and_q_at_the_entered_cells_reward():
     from pbjax.moves import moves
-    from pbjax.nets.vin import INITS
-    from pbjax.train.config import VIN_INITS
+    from pbjax.nets.vin import INITS, VINConfig
 
-    assert INITS == VIN_INITS
+    with pytest.raises(ValueError, match="'model.vin_init'.*" + ", ".join(map(repr, INITS))):  # the config checks the network's list
+        VINConfig(vin_init="zeros")
     m = VIN(k=2, h_channels=4, kernel=3, w_init=0.0, wall_cost=7.0, rngs=rngs(3))
     m.r.kernel[...] = m.r.kernel[...].at[0, 0, 1:].set(0.0)  # keep only the reward's initial structure
     occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.4)
@@ -126,9 +127,9 @@ def test_hand_set_vin_plans_like_dijkstra():
     (by the exact cost-to-go labels, an independent Dijkstra) at nearly every cell. The rest
     are near-ties: moving into the goal costs 0 here instead of 1 or sqrt(2). With a
     zero-padded q conv this scored 0.22 (the map's outside looked like the goal)."""
+    from pbjax.grid import legal_moves
     from pbjax.train.data import generate_dataset
     from pbjax.train.fit import loss_and_metrics
-    from pbjax.train.label import legal_moves
 
     ds = generate_dataset(jax.random.key(5), families=("uniform", "block", "house"), n_maps=4, shape=(24, 24), fields=("labels",))
     occ, goal = jnp.asarray(ds["occupancy"]), jnp.asarray(ds["goal"])
@@ -151,7 +152,8 @@ def test_grid_inputs():
 def test_output_shapes(conn):
     occ = jnp.zeros((2, 10, 12), bool)
     g = jnp.asarray([[1, 1], [5, 7]])
-    for m in (VIN(k=3, h_channels=6, connectivity=conn, rngs=rngs()), GPPN(k=2, hidden=6, kernel=3, connectivity=conn, rngs=rngs())):
+    mm = MovementModel(conn)
+    for m in (VIN(k=3, h_channels=6, movement=mm, rngs=rngs()), GPPN(k=2, hidden=6, kernel=3, movement=mm, rngs=rngs())):
         out = forward(m, occ, g)
         assert out.shape == (2, 10, 12, conn) and out.dtype == jnp.float32
         assert np.isfinite(np.asarray(out)).all()
@@ -223,7 +225,7 @@ def test_bad_options():
     with pytest.raises(ValueError, match="value_head: replaces the policy head, so policy_kernel must be 1, got 3"):
         GPPN(value_head=True, policy_kernel=3, rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="connectivity"):
-        VIN(connectivity=6, rngs=nnx.Rngs(0))
+        VIN(movement=MovementModel(6), rngs=nnx.Rngs(0))
 
 
 def test_gppn_forget_gate_bias_starts_at_forget_bias():
@@ -243,7 +245,7 @@ MOVES8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)] 
                           (2, 1, True, True, True, True, False), (2, 1, True, True, True, False, True)])
 def test_gppn_recurrence_matches_numpy_lstm(inputs, policy_kernel, goal_every_step, value_head, mask, legal, unit):
     m = GPPN(k=3, hidden=4, kernel=3, inputs=inputs, policy_kernel=policy_kernel, goal_every_step=goal_every_step,
-             value_head=value_head, mask_blocked=mask, legal_reads=legal, unit_cost=unit, rngs=rngs(4))
+             value_head=value_head, mask_blocked=mask, legal_reads=legal, movement=MovementModel(unit_cost=unit), rngs=rngs(4))
     if value_head:
         m.cost_scale[...] = jnp.asarray(0.7)  # not 1, so the reference must apply it
     occ = jnp.asarray(np.random.default_rng(1).random((1, 6, 7)) < 0.3)

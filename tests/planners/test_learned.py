@@ -8,14 +8,15 @@ from flax import nnx
 
 import pbjax.planners as P
 from pbjax import make_problems
-from pbjax.moves import moves, path_is_legal
+from pbjax.grid import legal_moves
+from pbjax.moves import MOVINGAI, MovementModel, moves, path_is_legal
+from pbjax.nets import GPPNConfig, VINConfig
 from pbjax.planners import learned
 from pbjax.train import TrainConfig, build_model, save_model
-from pbjax.train.label import legal_moves
 from pbjax.types import validate_result
 
 MV = [tuple(m) for m in moves(2)]
-TINY = {"vin": dict(k=4, channels=6), "gppn": dict(k=3, channels=6, kernel=3)}
+TINY = {"vin": VINConfig(k=4, channels=6), "gppn": GPPNConfig(k=3, channels=6, kernel=3)}
 
 
 def _corridor(n=4):
@@ -34,7 +35,7 @@ def _prefer(shape, *moves_by_rank):
 
 def _roll(occ, logits, start, goal, cap):
     legal = legal_moves(jnp.asarray(occ))
-    out = learned.rollout(jnp.asarray(logits), legal, jnp.asarray(start), jnp.asarray(goal), max_steps=cap, connectivity=8)
+    out = learned.rollout(jnp.asarray(logits), legal, jnp.asarray(start), jnp.asarray(goal), max_steps=cap, movement=MovementModel(8))
     return [np.asarray(o) for o in out]
 
 
@@ -83,9 +84,10 @@ def _problems(n=3, shape=(12, 12)):
 @pytest.mark.parametrize("name", ["vin", "gppn"])
 def test_registered_planner_contract(name, tmp_path):
     assert name in P.names(family="learned")
-    cfg = TrainConfig(model=name, **TINY[name])
+    cfg = TrainConfig(model=TINY[name])
     probs = _problems()
     planner = P.make(name, config=cfg, init_seed=3)
+    assert planner.movement == MovementModel(8) == cfg.movement  # the model it is judged under: its training config's
     res = planner.plan(jax.random.key(0), probs)
     validate_result(res, probs)
     cap = int(np.ceil(cfg.max_steps_factor * 24))
@@ -101,13 +103,30 @@ def test_registered_planner_contract(name, tmp_path):
     again = P.make(name, checkpoint=tmp_path / "m", max_steps=5).plan(jax.random.key(1), probs)
     assert again.path.shape == (3, 6, 2)
     np.testing.assert_array_equal(np.asarray(again.path[:, :6]), np.asarray(res.path[:, :6]))
+    # the network config alone (no training config) builds the same planner
+    same = P.make(name, config=cfg.model, init_seed=3).plan(jax.random.key(0), probs)
+    np.testing.assert_array_equal(np.asarray(same.path), np.asarray(res.path))
+
+
+def test_a_planner_plans_under_the_movement_model_it_was_trained_under(tmp_path):
+    cfg = TrainConfig(model=TINY["vin"], movement=MovementModel(4, unit_cost=True))
+    save_model(tmp_path / "m", nnx.to_pure_dict(nnx.state(build_model(cfg, jax.random.key(0)))), cfg)
+    planner = P.make("vin", checkpoint=tmp_path / "m")
+    assert planner.movement == MovementModel(4, unit_cost=True)
+    logits, legal = planner.policy(_problems(1))
+    assert logits.shape[-1] == legal.shape[-1] == 4
+    assert P.make("vin", checkpoint=tmp_path / "m", connectivity=4, unit_cost=True).movement == planner.movement
+    with pytest.raises(ValueError, match="trained under 4-connected.*not 8-connected"):
+        P.make("vin", checkpoint=tmp_path / "m", movement=MOVINGAI)
+    # an untrained network takes the movement model it is given
+    assert P.make("gppn", config=TINY["gppn"], init_seed=0, corner_cutting=True).movement == MovementModel(8, corner_cutting=True)
 
 
 def test_loading_errors(tmp_path, monkeypatch):
     monkeypatch.setattr(learned, "_WEIGHTS", tmp_path / "none")
     with pytest.raises(FileNotFoundError, match="no pretrained weights are shipped"):
         P.make("vin")
-    cfg = TrainConfig(model="vin", **TINY["vin"])
+    cfg = TrainConfig(model=TINY["vin"])
     model = build_model(cfg, jax.random.key(0))
     save_model(tmp_path / "v", nnx.to_pure_dict(nnx.state(model)), cfg)
     with pytest.raises(ValueError, match="holds a 'vin' model, not 'gppn'"):
@@ -125,10 +144,14 @@ def test_shipped_weights_load_and_plan():
     ones: VIN 99.9 %, GPPN 100.0 %), judged by the independent path checker."""
     from pbjax.maps import generate
 
+    from pbjax.train import load_model
+
     probs = generate("block", jax.random.key(11), 24, shape=(64, 64))
     for name in ("vin", "gppn"):
         planner = P.make(name)
-        assert planner.config.shape == (64, 64) and planner.config.model == name
+        _, cfg, _ = load_model(learned.shipped_weights(name))
+        assert cfg.data.shape == (64, 64) and cfg.model.name == name == planner.config.model.name
+        assert cfg.network == planner.config and planner.movement == MOVINGAI.resolve(2)
         res = planner.plan(jax.random.key(0), probs)
         validate_result(res, probs)
         ok = [path_is_legal(np.asarray(probs.occupancy[i]), np.asarray(res.path[i]), int(res.path_len[i]),
@@ -147,4 +170,4 @@ def test_shipped_weights_name_no_path_of_the_training_machine():
     for name in ("vin", "gppn"):
         root = Path(shipped_weights(name))
         assert not list(root.rglob("commit_success.txt")), name
-        assert json.loads((root / "config.json").read_text())["config"]["init_from"] == ""
+        assert TrainConfig.from_dict(json.loads((root / "config.json").read_text())["config"]).schedule.init_from == ""

@@ -25,9 +25,9 @@ def test_bad_config_is_a_clear_error(tmp_path, capsys):
     f.write_text("kernel = 4\n")
     assert cli.run(_parse(["train", "vin", "--config", str(f), "--workdir", str(tmp_path / "w")])) == 2
     err = capsys.readouterr().err
-    assert "c.toml" in err and "'kernel'" in err and "odd" in err
+    assert "c.toml" in err and "'model.kernel'" in err and "odd" in err
     assert cli.run(_parse(["train", "vin", "--set", "epochs=0", "--workdir", str(tmp_path / "w")])) == 2
-    assert "'epochs'" in capsys.readouterr().err
+    assert "'schedule.epochs'" in capsys.readouterr().err
     assert not (tmp_path / "w").exists()
 
 
@@ -39,4 +39,4 @@ def test_out_of_memory_names_the_fields_that_set_it(tmp_path, capsys, monkeypatc
     assert cli.run(_parse(["train", "gppn", "--workdir", str(tmp_path / "w")])) == 1
     err = capsys.readouterr().err
     assert "out of memory for gppn with batch_size=32, channels=150, k=40, shape=[64, 64]" in err
-    assert "Out of memory allocating 49041244752 bytes." in err and "more" not in err and "--set batch_size=" in err
+    assert "Out of memory allocating 49041244752 bytes." in err and "more" not in err and "--set schedule.batch_size=" in err

@@ -26,11 +26,11 @@ def test_labels_then_augment_a_saved_file(problems, tmp_path):
     path = D.save_dataset(tmp_path / "ds.npz", ds)
     p2, meta = load_problems(path)  # still a plain pbjax.problems file
     np.testing.assert_array_equal(np.asarray(p2.occupancy), np.asarray(problems.occupancy))
-    assert meta["pbjax.train"]["connectivity"] == 8
+    assert meta["pbjax.train"]["movement"] == {"connectivity": 8, "corner_cutting": False, "unit_cost": False}
     ds2 = D.augment_file(path, ["features"], view=3)
     assert ds2.fields() == list(D.FIELDS)
     back = D.load_dataset(path)
-    assert back.fields() == list(D.FIELDS) and back.meta["view"] == 3
+    assert back.fields() == list(D.FIELDS) and back.meta["view"] == 3 and back.movement == ds.movement
     np.testing.assert_array_equal(back["labels"], ds["labels"])  # kept, not recomputed
     assert back["feat_local_view"].shape == (6, 40, 3, 3)
     for k in back.arrays:
@@ -68,3 +68,27 @@ def test_batches_cover_each_item_once():
     got = np.concatenate(list(D.batches(jax.random.key(3), 10, 3, drop_last=False)))
     assert sorted(got.tolist()) == list(range(10))
     assert [len(b) for b in D.batches(jax.random.key(3), 10, 3)] == [3, 3, 3]
+
+
+def test_movement_model_is_typed_and_old_headers_still_load(problems, tmp_path):
+    """A dataset holds its movement model as a value (concrete connectivity); a file written
+    before that, with the model's fields at the top of its header, reads the same."""
+    from pbjax.moves import MovementModel
+
+    paper = MovementModel(corner_cutting=True, unit_cost=True)
+    ds = D.from_problems(problems, fields=("cost_to_go",), movement=paper)
+    assert ds.movement == MovementModel(8, True, True) and "unit_cost" not in ds.meta
+    assert ds.take(np.arange(2)).movement == ds.movement
+    d = np.asarray(ds["cost_to_go"])
+    assert np.all(d[np.isfinite(d)] == np.round(d[np.isfinite(d)]))  # counts moves
+    flat = {"connectivity": 8, "corner_cutting": True, "unit_cost": True, **ds.meta, "arrays": ["cost_to_go"]}
+    save_problems(tmp_path / "old.npz", ds.problems(), metadata={"pbjax.train": flat})
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "old.npz", "a") as z, z.open("cost_to_go.npy", "w") as f:
+        np.lib.format.write_array(f, np.ascontiguousarray(ds["cost_to_go"]))
+    old = D.load_dataset(tmp_path / "old.npz")
+    assert old.movement == ds.movement and old.meta == ds.meta
+    np.testing.assert_array_equal(old["cost_to_go"], ds["cost_to_go"])
+    unlabelled = D.load_dataset(D.save_dataset(tmp_path / "plain.npz", D.from_problems(problems, fields=())))
+    assert unlabelled.movement == MovementModel(8)

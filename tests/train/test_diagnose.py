@@ -71,7 +71,7 @@ def _follow(occ, logits, start, goal, unit_cost=False):
         best, nxt = -np.inf, None
         for a, m in enumerate(MV):
             n = (pos[0] + m[0], pos[1] + m[1])
-            if step_is_legal(occ, pos, n, connectivity=8) and logits[pos][a] > best:
+            if step_is_legal(occ, pos, n) and logits[pos][a] > best:
                 best, nxt = logits[pos][a], n
         if nxt is None:
             return np.inf
@@ -84,14 +84,15 @@ def _follow(occ, logits, start, goal, unit_cost=False):
 def test_policy_path_costs_match_walking_every_cell(unit_cost):
     from train_oracle import random_maps
 
+    from pbjax.moves import MovementModel
     from pbjax.train import legal_moves
     from pbjax.train.diagnose import policy_path_costs
 
     occ, _, goal = random_maps(3, 4, (7, 9), fill=0.3)
     rng = np.random.default_rng(0)
     logits = rng.normal(size=occ.shape + (8,)).astype(np.float32)
-    legal = np.asarray(legal_moves(occ, connectivity=8))
-    got = policy_path_costs(logits, legal, goal, connectivity=8, unit_cost=unit_cost)
+    legal = np.asarray(legal_moves(occ, movement=MovementModel(8)))
+    got = policy_path_costs(logits, legal, goal, movement=MovementModel(8, unit_cost=unit_cost))
     n_finite = 0
     for i in range(len(occ)):
         for cell in np.argwhere(~occ[i]):
@@ -110,15 +111,15 @@ def test_all_states_metrics_of_the_optimal_policy_and_of_a_hand_broken_one():
     occ, _, goal = random_maps(5, 3, (8, 8), fill=0.25)
     d = np.stack([dijkstra(occ[i], goal[i], 8) for i in range(3)])
     labels = np.stack([optimal_moves(occ[i], d[i], 8) for i in range(3)])
-    legal = np.asarray(legal_moves(occ, connectivity=8))
-    perfect = all_states_metrics(policy_path_costs(labels.astype(np.float32), legal, goal, connectivity=8), d, goal)
+    legal = np.asarray(legal_moves(occ))
+    perfect = all_states_metrics(policy_path_costs(labels.astype(np.float32), legal, goal), d, goal)
     assert perfect["success"] == 1.0 and perfect["optimal"] == 1.0
     # the corridor (costs 0..3, goal at the west end) with the cell at cost 2 pointing east:
     # cells 2 and 3 then bounce between each other and never arrive; cell 1 still does
     labels1, legal1, cost = _corridor()
     logits = labels1.astype(np.float32)
     logits[0, 0, 2, EAST] = 2.0
-    pc = policy_path_costs(logits, legal1, [[0, 0]], connectivity=8)
+    pc = policy_path_costs(logits, legal1, [[0, 0]])
     assert pc[0, 0].tolist() == [0.0, 1.0, np.inf, np.inf]
     out = all_states_metrics(pc, cost, [[0, 0]])
     assert out["success"] == pytest.approx(1 / 3) and out["optimal"] == pytest.approx(1 / 3)
@@ -133,17 +134,18 @@ def test_all_states_from_one_forward_pass_match_the_separate_calls():
     call's, its all-states rates equal policy_path_costs on the planner's own policy."""
     import jax
 
+    from pbjax.nets import GPPNConfig
     from pbjax.planners.learned import LearnedPlanner
-    from pbjax.train import TrainConfig, build_model, generate_dataset, rollout_metrics
+    from pbjax.train import DataConfig, TrainConfig, build_model, generate_dataset, rollout_metrics
     from pbjax.train.diagnose import all_states_metrics, policy_path_costs
 
-    cfg = TrainConfig(model="gppn", k=4, channels=4, kernel=3, shape=(12, 12))
-    planner = LearnedPlanner("gppn", build_model(cfg, jax.random.key(3)), cfg, batch_size=8)
+    cfg = TrainConfig(model=GPPNConfig(k=4, channels=4, kernel=3), data=DataConfig(shape=(12, 12)))
+    planner = LearnedPlanner("gppn", build_model(cfg, jax.random.key(3)), cfg.network, batch_size=8)
     ds = generate_dataset(jax.random.key(4), families=("uniform",), n_maps=10, shape=(12, 12), fields=("cost_to_go",))
     both, plain = rollout_metrics(planner, ds, all_states=True), rollout_metrics(planner, ds)
     assert {k: both[k] for k in ("success", "optimal", "n")} == {k: plain[k] for k in ("success", "optimal", "n")}
     logits, legal = planner.policy(ds.problems())
-    pc = policy_path_costs(np.asarray(logits), np.asarray(legal), ds["goal"], connectivity=8)
+    pc = policy_path_costs(np.asarray(logits), np.asarray(legal), ds["goal"], movement=planner.movement)
     want = all_states_metrics(pc, ds["cost_to_go"], ds["goal"])
     assert (both["all_success"], both["all_optimal"]) == (want["success"], want["optimal"])
     with pytest.raises(ValueError, match="policy: expected logits and legal of shape"):
@@ -156,6 +158,7 @@ def test_rollout_metrics_count_moves_on_a_unit_cost_dataset(unit_cost, optimal, 
     where going straight down is 2."""
     import jax.numpy as jnp
 
+    from pbjax.moves import MovementModel
     from pbjax.train import from_problems, rollout_metrics
     from pbjax.types import PlanResult, make_problems
 
@@ -165,7 +168,7 @@ def test_rollout_metrics_count_moves_on_a_unit_cost_dataset(unit_cost, optimal, 
             return PlanResult(path=path, path_len=jnp.asarray([3]), visited=None, expansions=jnp.asarray([2]))
 
     probs = make_problems(np.zeros((1, 3, 3), bool), np.array([[0, 0]]), np.array([[2, 0]]))
-    ds = from_problems(probs, fields=("cost_to_go",), corner_cutting=True, unit_cost=unit_cost)
+    ds = from_problems(probs, fields=("cost_to_go",), movement=MovementModel(corner_cutting=True, unit_cost=unit_cost))
     m = rollout_metrics(Fixed(), ds)
     assert m["success"] == 1.0 and m["optimal"] == optimal
     assert m["deviation"] == pytest.approx(deviation)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from train_oracle import dijkstra, optimal_moves, random_maps
 
-from pbjax.moves import moves, path_cost, path_is_legal, step_is_legal
+from pbjax.moves import MovementModel, moves, path_cost, path_is_legal, step_is_legal
 from pbjax.train import label as L
 
 
@@ -15,8 +15,9 @@ from pbjax.train import label as L
                                                                     (8, True, True), (8, False, True)])
 def test_cost_to_go_and_labels_match_dijkstra(connectivity, corner_cutting, unit_cost):
     occ, _, goal = random_maps(1, 6, (12, 13), fill=0.3)
-    d = np.asarray(L.cost_to_go(occ, goal, connectivity=connectivity, corner_cutting=corner_cutting, unit_cost=unit_cost))
-    lab = np.asarray(L.dense_labels(occ, d, connectivity=connectivity, corner_cutting=corner_cutting, unit_cost=unit_cost))
+    mm = MovementModel(connectivity, corner_cutting, unit_cost)
+    d = np.asarray(L.cost_to_go(occ, goal, movement=mm))
+    lab = np.asarray(L.dense_labels(occ, d, movement=mm))
     for i in range(len(occ)):
         ref = dijkstra(occ[i], goal[i], connectivity, corner_cutting, unit_cost)
         np.testing.assert_array_equal(np.isfinite(d[i]), np.isfinite(ref))
@@ -52,9 +53,10 @@ def test_unit_cost_counts_moves_by_hand():
     diagonals, the only way), and so is (2, 1) (up-left then up, or up then up-left), where
     Euclidean costs would give 2 sqrt 2 and 1 + sqrt 2."""
     occ = np.zeros((1, 3, 3), bool)
-    d = np.asarray(L.cost_to_go(occ, np.array([[0, 0]]), corner_cutting=True, unit_cost=True))[0]
+    paper = MovementModel(corner_cutting=True, unit_cost=True)
+    d = np.asarray(L.cost_to_go(occ, np.array([[0, 0]]), movement=paper))[0]
     np.testing.assert_array_equal(d, [[0, 1, 2], [1, 1, 2], [2, 2, 2]])
-    lab = np.asarray(L.dense_labels(occ, d[None], corner_cutting=True, unit_cost=True))[0]
+    lab = np.asarray(L.dense_labels(occ, d[None], movement=paper))[0]
     mv = [tuple(m) for m in moves(2)]
     assert {mv[k] for k in np.flatnonzero(lab[2, 1])} == {(-1, -1), (-1, 0)}
     assert {mv[k] for k in np.flatnonzero(lab[2, 2])} == {(-1, -1)}
@@ -65,11 +67,12 @@ def test_unit_cost_counts_moves_by_hand():
 def test_legal_moves_match_reference():
     occ, _, _ = random_maps(3, 2, (7, 6), fill=0.35)
     for conn, cc in [(8, False), (8, True), (4, False)]:
-        lm = np.asarray(L.legal_moves(occ, connectivity=conn, corner_cutting=cc))
+        mm = MovementModel(conn, cc)
+        lm = np.asarray(L.legal_moves(occ, movement=mm))
         for i in range(2):
             for c in np.ndindex(occ.shape[1:]):
                 for k, m in enumerate(moves(2, conn)):
-                    want = step_is_legal(occ[i], c, np.add(c, m), connectivity=conn, corner_cutting=cc)
+                    want = step_is_legal(occ[i], c, np.add(c, m), movement=mm)
                     assert lm[(i,) + c + (k,)] == want
 
 

@@ -5,7 +5,7 @@ import itertools
 
 import numpy as np
 
-from pbjax.moves import step_is_legal
+from pbjax.moves import MovementModel, step_is_legal
 
 
 def unit_moves(nd, connectivity):
@@ -30,7 +30,7 @@ def dijkstra(occ, goal, connectivity, corner_cutting=False, unit_cost=False):
             continue
         for m in mv:
             n = tuple(a + b for a, b in zip(c, m))
-            if step_is_legal(occ, c, n, connectivity=connectivity, corner_cutting=corner_cutting):
+            if step_is_legal(occ, c, n, movement=MovementModel(connectivity, corner_cutting)):
                 nd = d + (1.0 if unit_cost else float(np.sqrt(np.sum(np.square(m)))))
                 if nd < dist[n] - 1e-12:
                     dist[n] = nd
@@ -48,7 +48,7 @@ def optimal_moves(occ, dist, connectivity, corner_cutting=False, tol=1e-9, unit_
             continue
         for k, m in enumerate(mv):
             n = tuple(a + b for a, b in zip(c, m))
-            if step_is_legal(occ, c, n, connectivity=connectivity, corner_cutting=corner_cutting):
+            if step_is_legal(occ, c, n, movement=MovementModel(connectivity, corner_cutting)):
                 step = 1.0 if unit_cost else np.sqrt(np.sum(np.square(m)))
                 out[c + (k,)] = abs(step + dist[n] - dist[c]) < tol
     return out
