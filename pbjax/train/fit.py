@@ -417,23 +417,24 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
 
 
 def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_states: bool = False) -> dict:
-    """Success and optimality of a planner's rollouts on dataset maps (needs ``cost_to_go``).
+    """Success and optimality of a planner's rollouts on dataset maps (needs ``cost_to_go``),
+    judged by :func:`pbjax.eval.metrics` under the dataset's movement model.
 
-    Success: the path ends at the goal with every step legal under the dataset's movement
-    model (checked with the numpy reference :func:`pbjax.moves.path_is_legal`). Optimal: a
-    success whose Euclidean length (float64; its number of moves for a ``unit_cost``
-    dataset) is within ``tol`` (relative) of the exact cost.
+    Success: the path starts at the start, ends at the goal and every step is legal. Optimal:
+    a success whose cost (its Euclidean length; its number of moves for a ``unit_cost``
+    dataset) is within ``tol`` (relative) of the exact cost, the dataset's ``cost_to_go`` at
+    the start.
 
     ``all_states`` (a learned planner's dense policy): also the GPPN paper's rates from every
     free cell (:func:`pbjax.train.diagnose.all_states_metrics`), from the same forward pass.
 
     Returns:
       dict with ``n``, ``success``, ``optimal`` (rates in [0, 1]), ``deviation`` (mean % excess
-      length over successes), ``solvable`` (rate of maps with a finite optimum), ``seconds``
+      cost over successes), ``solvable`` (rate of maps with a finite optimum), ``seconds``
       (of the forward pass and the rollouts), and with ``all_states`` ``all_success`` and
       ``all_optimal``.
     """
-    from pbjax.moves import path_cost, path_is_legal
+    from pbjax.eval.metrics import metrics
 
     idx = np.arange(len(ds)) if idx is None else np.asarray(idx)
     sub = ds.take(idx)
@@ -446,16 +447,11 @@ def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_st
         res = planner.plan(jax.random.key(0), problems)
     jax.block_until_ready(res.path)
     seconds = time.perf_counter() - t0
-    path, n = np.asarray(res.path), np.asarray(res.path_len)
-    occ, start, goal = sub["occupancy"], sub["start"], sub["goal"]
-    opt = sub["cost_to_go"][np.arange(len(idx)), start[:, 0], start[:, 1]].astype(np.float64)
-    succ = np.zeros(len(idx), bool)
-    dev = np.full(len(idx), np.nan)
-    for i in range(len(idx)):
-        succ[i] = bool(path_is_legal(occ[i], path[i], int(n[i]), start=start[i], goal=goal[i], movement=ds.movement))
-        if succ[i]:
-            cost = int(n[i]) - 1 if ds.movement.unit_cost else path_cost(path[i], int(n[i]))
-            dev[i] = (cost - opt[i]) / max(opt[i], 1e-9) * 100.0
+    start, goal = sub["start"], sub["goal"]
+    opt = sub["cost_to_go"][np.arange(len(idx)), start[:, 0], start[:, 1]]
+    m = jax.device_get(metrics(problems, res, movement=ds.movement, optimal=opt))
+    succ = np.asarray(m["success"], bool)
+    dev = np.where(succ, np.asarray(m["path_deviation"], np.float64), np.nan)
     solvable = np.isfinite(opt)
     out = {
         "n": int(len(idx)),
