@@ -59,7 +59,7 @@ def main(argv=None) -> int:
 
         jax.block_until_ready(roll())  # its own compile (a call outside plan's batching)
         t_roll = median_seconds(roll, args.repeats)
-        m = ev.metrics(problems, res)
+        m = ev.metrics(problems, res, movement=p.movement)  # judged under the model it was trained under
         fam = np.asarray(problems.family_id)
         ok = np.asarray(m["success"])
         per = ", ".join(f"{f} {100 * ok[fam == i].mean():.1f}" for i, f in enumerate(families))
