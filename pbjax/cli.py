@@ -32,7 +32,7 @@ def _cmd_maps_generate(args) -> int:
     key = jax.random.key(args.seed)
     t0 = time.perf_counter()
     problems = maps.generate(args.family, key, args.n, shape=shape, movement=MOVINGAI, min_distance=args.min_distance)
-    jax.block_until_ready(problems.occupancy)
+    jax.block_until_ready(problems.maps)
     dt = time.perf_counter() - t0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -90,8 +90,9 @@ def _cmd_maps_show(args) -> int:
     if not path.exists():
         raise SystemExit(f"{path}: no such file")
     problems, meta = _load_any(path, n=args.n, seed=args.seed)
-    occ = np.asarray(problems.occupancy)
-    fill = occ.reshape(occ.shape[0], -1).mean(axis=1)
+    maps = np.asarray(problems.maps)
+    fill = maps.reshape(maps.shape[0], -1).mean(axis=1)  # per map of the table, then per problem
+    fill = fill if problems.map_index is None else fill[np.asarray(problems.map_index)]
     fams = sorted({problems.family_of(i) for i in range(problems.batch_size)})
     print(f"{path}: {problems.batch_size} problems, shape {problems.shape}, families {fams}")
     print(f"fill rate: mean {fill.mean():.3f}, min {fill.min():.3f}, max {fill.max():.3f}")

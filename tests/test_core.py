@@ -126,3 +126,65 @@ def test_continuous_path_is_legal():
     assert continuous_path_is_legal(occ, [[0, 0], [1, 0], [2.8, 2.7]], goal=(3, 3))
     assert not continuous_path_is_legal(occ, [[0, 0], [1, 0], [2.0, 2.0]], goal=(3, 3))
     assert not continuous_path_is_legal(occ, [[0, 0], [-1, 0]])
+
+
+def _shared_batch():
+    """Three 6x6 maps and seven problems on them (map_index), with the copies made by hand."""
+    maps = np.zeros((3, 6, 6), bool)
+    maps[0, 2, :5] = True
+    maps[1, :, 3] = True
+    maps[1, 5, 3] = False
+    maps[2, 1:5, 1:5] = True
+    index = np.array([2, 0, 0, 1, 2, 1, 0], np.int32)
+    start = np.array([[0, 0], [0, 0], [5, 5], [0, 0], [5, 0], [1, 5], [3, 0]], np.int32)
+    goal = np.array([[5, 5], [5, 0], [0, 5], [0, 5], [0, 5], [4, 0], [0, 0]], np.int32)
+    return maps, index, start, goal
+
+
+def test_map_table_and_index():
+    maps, index, start, goal = _shared_batch()
+    p = make_problems(maps, start, goal, map_index=index)
+    assert p.batch_size == 7 and p.num_maps == 3 and p.shape == (6, 6) and p.ndim == 2
+    np.testing.assert_array_equal(np.asarray(p.occupancy), maps[index])  # read-only per-problem view
+    np.testing.assert_array_equal(np.asarray(p.map_id), index)  # map ids default to the table rows
+    for i in range(7):
+        np.testing.assert_array_equal(np.asarray(p.map_of(i)), maps[index[i]])
+    # one map shared by every problem: a table of one
+    one = make_problems(maps[0], start[1:3], goal[1:3], map_index=np.zeros(2, np.int32))
+    assert one.num_maps == 1 and one.batch_size == 2
+    # generated batches: one map per problem, no index, no gather
+    own = make_problems(maps, start[:3], goal[:3])
+    assert own.map_index is None and own.occupancy is own.maps
+
+
+def test_slicing_a_shared_batch_keeps_only_the_maps_it_uses():
+    maps, index, start, goal = _shared_batch()
+    p = make_problems(maps, start, goal, map_index=index)
+    for idx in (slice(1, 3), slice(3, 6), np.array([6, 3, 3]), 4, -1, slice(None)):
+        q = p[idx]
+        want = index[idx] if not isinstance(idx, int) else index[[idx]]
+        assert q.num_maps == len(np.unique(want))
+        np.testing.assert_array_equal(np.asarray(q.occupancy), maps[np.atleast_1d(want)])
+        np.testing.assert_array_equal(np.asarray(q.start), start[idx].reshape(-1, 2))
+    assert p[1:3].num_maps == 1  # two problems on map 0: one map
+    # inside jit the table cannot be compacted: it is kept whole
+    import jax
+
+    n_maps = jax.jit(lambda p: p[1:3].maps.shape[0])(p)
+    assert int(n_maps) == 3
+
+
+def test_validation_reads_the_table():
+    maps, index, start, goal = _shared_batch()
+    bad = goal.copy()
+    bad[4] = [2, 2]  # blocked on map 2 (problem 4's), free on map 0
+    with pytest.raises(ValueError, match=r"goal: problem 4: cell \[2, 2\] is blocked"):
+        make_problems(maps, start, bad, map_index=index)
+    with pytest.raises(ValueError, match="map_index: problem 1: row 3 is outside the table of 3 maps"):
+        make_problems(maps, start, goal, map_index=np.where(np.arange(7) == 1, 3, index))
+    with pytest.raises(ValueError, match="map_index"):
+        make_problems(maps, start, goal, map_index=index[:5])
+    with pytest.raises(TypeError, match="map_index"):
+        make_problems(maps, start, goal, map_index=index.astype(np.float32))
+    with pytest.raises(ValueError, match=r"maps: without map_index, expected one map per problem \(B=7\), got 3"):
+        make_problems(maps, start, goal)

@@ -87,7 +87,8 @@ def random_pairs(problems: Problems, key: jax.Array, k: int, *, movement: Option
 
     The start is uniform over free cells; the goal uniform over the other cells reachable from
     it under ``movement`` (MovingAI by default; a map without such a pair keeps start = goal).
-    Problem ``i * k + j`` is pair ``j`` on map ``i``; map ids, families and names are kept.
+    Problem ``i * k + j`` is pair ``j`` on map ``i``; map ids, families and names are kept, and
+    the ``k`` problems on a map share its row of the map table (``map_index``), not ``k`` copies.
     """
     from pbjax.grid import distance_field
 
@@ -95,7 +96,9 @@ def random_pairs(problems: Problems, key: jax.Array, k: int, *, movement: Option
         raise ValueError(f"k: must be at least 1, got {k}")
     b = problems.batch_size
     idx = np.repeat(np.arange(b), int(k))
-    rep = jax.tree_util.tree_map(lambda a: a[idx], problems)
+    if problems.map_index is None:
+        problems = problems.replace(map_index=jnp.arange(b, dtype=jnp.int32))
+    rep = problems[idx]
     occ = rep.occupancy
     n = occ.shape[0]
     k_start, k_goal = jax.random.split(key)

@@ -125,12 +125,16 @@ def _mesh() -> Optional[Mesh]:
     return Mesh(np.asarray(devices), ("batch",)) if len(devices) > 1 else None
 
 
-def _place(tree, mesh: Optional[Mesh]):
-    """Puts every leading-batch-axis array of ``tree`` on the devices, sharded over the batch."""
+def _place(problems: Problems, mesh: Optional[Mesh]) -> Problems:
+    """Puts a chunk on the devices, its per-problem arrays sharded over the batch; a shared map
+    table (``map_index`` set) is replicated on every device instead."""
     if mesh is None:
-        return jax.device_put(tree)
+        return jax.device_put(problems)
     sharding = NamedSharding(mesh, PartitionSpec("batch"))
-    return jax.tree_util.tree_map(lambda a: jax.device_put(a, sharding), tree)
+    placed = jax.tree_util.tree_map(lambda a: jax.device_put(a, sharding), problems.replace(maps=None))
+    if problems.map_index is None:
+        return placed.replace(maps=jax.device_put(problems.maps, sharding))
+    return placed.replace(maps=jax.device_put(problems.maps, NamedSharding(mesh, PartitionSpec())))
 
 
 def _pad_batch(problems: Problems, size: int) -> Problems:
@@ -138,8 +142,7 @@ def _pad_batch(problems: Problems, size: int) -> Problems:
     b = problems.batch_size
     if b == size:
         return problems
-    idx = np.minimum(np.arange(size), b - 1)
-    return jax.tree_util.tree_map(lambda a: a[idx], problems)
+    return problems[np.minimum(np.arange(size), b - 1)]
 
 
 class _Compiled:

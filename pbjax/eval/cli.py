@@ -107,7 +107,7 @@ def run(args) -> int:
             if args.pairs:
                 problems = ev.random_pairs(problems, pair_key, args.pairs, movement=movement)
             settings["pairs"] = args.pairs
-        jax.block_until_ready(problems.occupancy)
+        jax.block_until_ready(problems.maps)
     load_s = load.seconds
     print(f"{problems.batch_size} problems of shape {problems.shape} ready in {load_s:.1f} s; planners: {args.planners}")
     with stopwatch() as run_time:

@@ -75,10 +75,12 @@ def optimal_lengths(problems: Problems, *, movement: Optional[MovementModel] = N
 
 
 def clearance_field(problems: Problems) -> jax.Array:
-    """Euclidean distance of every cell centre to the nearest blocked cell: ``float32[B, *S]``."""
+    """Euclidean distance of every cell centre to the nearest blocked cell, one field per map
+    of the table: ``float32[M, *S]`` like ``problems.maps`` (``[B, *S]`` for one map per
+    problem). Problems that share a map share its field."""
     from pbjax.edt import distance_transform
 
-    return distance_transform(problems.occupancy).astype(jnp.float32)
+    return distance_transform(problems.maps).astype(jnp.float32)
 
 
 # --------------------------------------------------------------------------------------------
@@ -287,24 +289,30 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, movement, 
 
 
 @partial(jax.jit, static_argnames=("movement", "cap", "k", "has_visited"))
-def _metrics_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *, movement, cap, k, has_visited):
+def _metrics_kernel(maps, rows, start, goal, path, plen, visited, edt, res, optimal, *, movement, cap, k, has_visited):
+    """The per-problem kernel :func:`_one` vmapped over the batch; ``maps`` and ``edt`` are
+    tables indexed by ``rows: int32[B]`` (None: one row per problem)."""
+    occ, edt = (maps, edt) if rows is None else (maps[rows], edt[rows])
     fn = partial(_one, movement=movement, cap=cap, k=k, has_visited=has_visited)
     vis_axis = 0 if has_visited else None
     return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, vis_axis, 0, 0, 0))(occ, start, goal, path, plen, visited, edt, res, optimal)
 
 
 @partial(jax.jit, static_argnames=("movement", "total", "k", "has_visited"))
-def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, *, movement, total, k, has_visited):
+def _flat_grid_kernel(maps, rows, start, goal, path, plen, visited, edt, res, optimal, *, movement, total, k, has_visited):
     """All metrics for a batch of grid paths, with the segments of all paths laid end to end.
 
     Paths are padded to the batch's longest one; laying the ``total`` valid segments out flat
     (``prob[f]`` = the problem of flat segment ``f``) and reducing per problem with
     ``segment_sum`` does work proportional to the real path lengths, not to ``B x L``.
     Same definitions as the per-problem kernel (:func:`_one`), which the tests check against
-    the numpy reference too.
+    the numpy reference too. ``maps`` and ``edt`` are tables read at row ``rows[p]`` for
+    problem ``p`` (``rows`` None: row ``p``), so no map is copied per problem.
     """
     b, L, nd = path.shape
     path = path.astype(jnp.float32)
+    occ = maps
+    row = (lambda pid: pid) if rows is None else (lambda pid: rows[pid])
     shape = jnp.asarray(occ.shape[1:], jnp.int32)
     nseg = jnp.maximum(plen - 1, 0)
     csum = jnp.cumsum(nseg)
@@ -323,7 +331,7 @@ def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, 
 
     def gather(pid, c):
         inside = jnp.all((c >= 0) & (c < shape), axis=-1)
-        v = packed[(pid,) + tuple(jnp.clip(c[..., j], 0, occ.shape[j + 1] - 1) for j in range(nd))]
+        v = packed[(row(pid),) + tuple(jnp.clip(c[..., j], 0, occ.shape[j + 1] - 1) for j in range(nd))]
         return ~inside | (v < 0), jnp.maximum(v, 0.0)
 
     blocked, vals = gather(prob[:, None], corners)  # [T, M]
@@ -368,7 +376,7 @@ def _flat_grid_kernel(occ, start, goal, path, plen, visited, edt, res, optimal, 
     cost_scale = 1.0 if movement.unit_cost else res
     if has_visited:
         axes = tuple(range(1, occ.ndim))
-        free = ~occ
+        free = ~occ if rows is None else ~occ[rows]
         search = jnp.sum(visited & free, axis=axes) / jnp.maximum(jnp.sum(free, axis=axes), 1) * 100.0
     else:
         search = jnp.full((b,), jnp.nan)
@@ -420,7 +428,7 @@ def metrics(
     """All nine metrics of DESIGN.md §5 for a batch, computed in JAX.
 
     Args:
-      problems: the batch, ``occupancy: bool[B, *S]``; True = blocked.
+      problems: the batch (maps: ``bool[M, *S]``, True = blocked).
       result: the planner's ``PlanResult`` (``path: float[B, L, nd]``, ``path_len: int[B]``).
       movement: the :class:`pbjax.moves.MovementModel` grid paths are checked under and the
         optimum and ``path_cost`` are computed with (DESIGN.md §3); default MovingAI
@@ -428,8 +436,8 @@ def metrics(
       optimal: ``float[B]`` optimal costs under ``movement`` in cells (moves with
         ``unit_cost``; inf = unreachable), e.g. from :func:`optimal_lengths` computed once for
         several planners; default: computed here.
-      clearance: ``float[B, *S]`` Euclidean distance transform (:func:`clearance_field`);
-        default: computed here.
+      clearance: ``float[M, *S]`` Euclidean distance transform of every map of the table,
+        like ``problems.maps`` (:func:`clearance_field`); default: computed here.
       time_s: planning seconds per problem (scalar or ``float[B]``) measured by the runner;
         NaN when not given.
       memory_mb: max memory per problem in MB measured by the runner; NaN when not given.
@@ -460,8 +468,15 @@ def metrics(
     if clearance is None:
         clearance = clearance_field(problems)
     clearance = jnp.asarray(clearance, jnp.float32)
-    if clearance.shape != problems.occupancy.shape:
-        raise ValueError(f"clearance: expected float{list(problems.occupancy.shape)}, got {tuple(clearance.shape)}")
+    rows = problems.map_index
+    if rows is not None and clearance.shape == (b,) + problems.shape and b != problems.num_maps:
+        rows = None  # one field per problem for a shared batch: read the maps per problem
+        maps = problems.occupancy
+    else:
+        maps = problems.maps
+        if clearance.shape != problems.maps.shape:
+            raise ValueError(f"clearance: expected float{list(problems.maps.shape)} (one field per map of the "
+                             f"table, see clearance_field), got {tuple(clearance.shape)}")
     path = jnp.asarray(result.path, jnp.float32)
     plen = jnp.asarray(result.path_len, jnp.int32)
     # planners pad paths to a worst-case cap (often H * W); only the longest valid path of the
@@ -484,7 +499,8 @@ def metrics(
         n_seg = int(jax.device_get(jnp.sum(jnp.maximum(plen - 1, 0))))
         kernel = partial(_flat_grid_kernel, total=_bucket(max(n_seg, 1)))
     out = kernel(
-        problems.occupancy,
+        maps,
+        rows,
         problems.start,
         problems.goal,
         path,

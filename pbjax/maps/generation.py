@@ -181,7 +181,8 @@ def modify(
       movement: movement model of that check (None = MovingAI).
 
     Returns:
-      A new :class:`Problems` (``optimal`` reset to NaN where anything changed).
+      A new :class:`Problems` (``optimal`` reset to NaN where anything changed): one map per
+      problem when ``fn`` changed any map, else sharing the input's map table.
 
     Raises:
       ValueError: a start/goal on a blocked or outside cell, a changed shape or dtype, or
@@ -189,20 +190,23 @@ def modify(
     """
     movement = as_movement(movement)
     b = problems.batch_size
+    before = problems.occupancy
     if key is None:
-        occ, start, goal = jax.vmap(fn)(problems.occupancy, problems.start, problems.goal)
+        occ, start, goal = jax.vmap(fn)(before, problems.start, problems.goal)
     else:
-        occ, start, goal = jax.vmap(fn)(jax.random.split(key, b), problems.occupancy, problems.start, problems.goal)
+        occ, start, goal = jax.vmap(fn)(jax.random.split(key, b), before, problems.start, problems.goal)
     occ, start, goal = jnp.asarray(occ), jnp.asarray(start), jnp.asarray(goal)
-    if occ.shape != problems.occupancy.shape or occ.dtype != jnp.bool_:
-        raise ValueError(f"fn: must return occupancy bool{list(problems.occupancy.shape[1:])}, got {occ.dtype}{list(occ.shape[1:])}")
-    changed = (
-        jnp.any((occ != problems.occupancy).reshape(b, -1), axis=1)
-        | jnp.any(start != problems.start, axis=1)
-        | jnp.any(goal != problems.goal, axis=1)
-    )
+    if occ.shape != before.shape or occ.dtype != jnp.bool_:
+        raise ValueError(f"fn: must return occupancy bool{list(before.shape[1:])}, got {occ.dtype}{list(occ.shape[1:])}")
+    map_changed = jnp.any((occ != before).reshape(b, -1), axis=1)
+    changed = map_changed | jnp.any(start != problems.start, axis=1) | jnp.any(goal != problems.goal, axis=1)
     optimal = jnp.where(changed, jnp.nan, problems.optimal)
-    out = problems.replace_arrays(occupancy=occ, start=start.astype(jnp.int32), goal=goal.astype(jnp.int32), optimal=optimal)
+    cells = dict(start=start.astype(jnp.int32), goal=goal.astype(jnp.int32), optimal=optimal)
+    if problems.map_index is not None and not bool(jnp.any(map_changed)):
+        out = problems.replace_arrays(**cells)  # no map changed: the problems keep sharing the table
+    else:
+        out = problems.replace_arrays(occupancy=occ, **cells)  # one (modified) map per problem
+    del before
     validate_problems(out, check_free=True)
     if check_connected:
         ok = np.asarray(connected(out.occupancy, out.start, out.goal, movement=movement))

@@ -279,7 +279,8 @@ class OMPLPlanner:
         """
         validate_problems(problems)
         nd = problems.ndim
-        occ = np.asarray(problems.occupancy, dtype=bool)
+        maps = np.asarray(problems.maps, dtype=bool)  # the map table: a copy per problem only per chunk
+        rows = np.arange(problems.batch_size) if problems.map_index is None else np.asarray(problems.map_index)
         start = np.asarray(problems.start, dtype=np.int64)
         goal = np.asarray(problems.goal, dtype=np.int64)
         extent = np.asarray(problems.extent, dtype=np.int64)
@@ -289,12 +290,12 @@ class OMPLPlanner:
         if ex is None and _resolve_workers(self.workers) > 1 and b > 1:
             ex = _default_pool(_resolve_workers(self.workers))
         if ex is None:
-            rows = solve_chunk(self.spec, occ, start, goal, extent, seeds)
+            out = solve_chunk(self.spec, maps if problems.map_index is None else maps[rows], start, goal, extent, seeds)
         else:
             size = self.chunk_size or max(1, math.ceil(b / (4 * _resolve_workers(self.workers))))
-            futs = [ex.submit(solve_chunk, self.spec, occ[i : i + size], start[i : i + size], goal[i : i + size], extent[i : i + size], seeds[i : i + size]) for i in range(0, b, size)]
-            rows = [r for f in futs for r in f.result()]
-        return _assemble(rows, occ.shape[1:], nd, start, with_visited=self.spec.has_planner_data)
+            futs = [ex.submit(solve_chunk, self.spec, maps[rows[i : i + size]], start[i : i + size], goal[i : i + size], extent[i : i + size], seeds[i : i + size]) for i in range(0, b, size)]
+            out = [r for f in futs for r in f.result()]
+        return _assemble(out, maps.shape[1:], nd, start, with_visited=self.spec.has_planner_data)
 
 
 def problem_seeds(key: jax.Array, n: int) -> jax.Array:

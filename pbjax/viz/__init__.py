@@ -85,7 +85,7 @@ def draw(
       The axes.
     """
     i = _index(problems, i)
-    occ = np.asarray(problems.occupancy[i])
+    occ = np.asarray(problems.map_of(i))
     start = np.asarray(problems.start[i])
     goal = np.asarray(problems.goal[i])
     if path is None:

@@ -79,6 +79,55 @@ def _problems(n=20, shape=(12, 12), seed=0):
     return make_problems(occ, start, goal, family_id=np.arange(n) % 2, families=("a", "b"))
 
 
+def _shared(n=20, m=4, shape=(12, 12), seed=4):
+    """``(shared, copied)``: ``n`` problems on a table of ``m`` maps (``map_index``), and the same
+    problems with each map copied per problem by hand (numpy)."""
+    rng = np.random.default_rng(seed)
+    maps = rng.random((m,) + shape) < 0.15
+    index = np.sort(rng.integers(0, m, n)).astype(np.int32)  # runs of problems per map, as loaders give
+    index[:2] = 0
+    start, goal = np.zeros((n, 2), np.int32), np.zeros((n, 2), np.int32)
+    for i in range(n):
+        free = np.argwhere(~maps[index[i]])
+        start[i], goal[i] = free[rng.integers(len(free))], free[rng.integers(len(free))]
+    fam = index % 2
+    shared = make_problems(maps, start, goal, map_index=index, family_id=fam, families=("a", "b"))
+    copied = make_problems(maps[index], start, goal, map_id=index, family_id=fam, families=("a", "b"))
+    return shared, copied
+
+
+class Tables(StraightLine):
+    """The straight-line planner, recording the map table each call is handed."""
+
+    def plan(self, key, problems):
+        self.tables = getattr(self, "tables", []) + [(problems.num_maps, np.asarray(problems.map_index).tolist())]
+        return super().plan(key, problems)
+
+
+def test_shared_maps_give_the_results_of_copied_maps():
+    """Planner results and every metric on a map table equal those on per-problem copies; each
+    chunk the runner plans holds only the maps its problems use."""
+    shared, copied = _shared()
+    assert shared.num_maps == 4 and copied.num_maps == 20
+    tables = Tables()
+    planners = {"astar": ASTAR, "dijkstra": "dijkstra", "straight": tables}
+    a = benchmark(planners, shared, key=2, chunk_size=8)
+    b = benchmark({"astar": ASTAR, "dijkstra": "dijkstra", "straight": StraightLine()}, copied, key=2, chunk_size=8)
+    cols = [c for c in RESULT_COLUMNS if c not in TIMING + ["max_memory", "memory_batch_mb"]]
+    pd.testing.assert_frame_equal(a[cols], b[cols])
+    assert a[a.planner == "astar"].success.any()
+    _astar_legal(a, copied)
+    index = np.asarray(shared.map_index)
+    for c, (n_maps, rows) in enumerate(tables.tables):
+        chunk = index[np.minimum(np.arange(c * 8, c * 8 + 8), 19)]  # the last chunk repeats its last problem
+        assert n_maps == len(np.unique(chunk)) < 4
+        np.testing.assert_array_equal(np.unique(chunk)[rows], chunk)
+    # a planner handed a chunk sees the same result as on copies
+    r_shared, r_copied = ASTAR.plan(None, shared[:8]), ASTAR.plan(None, copied[:8])
+    for name in ("path", "path_len", "visited", "expansions"):
+        np.testing.assert_array_equal(np.asarray(getattr(r_shared, name)), np.asarray(getattr(r_copied, name)))
+
+
 def _astar_legal(df, problems):
     """Independent check of the runner's rows: A* succeeds exactly where scipy finds a path."""
     from tests.eval.test_metrics import ref_optimal
@@ -248,6 +297,13 @@ _SHARDED = textwrap.dedent(
     assert len(placed.occupancy.sharding.device_set) == 2
     df = benchmark(["dijkstra"], p, key=5, chunk_size=10)
     df.to_csv(sys.argv[1], index=False, float_format="%.17g")
+    # a shared map table is replicated on both devices, the per-problem arrays are sharded
+    from tests.eval.test_benchmark import _shared
+    shared, _ = _shared()
+    placed = _place(shared, _mesh())
+    assert placed.maps.sharding.is_fully_replicated and len(placed.start.sharding.device_set) == 2
+    df = benchmark(["dijkstra"], shared, key=5, chunk_size=10)
+    df.to_csv(sys.argv[2], index=False, float_format="%.17g")
     """
 )
 
@@ -257,7 +313,8 @@ def test_sharded_two_devices_equals_one(tmp_path):
     root = Path(__file__).resolve().parents[2]
     env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
     csv = tmp_path / "sharded.csv"
-    proc = subprocess.run([sys.executable, "-c", _SHARDED, str(csv)], env=env, cwd=root, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", _SHARDED, str(csv), str(tmp_path / "shared.csv")], env=env, cwd=root,
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     sharded = pd.read_csv(csv, keep_default_na=True, dtype={"family": str, "map_name": str})
     assert jax.device_count() == 1
@@ -265,6 +322,10 @@ def test_sharded_two_devices_equals_one(tmp_path):
     cols = ["problem", "success", "path_length", "distance_left", "path_deviation", "search_space",
             "obstacle_clearance", "smoothness", "optimal", "expansions", "path_waypoints"]
     pd.testing.assert_frame_equal(sharded[cols].reset_index(drop=True), single[cols].reset_index(drop=True),
+                                  check_dtype=False, rtol=1e-6)
+    shared = pd.read_csv(tmp_path / "shared.csv", keep_default_na=True, dtype={"family": str, "map_name": str})
+    single = benchmark(["dijkstra"], _shared()[1], key=5, chunk_size=10)
+    pd.testing.assert_frame_equal(shared[cols].reset_index(drop=True), single[cols].reset_index(drop=True),
                                   check_dtype=False, rtol=1e-6)
 
 

@@ -423,3 +423,45 @@ def test_optimum_and_deviation_vs_movingai_scenarios(data):
     assert np.allclose(m["optimal"], ref, rtol=1e-5)
     assert m["success"].all() and np.allclose(m["path_length"], ref, rtol=1e-5)
     assert np.all(np.abs(m["path_deviation"]) < 1e-3)
+
+
+@pytest.mark.parametrize("kind", ["grid", "mixed"])
+def test_shared_maps_give_the_metrics_of_copied_maps(kind):
+    """A batch on a map table (``map_index``) is judged exactly as the same problems with the
+    maps copied per problem by hand, and as the numpy reference; both kernels, 2D."""
+    from pbjax.eval import clearance_field
+
+    rng = np.random.default_rng(31 + (kind == "mixed"))
+    maps = rng.random((3, 12, 12)) < 0.2
+    n = 18
+    index = rng.integers(0, 3, n).astype(np.int32)
+    paths, starts, goals = [], [], []
+    for i in range(n):
+        occ = maps[index[i]]
+        (path,) = _random_paths(rng, occ, 1, kind if kind != "mixed" else ("grid", "cont")[i % 3 == 0])
+        s = np.asarray(np.round(path[0]), int)
+        free = np.argwhere(~occ)
+        end = np.clip(np.round(path[-1]).astype(int), 0, 11)
+        g = end if (i % 2 == 0 and not occ[tuple(end)]) else free[rng.integers(len(free))]
+        paths.append(path)
+        starts.append(s)
+        goals.append(g)
+    visited = rng.random((n, 12, 12)) < 0.3
+    shared = make_problems(maps, np.stack(starts), np.stack(goals), map_index=index)
+    copied = make_problems(maps[index], np.stack(starts), np.stack(goals), map_id=index)
+    assert shared.num_maps == 3 and copied.num_maps == n
+    result = _result(paths, visited=visited, L=16)
+    got, want = _metrics(shared, result), _metrics(copied, result)
+    assert clearance_field(shared).shape == (3, 12, 12)  # one field per map of the table
+    per_problem = _metrics(shared, result, clearance=clearance_field(copied))
+    for name in want:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+        np.testing.assert_array_equal(per_problem[name], want[name], err_msg=name)
+    for i in range(n):
+        ref = ref_metrics(maps[index[i]], starts[i], goals[i], paths[i], len(paths[i]), visited[i])
+        assert bool(got["success"][i]) == ref["success"]
+        if np.isfinite(ref["path_length"]):
+            assert got["path_length"][i] == pytest.approx(ref["path_length"], rel=1e-4, abs=1e-4)
+    assert 0 < got["success"].sum() < n
+    with pytest.raises(ValueError, match="clearance"):
+        metrics(shared, result, clearance=jnp.zeros((2, 12, 12)))

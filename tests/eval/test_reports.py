@@ -125,6 +125,9 @@ def test_random_pairs_connected_and_dataset_analysis():
     p = ev.random_pairs(base, jax.random.key(4), 4)
     assert p.batch_size == 12 and list(np.asarray(p.map_id)) == [0] * 4 + [1] * 4 + [2] * 4
     occ_r, s, g = np.asarray(p.occupancy), np.asarray(p.start), np.asarray(p.goal)
+    # the 4 pairs on a map share its row of the map table
+    assert p.num_maps == 3 and list(np.asarray(p.map_index)) == [0] * 4 + [1] * 4 + [2] * 4
+    np.testing.assert_array_equal(occ_r, occ[np.repeat(np.arange(3), 4)])
     for i in range(12):
         assert not occ_r[i][tuple(s[i])] and not occ_r[i][tuple(g[i])]
         assert not np.array_equal(s[i], g[i]) and np.isfinite(ref_optimal(occ_r[i], s[i], g[i]))

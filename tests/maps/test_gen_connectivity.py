@@ -142,3 +142,25 @@ def test_modify_moves_and_revalidates():
 
     r = modify(p, random_start, key=jax.random.key(3))
     assert (np.asarray(r.start)[:, 1] == 0).all()
+
+
+def test_modify_a_shared_batch():
+    """Problems on a map table keep sharing it while ``fn`` leaves the maps alone; a changed
+    map gives each problem its own."""
+    two = _two_rooms()
+    p = make_problems(two.maps[:1], np.array([[0, 0], [1, 1], [2, 0]]), np.array([[7, 7], [6, 6], [0, 6]]),
+                      map_index=np.zeros(3, np.int32))
+
+    def move_goal(occ, start, goal):
+        return occ, start, jnp.array([0, 7], jnp.int32)
+
+    q = modify(p, move_goal)
+    assert q.num_maps == 1 and np.asarray(q.map_index).tolist() == [0, 0, 0]
+    np.testing.assert_array_equal(np.asarray(q.goal), [[0, 7]] * 3)
+
+    def add_wall(occ, start, goal):
+        return occ.at[7, 0].set(start[0] == 1), start, goal
+
+    r = modify(p, add_wall)
+    assert r.map_index is None and r.num_maps == 3
+    assert np.asarray(r.occupancy)[:, 7, 0].tolist() == [False, True, False]

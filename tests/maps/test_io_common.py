@@ -78,3 +78,22 @@ def test_sample_problems_on_ros_map(data):
     np.testing.assert_array_equal(np.asarray(q.start), s)
     with pytest.raises(ValueError, match="could not be drawn"):
         sample_problems_on_map(jax.random.key(0), occ, 6, min_distance=200.0, max_tries=1)
+
+
+def test_stack_and_pad_keep_the_map_table():
+    from pbjax import make_problems
+
+    a = problems_on_map(_map(3, 5, 0), [[0, 0], [2, 4], [2, 0]], [[2, 4], [0, 0], [2, 4]], map_name="A.map")
+    assert a.num_maps == 1 and np.asarray(a.map_index).tolist() == [0, 0, 0]
+    own = np.zeros((2, 4, 4), bool)
+    own[1, 3, 0] = True
+    g = make_problems(own, [[0, 0], [0, 0]], [[3, 3], [2, 0]])  # one map per problem, no index
+    s = stack_problems([g, a, a], pad=4)
+    assert s.num_maps == 2 + 1 + 1 and np.asarray(s.map_index).tolist() == [0, 1, 2, 2, 2, 3, 3, 3]
+    occ = np.asarray(s.occupancy)
+    np.testing.assert_array_equal(occ[1, :4, :4], own[1])
+    np.testing.assert_array_equal(occ[4, :3, :5], _map(3, 5, 0))
+    assert occ[4, 3:].all() and occ[0, :, 4:].all()
+    p = pad_problems(a, (4, 8))
+    assert p.num_maps == 1 and p.batch_size == 3 and p.maps.shape == (1, 4, 8) and p.occupancy.shape == (3, 4, 8)
+    assert stack_problems([g, g]).map_index is None  # generated batches stay one map per problem

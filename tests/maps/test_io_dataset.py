@@ -132,3 +132,60 @@ def test_failed_write_keeps_old_file(saved, monkeypatch):
         save_problems(saved, p)
     assert saved.read_bytes() == before
     assert sorted(os.listdir(saved.parent)) == ["ok.npz"]
+
+
+def test_roundtrip_shared_map_table(tmp_path):
+    """A batch on a map table saves each used map once and loads back sharing them."""
+    import jax.numpy as jnp
+
+    from pbjax import make_problems
+
+    maps = np.zeros((4, 5, 6), bool)
+    maps[1, 2, 1:] = True
+    maps[2, :4, 3] = True
+    maps[3] = maps[1]  # a duplicate row: stored once
+    index = np.array([3, 1, 2, 2, 1, 3], np.int32)
+    start = np.zeros((6, 2), np.int32)
+    goal = np.array([[4, 5], [4, 0], [4, 5], [0, 5], [1, 5], [4, 4]], np.int32)
+    p = make_problems(jnp.asarray(maps), start, goal, map_index=index, optimal=np.arange(6.0))
+    save_problems(tmp_path / "s.npz", p)  # map 0 is unused
+    q, _ = load_problems(tmp_path / "s.npz")
+    _assert_same(p, q)
+    assert q.num_maps == 2 and q.map_index is not None
+    with np.load(tmp_path / "s.npz", allow_pickle=False) as z:
+        assert z["occupancy_bits"].shape == (2, 4)
+    np.testing.assert_array_equal(np.asarray(q.map_id), index)
+    # one map per problem round-trips to one map per problem (no index)
+    own = make_problems(maps[:3], start[:3], goal[:3])
+    save_problems(tmp_path / "o.npz", own)
+    r, _ = load_problems(tmp_path / "o.npz")
+    _assert_same(own, r)
+    assert r.map_index is None and r.num_maps == 3
+
+
+def test_file_written_before_the_map_table_loads(tmp_path):
+    """A v1 file as the writer before the map table made it (distinct maps of the per-problem
+    occupancy in first-seen order), built here by hand: loads with each problem on its map."""
+    maps = np.zeros((2, 4, 4), bool)
+    maps[0, 1, :3] = True
+    maps[1, :3, 2] = True
+    occ = maps[[1, 0, 1]]  # the per-problem maps the old writer was given
+    start = np.zeros((3, 2), np.int32)
+    goal = np.array([[3, 3], [2, 0], [0, 3]], np.int32)
+    arrays = {
+        "start": start, "goal": goal, "extent": np.full((3, 2), 4, np.int32),
+        "optimal": np.full(3, np.nan, np.float32), "resolution": np.ones(3, np.float32),
+        "map_id": np.array([0, 1, 0], np.int32), "family_id": np.zeros(3, np.int32),
+        "occupancy_index": np.array([0, 1, 0], np.int32),
+        "occupancy_bits": np.packbits(occ[[0, 1]].reshape(2, -1), axis=1),
+    }
+    header = {"format": "pbjax.problems", "version": 1, "batch": 3, "shape": [4, 4],
+              "fields": {k: {"dtype": str(v.dtype), "shape": list(v.shape)} for k, v in arrays.items()
+                         if k != "occupancy_bits"},
+              "families": ["gen"], "map_names": [], "metadata": {"seed": 1}, "pbjax_version": "0.1.0"}
+    np.savez_compressed(tmp_path / "old.npz", header=np.frombuffer(json.dumps(header).encode(), np.uint8), **arrays)
+    q, meta = load_problems(tmp_path / "old.npz")
+    assert meta == {"seed": 1} and q.batch_size == 3 and q.num_maps == 2
+    np.testing.assert_array_equal(np.asarray(q.occupancy), occ)
+    np.testing.assert_array_equal(np.asarray(q.goal), goal)
+    assert q.families == ("gen",) and np.asarray(q.map_id).tolist() == [0, 1, 0]

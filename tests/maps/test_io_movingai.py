@@ -289,3 +289,23 @@ def test_iter_movingai_all_street_problems(data):
     assert [c.batch_size for c in small] == [700, 100]
     assert np.asarray(c0.extent)[699].tolist() == [209, 281] and c0.family_of(699) == "dao"
     assert c0.family_of(0) == "street"
+
+
+def test_scenario_problems_share_their_map(data):
+    """Every scenario problem of a street map indexes one copy of it (the map table has one row);
+    two maps give two rows, and each problem reads its own map."""
+    street = data / "movingai" / "street"
+    p = load_movingai(street / "Boston_0_512.map")
+    sc = read_movingai_scen(street / "Boston_0_512.map.scen")
+    assert p.batch_size == len(sc) > 1800 and p.num_maps == 1 and p.maps.shape == (1, 512, 512)
+    assert (np.asarray(p.map_index) == 0).all()
+    np.testing.assert_array_equal(np.asarray(p.maps[0]), read_movingai_map(street / "Boston_0_512.map"))
+    per_problem = sum(np.asarray(getattr(p, f)).nbytes for f in ("start", "goal", "extent", "optimal", "resolution",
+                                                                  "map_id", "family_id", "map_index"))
+    assert p.maps.nbytes + per_problem < 2 * 512 * 512  # not 1,890 x 256 KiB
+    two = load_movingai([street / "Boston_0_512.map", data / "movingai" / "games" / "dao" / "arena2.map"],
+                        max_problems=5)
+    assert two.num_maps == 2 and np.asarray(two.map_index).tolist() == [0] * 5 + [1] * 5
+    np.testing.assert_array_equal(np.asarray(two.map_of(7))[:209, :281],
+                                  read_movingai_map(data / "movingai/games/dao/arena2.map"))
+    assert two[5:].num_maps == 1 and two[3:7].num_maps == 2

@@ -131,3 +131,14 @@ def test_crlf_voxel_files(tmp_path):
     assert np.argwhere(occ).tolist() == [[0, 0, 0], [1, 1, 2]]  # x y z -> [z, y, x]
     p = load_voxel(tmp_path / "c.3dmap")
     assert np.asarray(p.start).tolist() == [[0, 0, 1]] and p.map_names == ("c.3dmap",)
+
+
+def test_all_problems_of_a_voxel_map_share_it(data):
+    """All 10,000 problems of Simple (1.46 M voxels) index one copy of the map: a table of one
+    row, where a copy per problem would take 14.6 GB."""
+    p = load_voxel(data / "voxel3d" / "Simple.3dmap")
+    assert p.batch_size == 10000 and p.num_maps == 1 and p.maps.shape == (1, 105, 132, 105)
+    assert (np.asarray(p.map_index) == 0).all()
+    np.testing.assert_array_equal(np.asarray(p.maps[0]), read_voxel_map(data / "voxel3d" / "Simple.3dmap"))
+    chunk = p[4000:4010]
+    assert chunk.num_maps == 1 and chunk.occupancy.shape == (10, 105, 132, 105)

@@ -6,8 +6,10 @@ Every reader turns a map into ``occupancy: bool[*S]`` (True = blocked) plus prob
 :func:`stack_problems` concatenates batches of different maps into one batch of a common shape
 (so one compiled kernel serves all of them).
 
-Memory: ``Problems.occupancy`` holds one map per problem, so ``B`` problems on a 512 x 512 map
-take ``B * 256 KiB``. Select problems (``max_problems``, ``bucket``) before loading thousands.
+Memory: the problems of a map share its row of the map table (``Problems.maps`` with
+``map_index``), so the 1,900 scenario problems of a 512 x 512 map hold that map once (256 KiB),
+not once per problem. Reading ``Problems.occupancy`` gathers a copy per problem; slice the batch
+first (``problems[lo:hi]`` keeps only the maps the slice uses).
 """
 
 from __future__ import annotations
@@ -122,7 +124,7 @@ def problems_on_map(
     map_name: str = "",
     pad: PadSpec = None,
 ) -> Problems:
-    """A batch of problems sharing one map, padded to a bucketed shape.
+    """A batch of problems sharing one map (a map table of one row), padded to a bucketed shape.
 
     Args:
       occupancy: ``bool[*S]`` one map; True = blocked.
@@ -146,11 +148,12 @@ def problems_on_map(
         raise ValueError(f"goal: expected {b} goals to match the starts, got {goal.shape[0]}")
     check_cells_free(occ, np.zeros(b, np.int64), start, goal)
     padded = pad_occupancy(occ, bucket_shape(occ.shape, pad))
-    # one map copied B times on the device; the free-cell check above ran on the single map
+    # a table of one map that every problem indexes; the free-cell check above ran on it
     out = make_problems(
-        jnp.broadcast_to(jnp.asarray(padded), (b,) + padded.shape),
+        jnp.asarray(padded)[None],
         start,
         goal,
+        map_index=np.zeros(b, np.int32),
         extent=np.broadcast_to(np.asarray(occ.shape, np.int32), (b, occ.ndim)),
         optimal=None if optimal is None else np.asarray(optimal, np.float32).reshape(b),
         resolution=float(resolution),
@@ -190,7 +193,7 @@ def check_cells_free(maps: np.ndarray, map_index: np.ndarray, start: np.ndarray,
 
 
 def _pad_device(occupancy, shape):
-    """``pad_occupancy`` on the device (no host round trip of ``bool[B, *S]``)."""
+    """``pad_occupancy`` on the device (no host round trip of ``bool[M, *S]``)."""
     occ = jnp.asarray(occupancy)
     cur = occ.shape[1:]
     if tuple(cur) == tuple(shape):
@@ -199,11 +202,11 @@ def _pad_device(occupancy, shape):
 
 
 def pad_problems(problems: Problems, pad: PadSpec) -> Problems:
-    """Pads a batch's maps with blocked cells to ``bucket_shape(problems.shape, pad)``."""
+    """Pads a batch's map table with blocked cells to ``bucket_shape(problems.shape, pad)``."""
     shape = bucket_shape(problems.shape, pad)
     if shape == problems.shape:
         return problems
-    return problems.replace_arrays(occupancy=_pad_device(problems.occupancy, shape))
+    return problems.replace_arrays(maps=_pad_device(problems.maps, shape))
 
 
 def _merge_table(tables: Sequence[tuple], ids: Sequence[np.ndarray], what: str):
@@ -232,7 +235,9 @@ def stack_problems(batches: Sequence[Problems], *, pad: PadSpec = None) -> Probl
     Maps are padded with blocked cells to the elementwise maximum of the batches' shapes,
     rounded up by ``pad`` (see :func:`bucket_shape`). Family and map-name tables are merged
     (a name that appears in several batches gets one id); batches without map names get
-    generated ones (``"map<k>:<i>"``) so their problems stay distinguishable.
+    generated ones (``"map<k>:<i>"``) so their problems stay distinguishable. The map tables
+    are concatenated: when any batch shares its maps (``map_index``), the result indexes the
+    joint table; batches of one map per problem stay so.
 
     Args:
       batches: one or more :class:`Problems` with the same number of spatial dimensions.
@@ -251,14 +256,21 @@ def stack_problems(batches: Sequence[Problems], *, pad: PadSpec = None) -> Probl
     shape = bucket_shape(shape, pad)
     if len(batches) == 1:
         return pad_problems(batches[0], shape)
-    occ = jnp.concatenate([_pad_device(p.occupancy, shape) for p in batches], axis=0)
+    occ = jnp.concatenate([_pad_device(p.maps, shape) for p in batches], axis=0)
+    map_index = None
+    if any(p.map_index is not None for p in batches):
+        offsets = np.cumsum([0] + [p.num_maps for p in batches[:-1]])
+        map_index = jnp.asarray(np.concatenate([
+            o + (np.arange(p.batch_size) if p.map_index is None else np.asarray(p.map_index)) for o, p in zip(offsets, batches)
+        ]), jnp.int32)
     families, fam_ids = _merge_table([p.families for p in batches], [np.asarray(p.family_id) for p in batches], "family")
     if all(not p.families for p in batches):
         families, fam_ids = (), [np.asarray(p.family_id, np.int32) for p in batches]
     map_names, map_ids = _merge_table([p.map_names for p in batches], [np.asarray(p.map_id) for p in batches], "map")
     cat = lambda name: np.concatenate([np.asarray(getattr(p, name)) for p in batches], axis=0)  # noqa: E731
     out = Problems(
-        occupancy=occ,
+        maps=occ,
+        map_index=map_index,
         start=jnp.asarray(cat("start"), jnp.int32),
         goal=jnp.asarray(cat("goal"), jnp.int32),
         extent=jnp.asarray(cat("extent"), jnp.int32),

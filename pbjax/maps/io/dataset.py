@@ -22,7 +22,10 @@ The JSON header: ``{"format": "pbjax.problems", "version": 1, "batch": B, "shape
 "metadata": {...}, "pbjax_version": ...}``; ``metadata`` is the caller's JSON-serialisable dict
 (generator settings, seeds, provenance).
 
-Problems that share a map (a scenario file's thousands of problems) store it once. Writes go
+Problems that share a map (a scenario file's thousands of problems) store it once: the file
+holds the distinct maps of the batch's table, and loading gives back a batch that shares them
+(``Problems.maps`` + ``map_index``; one map per problem, no index, when every problem has its
+own). Files written before the map table (same format and version) load the same way. Writes go
 to a temporary file in the target folder, then ``os.replace`` it over the target, so a crash
 never leaves a half-written file under the final name.
 """
@@ -59,7 +62,7 @@ _FIELDS = {  # name: (dtype, shape as a function of (B, nd))
 
 
 def _dedup_maps(occ: np.ndarray):
-    """``(bits[U, nbytes], index[B])`` for ``bool[B, *S]``."""
+    """``(bits[U, nbytes], index[M])`` for ``bool[M, *S]``: the distinct maps, first-seen order."""
     b = occ.shape[0]
     bits = np.packbits(occ.reshape(b, -1), axis=1)
     seen: dict = {}
@@ -87,9 +90,14 @@ def save_problems(path, problems: Problems, metadata: Optional[dict] = None) -> 
       TypeError: ``metadata`` is not JSON-serialisable.
     """
     path = os.fspath(path)
-    occ = np.asarray(problems.occupancy, dtype=bool)
-    b, shape = occ.shape[0], list(occ.shape[1:])
-    bits, index = _dedup_maps(occ)
+    b, shape = problems.batch_size, list(problems.shape)
+    maps = np.asarray(problems.maps, dtype=bool)
+    if problems.map_index is None:
+        bits, index = _dedup_maps(maps)
+    else:  # the table rows the problems use, each distinct map once
+        used, rows = np.unique(np.asarray(problems.map_index), return_inverse=True)
+        bits, row_index = _dedup_maps(maps if used.size == maps.shape[0] else maps[used])
+        index = row_index[rows.reshape(-1)].astype(np.int32)
     arrays = {name: np.asarray(getattr(problems, name)).astype(dt) for name, (dt, _) in _FIELDS.items()
               if name != "occupancy_index"}
     arrays["occupancy_index"] = index
@@ -171,10 +179,11 @@ def load_problems(path) -> tuple:
         raise MapFormatError(path, None, "occupancy_index points outside occupancy_bits")
     maps = np.unpackbits(bits, axis=1, count=n_cells).view(bool).reshape([bits.shape[0]] + shape)
     try:
-        # start/goal checked on the distinct maps; the per-problem copies are gathered on the device
+        # start/goal checked on the distinct maps; the batch keeps them as its table
         check_cells_free(maps, index, data["start"], data["goal"])
+        own = bits.shape[0] == b and np.array_equal(index, np.arange(b))  # one map per problem
         problems = make_problems(
-            jnp.take(jnp.asarray(maps), jnp.asarray(index), axis=0), data["start"], data["goal"],
+            jnp.asarray(maps), data["start"], data["goal"], map_index=None if own else index,
             extent=data["extent"], optimal=data["optimal"], resolution=data["resolution"], map_id=data["map_id"],
             family_id=data["family_id"], families=families, map_names=map_names, check_free=False,
         )

@@ -372,8 +372,8 @@ class MovingAIChunks:
     """Fixed-size chunks of many MovingAI problems, for benchmarks too large for one batch.
 
     All files are read and checked when this is made (errors surface then, nothing is half
-    loaded); the maps are kept once on the host, and each chunk's ``Problems`` (one map copy per
-    problem) is built only when iterated. Every chunk has the same spatial ``shape`` and the same
+    loaded); the maps are kept once on the host, and each chunk's ``Problems`` (a table of the
+    maps its problems use, indexed by ``map_index``) is built only when iterated. Every chunk has the same spatial ``shape`` and the same
     ``families``/``map_names`` tables, so ``map_id``/``family_id`` agree across chunks and one
     compiled kernel serves them all. Chunks hold ``batch_size`` problems except possibly the last.
 
@@ -415,7 +415,8 @@ class MovingAIChunks:
         uniq, inverse = np.unique(mids, return_inverse=True)
         maps = jnp.asarray(np.stack([pad_occupancy(self._maps[u], self.shape) for u in uniq]))
         out = Problems(
-            occupancy=jnp.take(maps, jnp.asarray(inverse, jnp.int32), axis=0),
+            maps=maps,
+            map_index=jnp.asarray(inverse.reshape(-1), jnp.int32),
             start=jnp.asarray(self._start[sl]),
             goal=jnp.asarray(self._goal[sl]),
             extent=jnp.asarray(self._extent[sl]),

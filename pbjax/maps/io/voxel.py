@@ -8,8 +8,9 @@ stored as ``(z, y, x)`` -- the ``(D, H, W)`` / ``(z, row, col)`` order of :class
 ``.3dmap.3dscen``: ``version 1``, the map file name, then ``sx sy sz gx gy gz cost ratio`` lines.
 Movement model of the stated costs: 26-connected, no corner cutting.
 
-The largest maps have ~225 M voxels (``bool``: 225 MB per copy; ``Problems`` holds one copy per
-problem), so load few problems at a time from them. Parsing is vectorised (``np.fromstring``
+The largest maps have ~225 M voxels (``bool``: 225 MB). ``Problems`` holds each map once (its
+problems index it, ``map_index``), but a planner sees one copy per problem of the batch it is
+given (``Problems.occupancy``), so plan few problems at a time on them. Parsing is vectorised (``np.fromstring``
 on the text, a token count per line for the checks); the per-line scan runs only to name the
 line of an error.
 """
@@ -157,15 +158,16 @@ def load_voxel(
       map_paths_or_dir: a ``.3dmap`` file, a folder (searched recursively) or a list of them.
       skip_blocked: drop problems with a blocked start or goal instead of raising (warned about,
         and counted in ``info``).
-      max_problems: at most this many problems per map, evenly spaced in file order. Mind the
-        memory: each problem holds a copy of its map (up to 225 MB for ``Full1``).
+      max_problems: at most this many problems per map, evenly spaced in file order. The map is
+        held once, but planning gathers a copy per problem of a batch (up to 225 MB each for
+        ``Full1``): benchmark with a small ``chunk_size``.
       pad: bucketing of the shape (default none: a voxel map is its own compile anyway).
       family: family name (default ``"warframe"``).
       return_info: also return ``info = {"files", "problems", "skipped_blocked"}``.
 
     Returns:
-      ``Problems`` with ``occupancy: bool[B, Z, Y, X]`` and ``(z, y, x)`` cells, or
-      ``(Problems, info)``.
+      ``Problems`` with the map table ``maps: bool[M, Z, Y, X]`` (one row per map file),
+      ``map_index: int32[B]`` and ``(z, y, x)`` cells, or ``(Problems, info)``.
     """
     batches = []
     info = {"files": [], "problems": {}, "skipped_blocked": {}}
