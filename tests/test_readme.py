@@ -48,3 +48,17 @@ def test_custom_planner_section(monkeypatch):
         assert np.isnan(float(m["search_space"][0]))  # no visited set -> NaN, not 0
     finally:
         planners.unregister("straight_line")
+
+
+def test_training_config_example_loads(tmp_path):
+    from pbjax.moves import MOVINGAI
+    from pbjax.train.config import load_config
+
+    blocks = re.findall(r"```toml\n(.*?)```", README, flags=re.S)
+    assert len(blocks) == 1, "README: expected one toml block (the training config example)"
+    path = tmp_path / "my.toml"
+    path.write_text(blocks[0])
+    cfg = load_config(path)
+    assert (cfg.model.name, cfg.model.k, cfg.optim.learning_rate) == ("vin", 64, 3e-3)
+    assert (cfg.data.shape, cfg.schedule.epochs, cfg.schedule.init_from) == ((32, 32), 8, "")
+    assert cfg.movement.corner_cutting is False and cfg.movement.resolve(2) == MOVINGAI.resolve(2)
