@@ -4,7 +4,9 @@
 
 - splits the batch into fixed-size chunks (the last one padded by repeating its final problem,
   so each planner compiles once per shape) and shards every chunk over all JAX devices with a
-  1-D device mesh over the batch axis;
+  1-D device mesh over the batch axis; a chunk of a batch that shares its maps
+  (``Problems.map_index``) holds only the maps its problems use (replicated on every device),
+  so its memory is about chunk x map, not batch x map;
 - compiles each JAX planner ahead of time (``jit(...).lower(...).compile()``) so compile time is
   measured apart from planning time, and reads the peak memory from the compiled executable's
   memory analysis (arguments + outputs + temporaries);
@@ -137,12 +139,25 @@ def _place(problems: Problems, mesh: Optional[Mesh]) -> Problems:
     return placed.replace(maps=jax.device_put(problems.maps, NamedSharding(mesh, PartitionSpec())))
 
 
-def _pad_batch(problems: Problems, size: int) -> Problems:
-    """Pads a batch to ``size`` problems by repeating its last problem (rows dropped later)."""
+def _pad_batch(problems: Problems, size: int, n_maps: Optional[int] = None) -> Problems:
+    """Pads a batch to ``size`` problems by repeating its last problem (rows dropped later), and
+    a shared map table to ``n_maps`` rows by repeating its first (no problem reads those), so
+    every chunk has one layout and each planner compiles once."""
     b = problems.batch_size
-    if b == size:
-        return problems
-    return problems[np.minimum(np.arange(size), b - 1)]
+    if b != size:
+        problems = problems[np.minimum(np.arange(size), b - 1)]
+    if n_maps is not None and problems.num_maps < n_maps:
+        extra = jnp.repeat(problems.maps[:1], n_maps - problems.num_maps, axis=0)
+        problems = problems.replace(maps=jnp.concatenate([problems.maps, extra]))
+    return problems
+
+
+def _chunk_maps(problems: Problems, size: int, n_chunks: int) -> Optional[int]:
+    """The most distinct maps a chunk of a shared batch uses (None: one map per problem)."""
+    if problems.map_index is None:
+        return None
+    index = np.asarray(problems.map_index)
+    return max(np.unique(index[c * size : (c + 1) * size]).size for c in range(n_chunks))
 
 
 class _Compiled:
@@ -453,6 +468,7 @@ def benchmark(
         raise ValueError(f"chunk_size: must be at least 1, got {chunk_size}")
     size = int(math.ceil(min(size, b) / ndev) * ndev)  # every chunk divides over the devices
     n_chunks = int(math.ceil(b / size))
+    n_maps = _chunk_maps(problems, size, n_chunks)  # rows of every chunk's map table
     out = Path(out) if out is not None else None
     config = {
         "planners": [r.label for r in runners],
@@ -476,7 +492,7 @@ def benchmark(
             bar.update(len(runners) * int(trials), f"chunk {c + 1}/{n_chunks} (done before)")
             continue
         lo, hi = c * size, min((c + 1) * size, b)
-        chunk, load_s = timed(lambda: _place(_pad_batch(problems[lo:hi], size), mesh))
+        chunk, load_s = timed(lambda: _place(_pad_batch(problems[lo:hi], size, n_maps), mesh))
         optimal = {}  # per judging model
         clear = clearance_field(chunk)
         if len(todo) < len(runners) * int(trials):

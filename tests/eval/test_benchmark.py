@@ -97,31 +97,39 @@ def _shared(n=20, m=4, shape=(12, 12), seed=4):
 
 
 class Tables(StraightLine):
-    """The straight-line planner, recording the map table each call is handed."""
+    """The straight-line planner, recording the map table and the maps of each call."""
 
     def plan(self, key, problems):
-        self.tables = getattr(self, "tables", []) + [(problems.num_maps, np.asarray(problems.map_index).tolist())]
+        self.tables = getattr(self, "tables", []) + [(problems.num_maps, np.asarray(problems.occupancy))]
         return super().plan(key, problems)
 
 
 def test_shared_maps_give_the_results_of_copied_maps():
     """Planner results and every metric on a map table equal those on per-problem copies; each
-    chunk the runner plans holds only the maps its problems use."""
+    chunk the runner plans holds only the maps its problems use, in one layout for all chunks
+    (one compile)."""
+    from pbjax.eval.benchmark import _cache_for
+
     shared, copied = _shared()
     assert shared.num_maps == 4 and copied.num_maps == 20
     tables = Tables()
-    planners = {"astar": ASTAR, "dijkstra": "dijkstra", "straight": tables}
+    dijkstra = pbjax.planners.make("dijkstra")
+    planners = {"astar": ASTAR, "dijkstra": dijkstra, "straight": tables}
     a = benchmark(planners, shared, key=2, chunk_size=8)
+    assert len(_cache_for(dijkstra)) == 1
     b = benchmark({"astar": ASTAR, "dijkstra": "dijkstra", "straight": StraightLine()}, copied, key=2, chunk_size=8)
     cols = [c for c in RESULT_COLUMNS if c not in TIMING + ["max_memory", "memory_batch_mb"]]
     pd.testing.assert_frame_equal(a[cols], b[cols])
     assert a[a.planner == "astar"].success.any()
     _astar_legal(a, copied)
     index = np.asarray(shared.map_index)
-    for c, (n_maps, rows) in enumerate(tables.tables):
-        chunk = index[np.minimum(np.arange(c * 8, c * 8 + 8), 19)]  # the last chunk repeats its last problem
-        assert n_maps == len(np.unique(chunk)) < 4
-        np.testing.assert_array_equal(np.unique(chunk)[rows], chunk)
+    maps = np.asarray(shared.maps)
+    chunks = [index[np.minimum(np.arange(c * 8, c * 8 + 8), 19)] for c in range(3)]  # the last repeats its last problem
+    most = max(len(np.unique(chunk)) for chunk in chunks)
+    assert most < 4 and min(len(np.unique(chunk)) for chunk in chunks) < most
+    for chunk, (n_maps, occ) in zip(chunks, tables.tables):
+        assert n_maps == most  # padded to the chunk with the most maps
+        np.testing.assert_array_equal(occ, maps[chunk])
     # a planner handed a chunk sees the same result as on copies
     r_shared, r_copied = ASTAR.plan(None, shared[:8]), ASTAR.plan(None, copied[:8])
     for name in ("path", "path_len", "visited", "expansions"):
