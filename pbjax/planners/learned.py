@@ -144,8 +144,8 @@ class LearnedPlanner:
         b, bs = problems.batch_size, self.batch_size
         outs = []
         for lo in range(0, b, bs):
-            occ = problems.occupancy[lo : lo + bs]
-            goal = problems.goal[lo : lo + bs]
+            chunk = problems[lo : lo + bs]  # a shared map table is gathered per chunk, not per batch
+            occ, goal = chunk.occupancy, chunk.goal
             n = occ.shape[0]
             if n < bs and b > bs:  # pad the last chunk so one compile serves the whole batch
                 occ = jnp.concatenate([occ, jnp.repeat(occ[:1], bs - n, 0)])
