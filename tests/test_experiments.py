@@ -33,8 +33,6 @@ def test_train_vin_gppn_quick(tmp_path, capsys):
 
 
 def test_train_vin_gppn_28g_is_the_28_recipe_under_the_gppn_papers_movement_model(tmp_path, capsys):
-    from pbjax.train import load_dataset
-
     mod = _load("train_vin_gppn")
     from pbjax.moves import MovementModel
 
@@ -43,13 +41,20 @@ def test_train_vin_gppn_28g_is_the_28_recipe_under_the_gppn_papers_movement_mode
         assert cfg.movement.unit_cost and cfg.movement.corner_cutting
         assert cfg.replace(movement=MovementModel()) == table[("28", "gppn")]
     assert mod.CPU_PRETRAIN[("28g", "gppn")] == mod.CPU_PRETRAIN[("28", "gppn")]
+    with pytest.raises(SystemExit):
+        mod.main(["--setups", "32", "--workdir", str(tmp_path)])
+    assert "--setups / --models: unknown '32'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_train_vin_gppn_28g_trains_under_the_gppn_papers_movement_model(tmp_path, capsys):
+    from pbjax.train import load_dataset
+
+    mod = _load("train_vin_gppn")
     assert mod.main(["--quick", "--setups", "28g", "--models", "gppn", "--workdir", str(tmp_path)]) == 0
     assert "all_optimal>=0.965:" in capsys.readouterr().out  # the paper's target is checked on this setup
     movement = load_dataset(tmp_path / "28g_gppn" / "dataset.npz").movement
     assert movement.unit_cost and movement.corner_cutting
-    with pytest.raises(SystemExit):
-        mod.main(["--setups", "32", "--workdir", str(tmp_path)])
-    assert "--setups / --models: unknown '32'" in capsys.readouterr().err
 
 
 def test_portable_config_keeps_the_whole_curriculum(tmp_path):
@@ -103,6 +108,17 @@ def test_portable_config_reads_nested_stage_configs(tmp_path):
                                   "stage3": {"model": {"name": "vin", "k": 96}, "schedule": {"epochs": 3}}}
 
 
+def test_gppn_ablation_argument_errors(tmp_path, capsys):
+    mod = _load("gppn_ablation")
+    with pytest.raises(SystemExit):
+        mod.main(["--variants", "nope", "--workdir", str(tmp_path)])
+    assert "unknown ['nope']" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        mod.main(["--quick", "--time-budget", "0", "--workdir", str(tmp_path)])
+    assert "--time-budget: expected seconds > 0" in capsys.readouterr().err
+
+
+@pytest.mark.slow
 def test_gppn_ablation_quick(tmp_path, capsys):
     mod = _load("gppn_ablation")
     assert mod.main(["--quick", "--variants", "paper,both", "--workdir", str(tmp_path)]) == 0
@@ -152,6 +168,7 @@ def test_trained_seconds_counts_every_stage_of_the_started_from_run(tmp_path):
     assert mod.trained_seconds(best, {"heldout": [{"train_seconds": 2730.0}]}) == 2730.0
 
 
+@pytest.mark.slow
 def test_a_continued_setup_trains_its_base_in_the_base_setups_folder(tmp_path, monkeypatch):
     """The 64x64 GPPN recipe goes on from the 28x28 setup's model: that model is trained in
     28_gppn/ (all its stages), the 64x64 stage starts from its best/ and counts its time, and a
