@@ -290,7 +290,10 @@ def validate_problems(p: Problems, *, check_free: bool = False) -> None:
     b, nd = int(p.start.shape[0]), maps.ndim - 1
     if p.map_index is None:
         if maps.shape[0] != b:
-            raise _err("maps", f"without map_index, expected one map per problem (B={b}), got {maps.shape[0]}")
+            raise _err(
+                "occupancy (maps)",
+                f"without map_index, expected one map per problem (B={b}, as start has), got {maps.shape[0]}",
+            )
     else:
         if tuple(p.map_index.shape) != (b,):
             raise _err("map_index", f"expected shape [B={b}], got {tuple(p.map_index.shape)}")

@@ -186,5 +186,5 @@ def test_validation_reads_the_table():
         make_problems(maps, start, goal, map_index=index[:5])
     with pytest.raises(TypeError, match="map_index"):
         make_problems(maps, start, goal, map_index=index.astype(np.float32))
-    with pytest.raises(ValueError, match=r"maps: without map_index, expected one map per problem \(B=7\), got 3"):
+    with pytest.raises(ValueError, match=r"occupancy \(maps\): without map_index, expected one map per problem \(B=7, as start has\), got 3"):
         make_problems(maps, start, goal)
