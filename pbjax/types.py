@@ -210,7 +210,11 @@ def make_problems(
       A validated :class:`Problems`.
 
     Raises:
-      ValueError / TypeError naming the offending argument.
+      ValueError / TypeError naming the offending argument: among others an empty batch, an
+      ``extent`` outside ``1 .. S``, a ``resolution`` that is not finite and > 0, a negative
+      ``optimal``, a ``family_id`` / ``map_id`` outside its non-empty name table (or
+      negative). The value checks read the arrays back to the host; they are skipped under
+      ``jit``.
     """
     occ = jnp.asarray(occupancy)
     start = jnp.asarray(start)
@@ -271,7 +275,40 @@ def make_problems(
         map_names=tuple(map_names),
     )
     validate_problems(p, check_free=check_free)
+    if b == 0:
+        name = "map_index" if map_index is not None else "start" if start.shape[0] == 0 else "occupancy"
+        raise _err(name, "the batch is empty (0 problems); a Problems batch needs at least one problem")
+    if not any(isinstance(a, jax.core.Tracer) for a in (p.extent, p.optimal, p.resolution, p.map_id, p.family_id)):
+        _check_values(p)
     return p
+
+
+def _first_bad(name: str, bad: np.ndarray, values: np.ndarray, what: str) -> None:
+    """Raises naming ``name``, the first problem where ``bad`` holds, its value and ``what`` was expected."""
+    if bad.any():
+        i = int(np.argmax(bad.reshape(bad.shape[0], -1).any(axis=1)))
+        v = values[i].tolist()
+        raise _err(name, f"problem {i}: {v!r} is not {what}")
+
+
+def _check_values(p: Problems) -> None:
+    """The value checks of :func:`make_problems` (on the host): extents within the grid, a
+    positive finite resolution, optimal lengths NaN or >= 0, ids inside their name tables."""
+    shape = np.asarray(p.shape)
+    extent = np.asarray(p.extent)
+    _first_bad("extent", (extent < 1) | (extent > shape), extent, f"within 1 .. the grid shape {tuple(int(n) for n in shape)}")
+    res = np.asarray(p.resolution)
+    _first_bad("resolution", ~(np.isfinite(res) & (res > 0)), res, "a finite number of metres per cell > 0")
+    opt = np.asarray(p.optimal)
+    _first_bad("optimal", opt < 0, opt, "a length >= 0 (or NaN: unknown)")
+    for name, table, what in (("family_id", p.families, "families"), ("map_id", p.map_names, "map_names")):
+        ids = np.asarray(getattr(p, name))
+        if table:
+            _first_bad(name, (ids < 0) | (ids >= len(table)), ids,
+                       f"an index into the {len(table)} names of {what} ({', '.join(map(repr, table[:5]))}"
+                       f"{', ...' if len(table) > 5 else ''})")
+        else:
+            _first_bad(name, ids < 0, ids, "an index >= 0")
 
 
 def validate_problems(p: Problems, *, check_free: bool = False) -> None:

@@ -188,3 +188,33 @@ def test_validation_reads_the_table():
         make_problems(maps, start, goal, map_index=index.astype(np.float32))
     with pytest.raises(ValueError, match=r"occupancy \(maps\): without map_index, expected one map per problem \(B=7, as start has\), got 3"):
         make_problems(maps, start, goal)
+
+
+def test_make_problems_rejects_bad_values_naming_the_argument():
+    """Values no map, scenario or generator produces fail at entry, naming the argument and problem."""
+    occ = np.zeros((2, 5, 6), bool)
+    s = np.zeros((2, 2), np.int32)
+    g = np.full((2, 2), 4, np.int32)
+    ok = make_problems(occ, s, g, extent=[[5, 6], [3, 4]], optimal=[np.nan, 0.0], resolution=0.05, family_id=[1, 0],
+                       families=("a", "b"), map_id=[0, 0], map_names=("m",))
+    assert ok.family_of(0) == "b" and ok.map_name_of(1) == "m"
+    with pytest.raises(ValueError, match="start: the batch is empty"):
+        make_problems(occ[:0], s[:0], g[:0])
+    with pytest.raises(ValueError, match="map_index: the batch is empty"):
+        make_problems(occ, s[:0], g[:0], map_index=np.zeros(0, np.int32))
+    with pytest.raises(ValueError, match=r"resolution: problem 0: -0.5 is not a finite number"):
+        make_problems(occ, s, g, resolution=-0.5)
+    with pytest.raises(ValueError, match="resolution: problem 1"):
+        make_problems(occ, s, g, resolution=[1.0, np.inf])
+    with pytest.raises(ValueError, match=r"optimal: problem 1: -3.0 is not a length >= 0"):
+        make_problems(occ, s, g, optimal=[2.0, -3.0])
+    with pytest.raises(ValueError, match=r"extent: problem 1: \[5, 7\] is not within 1 .. the grid shape \(5, 6\)"):
+        make_problems(occ, s, g, extent=[[5, 6], [5, 7]])
+    with pytest.raises(ValueError, match="extent: problem 0"):
+        make_problems(occ, s, g, extent=[[0, 6], [5, 6]])
+    with pytest.raises(ValueError, match=r"family_id: problem 1: 2 is not an index into the 2 names of families \('a', 'b'\)"):
+        make_problems(occ, s, g, family_id=[0, 2], families=("a", "b"))
+    with pytest.raises(ValueError, match="family_id: problem 0: -1"):
+        make_problems(occ, s, g, family_id=[-1, 0])
+    with pytest.raises(ValueError, match="map_id: problem 0: 1 is not an index into the 1 names of map_names"):
+        make_problems(occ, s, g, map_id=[1, 0], map_names=("m",))
