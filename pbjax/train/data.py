@@ -79,6 +79,14 @@ class Dataset:
             raise ValueError(f"arrays: leading axes differ: {n}")
         if not isinstance(self.movement, MovementModel):
             raise TypeError(f"movement: expected a pbjax.moves.MovementModel, got {self.movement!r}")
+        for key, table in (("family_id", "families"), ("map_id", "map_names")):
+            names = list(self.meta.get(table) or ())
+            ids = np.asarray(self.arrays[key])
+            bad = (ids < 0) | (ids >= len(names)) if names else ids < 0
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise ValueError(f"arrays[{key!r}]: map {i} has {key} {int(ids[i])}, outside meta[{table!r}] "
+                                 f"({len(names)} names: {names[:5]})")
 
     def __len__(self) -> int:
         return int(self.arrays["occupancy"].shape[0])

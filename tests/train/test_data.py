@@ -92,3 +92,15 @@ def test_movement_model_is_typed_and_old_headers_still_load(problems, tmp_path):
     np.testing.assert_array_equal(old["cost_to_go"], ds["cost_to_go"])
     unlabelled = D.load_dataset(D.save_dataset(tmp_path / "plain.npz", D.from_problems(problems, fields=())))
     assert unlabelled.movement == MovementModel(8)
+
+
+def test_family_id_outside_the_families_table_is_refused(problems, tmp_path):
+    ds = D.from_problems(problems, fields=("cost_to_go",))
+    bad = np.asarray(ds["family_id"]).copy()
+    bad[4] = 1  # the table has one family, "uniform"
+    with pytest.raises(ValueError, match=r"arrays\['family_id'\]: map 4 has family_id 1, outside meta\['families'\] \(1 names"):
+        D.Dataset({**ds.arrays, "family_id": bad}, ds.meta, ds.movement)
+    # a file written with such ids: the loader names the file and the field
+    save_problems(tmp_path / "bad.npz", problems.replace(family_id=problems.family_id.at[4].set(1)))
+    with pytest.raises(ValueError, match=r"bad\.npz: inconsistent problems: family_id: problem 4: 1 is not an index into the 1 names"):
+        D.load_dataset(tmp_path / "bad.npz")
