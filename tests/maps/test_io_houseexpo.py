@@ -74,3 +74,17 @@ def test_malformed(tmp_path, text, msg):
     with pytest.raises(MapFormatError, match=msg) as e:
         read_houseexpo(tmp_path / "h.json")
     assert e.value.path == str(tmp_path / "h.json")
+
+
+def test_plan_too_large_is_refused_before_rasterising(tmp_path, data):
+    (tmp_path / "huge.json").write_text('{"verts": [[0, 0], [100000, 0], [100000, 100000], [0, 100000]]}')
+    with pytest.raises(MapFormatError, match=r"huge\.json: the plan \(100000 m x 100000 m at 0.1 m per cell\) is "
+                                             r"1000003 x 1000003 = 1,000,006,000,009 cells .*more than max_cells=1,073,741,824"):
+        read_houseexpo(tmp_path / "huge.json")
+    # the cap is a keyword: empty.json at 0.1 m is 38 x 55 = 2090 cells (test_empty_rectangle_by_hand)
+    empty = data / "houseexpo" / "empty.json"
+    with pytest.raises(MapFormatError, match="= 2,090 cells .*more than max_cells=2,089"):
+        read_houseexpo(empty, 0.1, max_cells=2089)
+    assert read_houseexpo(empty, 0.1, max_cells=2090)[0].shape == (38, 55)
+    with pytest.raises(MapFormatError, match="max_cells=2,089"):
+        load_houseexpo_problems(empty, [[2, 2]], [[35, 52]], max_cells=2089)

@@ -142,3 +142,20 @@ def test_all_problems_of_a_voxel_map_share_it(data):
     np.testing.assert_array_equal(np.asarray(p.maps[0]), read_voxel_map(data / "voxel3d" / "Simple.3dmap"))
     chunk = p[4000:4010]
     assert chunk.num_maps == 1 and chunk.occupancy.shape == (10, 105, 132, 105)
+
+
+def test_voxel_header_too_large_is_refused_before_allocating(tmp_path):
+    path = _w(tmp_path / "huge.3dmap", "voxel 100000 100000 100000\n0 0 0\n")
+    with pytest.raises(MapFormatError, match=r"huge\.3dmap:1: the voxel grid is 100000 x 100000 x 100000 = "
+                                             r"1,000,000,000,000,000 cells .*more than max_cells=1,073,741,824") as e:
+        read_voxel_map(path)
+    assert e.value.line == 1
+    # the cap is a keyword: a 3 x 2 x 2 grid has 12 cells
+    small = _w(tmp_path / "s.3dmap", "voxel 3 2 2\n2 1 1\n")
+    with pytest.raises(MapFormatError, match="= 12 cells .*more than max_cells=11"):
+        read_voxel_map(small, max_cells=11)
+    assert read_voxel_map(small, max_cells=12).shape == (2, 2, 3)
+    _w(tmp_path / "s.3dmap.3dscen", "version 1\ns.3dmap\n0 0 0 1 1 1 1.7320508 1\n")
+    with pytest.raises(MapFormatError, match="max_cells=11"):
+        load_voxel(small, max_cells=11)
+    assert load_voxel(small, max_cells=12).shape == (2, 2, 3)

@@ -7,11 +7,16 @@
 * padding to bucketed shapes and stacking (:mod:`~pbjax.maps.io.common`),
 * the versioned ``.npz`` dataset file (:mod:`~pbjax.maps.io.dataset`).
 
-Every reader raises :class:`MapFormatError` (a ``ValueError``) naming the file and line.
+Every reader raises :class:`MapFormatError` (a ``ValueError``) naming the file and line. The
+readers that size a grid from the file's own numbers (a ``.3dmap`` header, a HouseExpo plan's
+extent) refuse a map of more than :data:`MAX_CELLS` cells (2**30) before allocating it; their
+``max_cells=`` keyword raises or lowers the cap.
 """
 
 from pbjax.maps.io.common import (
+    MAX_CELLS,
     MapFormatError,
+    check_map_size,
     bucket_shape,
     pad_occupancy,
     pad_problems,
@@ -46,7 +51,9 @@ from pbjax.maps.io.ros import (
 from pbjax.maps.io.voxel import load_voxel, read_voxel_header, read_voxel_map, read_voxel_scen
 
 __all__ = [
+    "MAX_CELLS",
     "MapFormatError",
+    "check_map_size",
     "bucket_shape",
     "pad_occupancy",
     "pad_problems",

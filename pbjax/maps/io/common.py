@@ -25,7 +25,9 @@ from pbjax.moves import MovementModel
 from pbjax.types import Problems, make_problems, validate_problems
 
 __all__ = [
+    "MAX_CELLS",
     "MapFormatError",
+    "check_map_size",
     "bucket_shape",
     "pad_occupancy",
     "pad_problems",
@@ -52,6 +54,26 @@ class MapFormatError(ValueError):
         self.msg = msg
         where = f"{self.path}:{line}" if line is not None else self.path
         super().__init__(f"{where}: {msg}")
+
+
+#: The most cells a reader allocates for one map unless told otherwise (``max_cells=``): 2**30,
+#: 1 GiB as ``bool``. The largest MovingAI voxel map (``Full1``) has 226 M cells.
+MAX_CELLS = 1 << 30
+
+
+def check_map_size(path, line: Optional[int], shape: Sequence[int], max_cells: int, what: str = "map") -> None:
+    """Raises :class:`MapFormatError` naming ``path`` (and ``line``) when a map of ``shape``
+    (from a header or a plan's extent, before anything is allocated) has more than ``max_cells``
+    cells; ``max_cells`` is the reader's keyword of that name (default :data:`MAX_CELLS`)."""
+    if not (isinstance(max_cells, (int, np.integer)) and max_cells >= 1):
+        raise ValueError(f"max_cells: expected an int >= 1, got {max_cells!r}")
+    n = 1
+    for s in shape:
+        n *= int(s)
+    if n > max_cells:
+        dims = " x ".join(str(int(s)) for s in shape)
+        raise MapFormatError(path, line, f"the {what} is {dims} = {n:,} cells ({n / 2**30:,.1f} GiB as bool), more than "
+                                         f"max_cells={int(max_cells):,}; pass a larger max_cells= to read it")
 
 
 def read_bytes(path) -> bytes:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pbjax.maps.io.common import MapFormatError, PadSpec, problems_on_map, read_bytes
+from pbjax.maps.io.common import MAX_CELLS, MapFormatError, PadSpec, check_map_size, problems_on_map, read_bytes
 from pbjax.types import Problems
 
 __all__ = ["read_houseexpo", "rasterize_polygon", "load_houseexpo_problems"]
@@ -91,13 +91,15 @@ def rasterize_polygon(verts, shape, origin, resolution: float) -> tuple:
     return inside, boundary
 
 
-def read_houseexpo(path, resolution: float = 0.1, *, margin: int = 1) -> tuple:
+def read_houseexpo(path, resolution: float = 0.1, *, margin: int = 1, max_cells: int = MAX_CELLS) -> tuple:
     """Reads a HouseExpo JSON plan and rasterises it.
 
     Args:
       path: the ``.json`` file.
       resolution: metres per cell.
       margin: blocked cells added around the plan's bounding box.
+      max_cells: refuse a plan whose grid at ``resolution`` has more cells than this
+        (checked before rasterising; default :data:`~pbjax.maps.io.common.MAX_CELLS`, 2**30).
 
     Returns:
       ``(occupancy, meta)``: ``bool[H, W]`` (True = blocked, row 0 = top) and ``meta`` with
@@ -106,7 +108,7 @@ def read_houseexpo(path, resolution: float = 0.1, *, margin: int = 1) -> tuple:
 
     Raises:
       MapFormatError: invalid JSON, missing ``verts``, fewer than 3 vertices, non-numeric or
-        non-finite coordinates.
+        non-finite coordinates, a grid of more than ``max_cells`` cells.
     """
     if not resolution > 0:
         raise ValueError(f"resolution: expected metres per cell > 0, got {resolution}")
@@ -130,6 +132,7 @@ def read_houseexpo(path, resolution: float = 0.1, *, margin: int = 1) -> tuple:
     lo, hi = verts.min(axis=0), verts.max(axis=0)
     n = np.ceil((hi - lo) / resolution - 1e-9).astype(np.int64) + 1 + 2 * margin
     w, h = int(n[0]), int(n[1])
+    check_map_size(path, None, (h, w), max_cells, f"plan ({hi[0] - lo[0]:g} m x {hi[1] - lo[1]:g} m at {resolution:g} m per cell)")
     origin = (float(lo[0] - (margin + 0.5) * resolution), float(lo[1] - (margin + 0.5) * resolution))
     inside, boundary = rasterize_polygon(verts, (h, w), origin, resolution)
     occ = ~(inside & ~boundary)
@@ -146,8 +149,9 @@ def read_houseexpo(path, resolution: float = 0.1, *, margin: int = 1) -> tuple:
 
 
 def load_houseexpo_problems(path, start, goal, *, resolution: float = 0.1, margin: int = 1,
-                            pad: PadSpec = 64) -> Problems:
-    """A HouseExpo plan with explicit ``(row, col)`` start/goal pairs (``[B, 2]``) as ``Problems``."""
-    occ, meta = read_houseexpo(path, resolution, margin=margin)
+                            pad: PadSpec = 64, max_cells: int = MAX_CELLS) -> Problems:
+    """A HouseExpo plan with explicit ``(row, col)`` start/goal pairs (``[B, 2]``) as ``Problems``
+    (``max_cells``: see :func:`read_houseexpo`)."""
+    occ, meta = read_houseexpo(path, resolution, margin=margin, max_cells=max_cells)
     return problems_on_map(occ, start, goal, resolution=resolution, family="houseexpo",
                            map_name=meta["name"], pad=pad)

@@ -10,7 +10,9 @@ Movement model of the stated costs: 26-connected, no corner cutting.
 
 The largest maps have ~225 M voxels (``bool``: 225 MB). ``Problems`` holds each map once (its
 problems index it, ``map_index``), but a planner sees one copy per problem of the batch it is
-given (``Problems.occupancy``), so plan few problems at a time on them. Parsing is vectorised (``np.fromstring``
+given (``Problems.occupancy``), so plan few problems at a time on them. A header of more than
+``max_cells`` cells (default :data:`~pbjax.maps.io.common.MAX_CELLS`, 2**30) is refused before
+anything is allocated. Parsing is vectorised (``np.fromstring``
 on the text, a token count per line for the checks); the per-line scan runs only to name the
 line of an error.
 """
@@ -24,7 +26,16 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from pbjax.maps.io.common import MapFormatError, PadSpec, parse_numeric_table, problems_on_map, read_bytes, stack_problems
+from pbjax.maps.io.common import (
+    MAX_CELLS,
+    MapFormatError,
+    PadSpec,
+    check_map_size,
+    parse_numeric_table,
+    problems_on_map,
+    read_bytes,
+    stack_problems,
+)
 from pbjax.maps.io.movingai import Scenario, check_scenario, movingai_files, select_problems
 
 __all__ = ["read_voxel_header", "read_voxel_map", "read_voxel_scen", "load_voxel"]
@@ -64,22 +75,26 @@ def read_voxel_header(path) -> tuple:
         return _parse_header(path, f.readline().rstrip(b"\r\n"))
 
 
-def read_voxel_map(path, *, return_voxels: bool = False):
+def read_voxel_map(path, *, return_voxels: bool = False, max_cells: int = MAX_CELLS):
     """Reads a Warframe ``.3dmap`` voxel map.
 
     Args:
       path: the ``.3dmap`` file.
       return_voxels: also return the listed blocked voxels ``int64[K, 3]`` as ``(x, y, z)``.
+      max_cells: refuse a header of more cells than this (checked before anything is
+        allocated; default :data:`~pbjax.maps.io.common.MAX_CELLS`, 2**30).
 
     Returns:
       ``bool[Z, Y, X]`` occupancy (True = blocked), or ``(occupancy, voxels)``.
 
     Raises:
-      MapFormatError: bad header, a line without 3 integers, a voxel outside the grid.
+      MapFormatError: bad header, a grid of more than ``max_cells`` cells, a line without 3
+        integers, a voxel outside the grid.
     """
     data = read_bytes(path)
     (head,), body = _split_first_lines(data, 1)
     sx, sy, sz = _parse_header(path, head)
+    check_map_size(path, 1, (sx, sy, sz), max_cells, "voxel grid")
     vox, line = parse_numeric_table(path, body, 2, 3, np.int64)
     out = (vox < 0) | (vox >= np.asarray([sx, sy, sz]))
     if out.any():
@@ -149,6 +164,7 @@ def load_voxel(
     pad: PadSpec = None,
     family: str = "warframe",
     return_info: bool = False,
+    max_cells: int = MAX_CELLS,
 ):
     """Loads Warframe voxel maps with their scenarios as one 3D :class:`Problems` batch.
 
@@ -164,6 +180,7 @@ def load_voxel(
       pad: bucketing of the shape (default none: a voxel map is its own compile anyway).
       family: family name (default ``"warframe"``).
       return_info: also return ``info = {"files", "problems", "skipped_blocked"}``.
+      max_cells: the most cells of one map (see :func:`read_voxel_map`).
 
     Returns:
       ``Problems`` with the map table ``maps: bool[M, Z, Y, X]`` (one row per map file),
@@ -172,7 +189,7 @@ def load_voxel(
     batches = []
     info = {"files": [], "problems": {}, "skipped_blocked": {}}
     for mp in movingai_files(map_paths_or_dir, ".3dmap"):
-        occ = read_voxel_map(mp)
+        occ = read_voxel_map(mp, max_cells=max_cells)
         sc_path = Path(str(mp) + ".3dscen")
         sc = read_voxel_scen(sc_path, map_size=occ.shape[::-1])
         sc, n_skip = check_scenario(sc, occ, skip_blocked=skip_blocked)
