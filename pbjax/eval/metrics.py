@@ -17,7 +17,13 @@ Legality, per problem:
 The plain numpy checkers ``pbjax.moves.path_is_legal`` / ``continuous_path_is_legal`` are the
 reference these kernels are tested against.
 
-Costs: ``path_length`` is always the Euclidean length (DESIGN.md §5). The deviation compares
+Distance left (failures): the Euclidean distance to the goal from the last point the path
+legally reached, the last waypoint of its longest collision-free prefix (the start when the
+path is empty or its first waypoint is blocked); a path that runs through a wall onto the goal
+is not "0 away".
+
+Costs: ``path_length`` is always the Euclidean length (DESIGN.md §5), summed on the host in
+float64. The deviation compares
 ``path_cost``, the path's cost under the movement model, with ``optimal``, the exact optimum
 under it. With Euclidean costs (the default) ``path_cost`` equals ``path_length``; with
 ``unit_cost`` (the GPPN paper's model) both count moves: a segment ``d`` costs
@@ -120,7 +126,8 @@ def _grid_eval(packed, path, plen, seg_valid, seglen, *, movement: MovementModel
     needs only its corners.
 
     Returns:
-      ``(legal, clearance)``.
+      ``(legal, clearance, reach)``: ``reach`` is the index of the last waypoint of the path's
+      longest legal prefix (-1 when the first waypoint is blocked).
     """
     nd = packed.ndim
     shape = jnp.asarray(packed.shape, jnp.int32)
@@ -137,7 +144,10 @@ def _grid_eval(packed, path, plen, seg_valid, seglen, *, movement: MovementModel
         return ~inside | (v < 0), jnp.maximum(v, 0.0)
 
     blocked, vals = gather(corners)  # [L-1, M]
-    legal = ~gather(cells[0])[0] & jnp.all(step_ok(d, blocked, movement) | ~seg_valid)
+    first_ok = ~gather(cells[0])[0]
+    bad = seg_valid & ~step_ok(d, blocked, movement)
+    legal = first_ok & ~jnp.any(bad)
+    reach = _reach(first_ok, bad, plen)
 
     # clearance: n = ceil(len / 0.5) samples at t = j / n on every non-zero step, plus the end
     n = jnp.where(seg_valid & (seglen > 0), jnp.ceil(seglen / _CLEARANCE_STEP - 1e-6), 0.0)
@@ -151,7 +161,14 @@ def _grid_eval(packed, path, plen, seg_valid, seglen, *, movement: MovementModel
     end = gather(cells[jnp.maximum(plen - 1, 0)])[1]
     total = jnp.sum(jnp.where(use, samples, 0.0)) + end
     clearance = jnp.where(plen > 0, total / (jnp.sum(use) + 1), jnp.nan)
-    return legal, clearance
+    return legal, clearance, reach
+
+
+def _reach(first_ok, bad, plen):
+    """Index of the last waypoint before the first illegal segment (``bad: bool[L-1]``), or
+    ``plen - 1`` when none is; -1 when the first waypoint itself is blocked."""
+    first_bad = jnp.min(jnp.where(bad, jnp.arange(bad.shape[0]), bad.shape[0]))
+    return jnp.where(first_ok & (plen > 0), jnp.minimum(first_bad, jnp.maximum(plen - 1, 0)), -1)
 
 
 def _supercover_blocked(occ, a, b, *, cap: int):
@@ -186,11 +203,12 @@ def _supercover_blocked(occ, a, b, *, cap: int):
     return jnp.any(blocked_at(occ, cells))
 
 
-def _continuous_legal(occ, path, seg_valid, *, cap: int):
-    """Supercover check of a continuous path (the first point, then every valid segment)."""
-    first = _supercover_blocked(occ, path[0], path[0], cap=1)
-    segs = jax.vmap(partial(_supercover_blocked, occ, cap=cap))(path[:-1], path[1:])
-    return ~first & ~jnp.any(segs & seg_valid)
+def _continuous_legal(occ, path, seg_valid, plen, *, cap: int):
+    """Supercover check of a continuous path (the first point, then every valid segment):
+    ``(legal, reach)`` as in :func:`_grid_eval`."""
+    first_ok = ~_supercover_blocked(occ, path[0], path[0], cap=1)
+    bad = jax.vmap(partial(_supercover_blocked, occ, cap=cap))(path[:-1], path[1:]) & seg_valid
+    return first_ok & ~jnp.any(bad), _reach(first_ok, bad, plen)
 
 
 def _interp(field, pts):
@@ -259,14 +277,18 @@ def _one(occ, start, goal, path, plen, visited, edt, res, optimal, *, movement, 
     unit = jnp.all((jnp.max(jnp.abs(d), axis=-1) <= 1.0) | ~seg_valid)
     is_grid = integer & unit
     packed = jnp.where(occ, -1.0, edt)
-    legal, clearance = _grid_eval(packed, path, plen, seg_valid, seglen, movement=movement, k=k)
+    legal, clearance, reach = _grid_eval(packed, path, plen, seg_valid, seglen, movement=movement, k=k)
     if cap > 0:  # some path of the batch is continuous: the general rules for those
-        legal = jnp.where(is_grid, legal, _continuous_legal(occ, path, seg_valid, cap=cap))
+        c_legal, c_reach = _continuous_legal(occ, path, seg_valid, plen, cap=cap)
+        legal = jnp.where(is_grid, legal, c_legal)
+        reach = jnp.where(is_grid, reach, c_reach)
         clearance = jnp.where(is_grid, clearance, _clearance(edt, path, plen, seg_valid, seglen, k=k))
     starts = jnp.linalg.norm(path[0] - start_f) <= _START_TOL
-    left = jnp.linalg.norm(last - goal_f)
-    ends = left <= _GOAL_TOL + _EPS
+    ends = jnp.linalg.norm(last - goal_f) <= _GOAL_TOL + _EPS
     success = (plen > 0) & starts & ends & legal
+    # distance left: from the last point the robot legally reached (the start if none)
+    reached = jnp.where(reach >= 0, path[jnp.maximum(reach, 0)], start_f)
+    left = jnp.linalg.norm(reached - goal_f)
     deviation = _deviation(cost, optimal, success)
     cost_scale = 1.0 if movement.unit_cost else res  # moves are counted, lengths scaled
     if has_visited:
@@ -341,7 +363,10 @@ def _flat_grid_kernel(maps, rows, start, goal, path, plen, visited, edt, res, op
     first = jnp.round(path[:, 0]).astype(jnp.int32)
     last_i = jnp.maximum(plen - 1, 0)
     last_cell = jnp.round(path[pid, last_i]).astype(jnp.int32)
-    legal = ~gather(pid, first)[0] & (seg(bad.astype(jnp.int32)) == 0)
+    first_ok = ~gather(pid, first)[0]
+    legal = first_ok & (seg(bad.astype(jnp.int32)) == 0)
+    first_bad = jax.ops.segment_min(jnp.where(bad, i, L), prob, num_segments=b)
+    reach = jnp.where(first_ok & (plen > 0), jnp.minimum(first_bad, last_i), -1)
 
     length = seg(jnp.where(valid, seglen, 0.0))
     cost = seg(jnp.where(valid, _segment_costs(d, seglen, movement), 0.0))
@@ -370,8 +395,10 @@ def _flat_grid_kernel(maps, rows, start, goal, path, plen, visited, edt, res, op
     start_f, goal_f = start.astype(jnp.float32), goal.astype(jnp.float32)
     last = jnp.where((plen > 0)[:, None], path[pid, last_i], start_f)
     starts = jnp.linalg.norm(path[:, 0] - start_f, axis=-1) <= _START_TOL
-    left = jnp.linalg.norm(last - goal_f, axis=-1)
-    success = (plen > 0) & starts & (left <= _GOAL_TOL + _EPS) & legal
+    ends = jnp.linalg.norm(last - goal_f, axis=-1) <= _GOAL_TOL + _EPS
+    success = (plen > 0) & starts & ends & legal
+    reached = jnp.where((reach >= 0)[:, None], path[pid, jnp.maximum(reach, 0)], start_f)
+    left = jnp.linalg.norm(reached - goal_f, axis=-1)
     deviation = _deviation(cost, optimal, success)
     cost_scale = 1.0 if movement.unit_cost else res
     if has_visited:
@@ -410,6 +437,16 @@ def _scan_paths(path, plen):
     return jnp.any(~(integer & unit)), max_abs, max_len
 
 
+def _length64(path, plen, res) -> np.ndarray:
+    """Euclidean path lengths ``float64[B]`` (x resolution), summed on the host in float64:
+    a float32 sum of thousands of 1 / sqrt 2 steps drifts in its last digits."""
+    p = np.asarray(jax.device_get(path), np.float64)
+    n = np.asarray(jax.device_get(plen))
+    seg = np.sqrt(np.sum(np.diff(p, axis=1) ** 2, axis=-1))  # [B, L-1]
+    valid = np.arange(seg.shape[1])[None] + 1 < n[:, None]
+    return np.where(valid, seg, 0.0).sum(axis=1) * np.asarray(jax.device_get(res), np.float64)
+
+
 def _bucket(n: int) -> int:
     """Next power of two (>= 1), so the static caps take few distinct values."""
     return 1 << max(0, math.ceil(math.log2(max(n, 1))))
@@ -443,7 +480,8 @@ def metrics(
       memory_mb: max memory per problem in MB measured by the runner; NaN when not given.
 
     Returns:
-      dict of ``[B]`` arrays: ``success`` (bool), ``path_length`` (Euclidean), ``distance_left``,
+      dict of ``[B]`` arrays: ``success`` (bool), ``path_length`` (Euclidean, float64),
+      ``distance_left`` (from the last legally reached point),
       ``time``, ``path_deviation`` (% excess of ``path_cost`` over ``optimal``; NaN unless
       successful), ``search_space`` (% of free cells; NaN when ``visited`` is None),
       ``max_memory``, ``obstacle_clearance``, ``smoothness`` (degrees), plus ``optimal`` (the
@@ -513,6 +551,10 @@ def metrics(
         k=int(k),
         has_visited=has_visited,
     )
+    length = _length64(path, plen, problems.resolution)
+    out["path_length"] = length
+    if not mm.unit_cost:  # Euclidean costs: the cost is the length, in float64 too
+        out["path_cost"] = length
     nan = jnp.full((b,), jnp.nan, jnp.float32)
     out["time"] = nan if time_s is None else jnp.broadcast_to(jnp.asarray(time_s, jnp.float32), (b,))
     out["max_memory"] = nan if memory_mb is None else jnp.broadcast_to(jnp.asarray(memory_mb, jnp.float32), (b,))

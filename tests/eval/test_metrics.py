@@ -58,6 +58,19 @@ def ref_cost(p, movement=MOVINGAI):
     return float(sum(max(np.abs(d).max(), np.abs(d).sum() / most) for d in np.diff(p, axis=0)))
 
 
+def ref_reached(occ, p, start, grid, movement=MOVINGAI):
+    """The last waypoint of the longest collision-free prefix of ``p`` (the start if none)."""
+    reached = np.asarray(start, float)
+    for j in range(len(p)):
+        prefix = p[: j + 1]
+        ok = (mv.path_is_legal(occ, prefix, movement=movement) if grid
+              else mv.continuous_path_is_legal(occ, prefix))
+        if not ok:
+            break
+        reached = p[j]
+    return reached
+
+
 def ref_metrics(occ, start, goal, path, plen, visited=None, movement=MOVINGAI):
     """Plain loop implementation of DESIGN.md §5 for one problem."""
     occ = np.asarray(occ, bool)
@@ -69,8 +82,7 @@ def ref_metrics(occ, start, goal, path, plen, visited=None, movement=MOVINGAI):
         legal = plen > 0 and mv.continuous_path_is_legal(occ, p, start=start, goal=goal)
     length = mv.path_cost(p)
     cost = ref_cost(p, movement)
-    last = p[-1] if plen else np.asarray(start, float)
-    left = 0.0 if legal else float(np.linalg.norm(last - np.asarray(goal, float)))
+    left = 0.0 if legal else float(np.linalg.norm(ref_reached(occ, p, start, grid, movement) - np.asarray(goal, float)))
     opt = ref_optimal(occ, start, goal, movement)
     dev = (cost - opt) / opt * 100 if legal and opt > 0 else (0.0 if legal else np.nan)
     edt = ref_edt(occ)
@@ -207,8 +219,10 @@ def test_path_through_wall_fails():
     p = make_problems(np.stack([occ] * 3), np.stack([start] * 3), np.stack([goal] * 3))
     m = _metrics(p, _result([through, around, cut]))
     assert list(m["success"]) == [False, True, False]
-    # the failed runs end on the goal, so their distance left is 0 although they failed
-    assert m["distance_left"][0] == 0.0 and np.isnan(m["path_deviation"][0])
+    # the failed runs end on the goal, but the robot stopped where they first collide: (1, 3)
+    # in front of the wall, and (4, 3) before the cut corner
+    assert m["distance_left"][0] == pytest.approx(3.0) and np.isnan(m["path_deviation"][0])
+    assert m["distance_left"][2] == pytest.approx(3 * SQ2, abs=1e-5)
     assert m["path_length"][1] == pytest.approx(2 * SQ2 + 8, abs=1e-5)
     assert m["optimal"][1] == pytest.approx(ref_optimal(occ, start, goal), abs=1e-5)
     # the same straight line as a continuous path (one segment) also fails: its supercover
@@ -216,6 +230,7 @@ def test_path_through_wall_fails():
     p1 = p[0]
     m3 = _metrics(p1, _result([[(1.0, 2.0), (1.0, 6.0)]]))
     assert not m3["success"][0]
+    assert m3["distance_left"][0] == pytest.approx(4.0)  # its only segment collides: from the start
 
 
 def test_corner_cutting_rule():
@@ -293,6 +308,44 @@ def test_stops_short_distance_left():
     assert not m0["success"][0]
     assert m0["distance_left"][0] == pytest.approx(math.hypot(5, 4), abs=1e-5)
     assert np.isnan(m0["obstacle_clearance"][0])
+
+
+def test_distance_left_from_the_last_legal_point_of_a_colliding_path():
+    occ = np.zeros((8, 8), bool)
+    occ[3, 3] = True
+    p = make_problems(occ, np.array([1, 1]), np.array([6, 6]))
+    # through the wall at (3, 3) and on to the goal: the robot stops at (2, 2), 4 sqrt 2 away
+    through = [(1, 1), (2, 2), (3, 3), (4, 4), (5, 5), (6, 6)]
+    m = _metrics(p, _result([through]))
+    assert not m["success"][0]
+    assert m["distance_left"][0] == pytest.approx(4 * SQ2, abs=1e-5)
+    # a continuous path that crosses the wall between (2, 2) and (4.5, 4.5)
+    cont = [(1.0, 1.0), (2.0, 2.5), (4.5, 4.5), (6.0, 6.0)]
+    m = _metrics(p, _result([cont]))
+    assert not m["success"][0] and not m["grid_path"][0]
+    assert m["distance_left"][0] == pytest.approx(math.hypot(4.0, 3.5), abs=1e-5)
+    # a path whose first waypoint is blocked reached nothing: distance from the start
+    blocked_first = [(3, 3), (4, 4), (5, 5), (6, 6)]
+    m = _metrics(p, _result([blocked_first]))
+    assert m["distance_left"][0] == pytest.approx(5 * SQ2, abs=1e-5)
+    # a cut corner (no corner cutting): (4, 4) -> (3, 3)? no: (2, 3) -> (3, 4) passes (3, 3)
+    corner = [(1, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 6)]
+    m = _metrics(p, _result([corner]))
+    assert m["distance_left"][0] == pytest.approx(math.hypot(4, 3), abs=1e-5)
+
+
+def test_path_length_is_summed_in_float64():
+    n = 3001
+    occ = np.zeros((n + 1, 3), bool)
+    p = make_problems(occ, np.array([0, 0]), np.array([n - 1, 0]))
+    # a zig-zag of n - 1 diagonal steps: exact length (n - 1) sqrt 2
+    zig = [(i, i % 2) for i in range(n)]
+    m = _metrics(p, _result([zig]))
+    assert m["success"][0]
+    exact = (n - 1) * math.sqrt(2.0)
+    assert np.asarray(m["path_length"]).dtype == np.float64
+    assert abs(float(m["path_length"][0]) - exact) < 1e-9 * exact
+    assert abs(float(m["path_cost"][0]) - exact) < 1e-9 * exact
 
 
 def _empty(p):
