@@ -13,16 +13,26 @@ instead: Chebyshev distance (8- and 26-connected), ``max(max|d|, ceil(sum|d| / 2
 (18-connected), Manhattan (4, 6). Each is the exact cost on an empty grid, so it is admissible
 and consistent.
 
-Priority structure: an exact two-level ("square-root") priority queue. The cells of the
-map (padded with a blocked ring) are cut into ``nb`` blocks of ``bs ~ sqrt(cells)`` consecutive
-flat indices; every block keeps the key of its best open cell. A pop takes the best block (a
+Two kernels run this same search, chosen by the platform: on the CPU a compiled C++ kernel
+behind JAX's FFI (``pbjax/planners/_csrc/astar_ffi.cc``, built by ``pip install``: a
+binary-heap A* per problem, looping over the batch inside one custom call), on accelerators
+the JAX kernel described below. Where the CPU is JAX's only backend the compiled kernel is
+used directly; where accelerators are present the choice is made per lowering platform
+(``jax.lax.platform_dependent``, which traces both). Both pop in the same order and do the
+same float32 arithmetic, so on the same problems they return the same paths, closed sets and
+expansion counts. If the compiled extension is missing (it failed to build) the JAX kernel
+runs on the CPU too, with a warning once. ``impl="jax"`` or ``impl="compiled"`` forces one.
+
+The JAX kernel's priority structure: an exact two-level ("square-root") priority queue. The
+cells of the map (padded with a blocked ring) are cut into ``nb`` blocks of ``bs ~ sqrt(cells)``
+consecutive flat indices; every block keeps the key of its best open cell. A pop takes the best block (a
 reduction over ``nb``) and the best cell in it (a reduction over ``bs``), then recomputes that
 block's key; a push lowers its block's key with a scatter-min. So each expansion does
 ``O(sqrt(cells) + K)`` work in a handful of vector operations and never scans the map.
 
-Tie-breaking (deterministic): lowest ``f = g + h``, then lowest ``h`` (deepest cell first), then
-lowest flat cell index (row-major order). ``f`` is float32; ``h`` is compared through its exact
-integer rank among the heuristic values of the map's offsets (equal floats, equal rank), so the
+Tie-breaking (deterministic, both kernels): lowest ``f = g + h``, then lowest ``h`` (deepest
+cell first), then lowest flat cell index (row-major order). In the JAX kernel ``f`` is float32;
+``h`` is compared through its exact integer rank among the heuristic values of the map's offsets (equal floats, equal rank), so the
 ``(h, index)`` tie-break is one packed int32 key and each block / row minimum takes two
 reductions. ``h`` and its rank come from one small table indexed by ``|cell - goal|``.
 
@@ -36,17 +46,19 @@ queue is empty the unfinished lanes are compacted into 4x fewer lanes, repeatedl
 slowest problem's tail runs on narrow vectors. Finished lanes only ever drop their scatters;
 results do not depend on ``lanes``. One compile per (shape, movement model, options, batch
 size). The planner is a :class:`pbjax.planners.common.GridPlanner` around the kernel
-``_astar_jit``.
+``_astar_jit``, which picks the compiled kernel or the JAX one per platform.
 
 Costs: ``g`` is accumulated in float32 (relative error ~1e-7 per step). The path itself is a
 shortest path up to that rounding; sum its step lengths in float64 (``pbjax.moves.path_cost``)
-for an exact cost.
+for an exact cost. ``extras["cost"]`` is that float32 ``g`` of the goal (the JAX kernel's value
+can differ from the compiled one's in the last bit: it stores closed cells as ``-1 - g``).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -244,6 +256,30 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     return _Search(g, key, parent, newp, bf, bq, st.nxt + jnp.sum(finish).astype(jnp.int32))
 
 
+def _heuristic_np(d: np.ndarray, movement: MovementModel) -> np.ndarray:
+    """:func:`heuristic` on the host: ``d`` is ``float32[..., nd]`` of absolute offsets.
+
+    The same float32 operations in the same order (numpy rounds every operation to float32,
+    as XLA does), so the values are bit-identical to :func:`heuristic` and to the compiled
+    kernel's.
+    """
+    d = np.abs(np.asarray(d, np.float32))
+    connectivity = movement.connectivity_for(d.shape[-1])
+    if connectivity in (4, 6):
+        return np.sum(d, axis=-1, dtype=np.float32)
+    if movement.unit_cost:
+        hi = np.max(d, axis=-1)
+        if connectivity in (8, 26):
+            return hi
+        return np.maximum(hi, np.ceil(np.sum(d, axis=-1, dtype=np.float32) / np.float32(2)))
+    if d.shape[-1] == 2:
+        lo, hi = np.min(d, -1), np.max(d, -1)
+        return (hi - lo) + np.float32(math.sqrt(2)) * lo
+    s = np.sort(d, axis=-1)
+    d1, d2, d3 = s[..., 0], s[..., 1], s[..., 2]
+    return np.float32(math.sqrt(3)) * d1 + np.float32(math.sqrt(2)) * (d2 - d1) + (d3 - d2)
+
+
 def _heuristic_tables(lay: _Layout):
     """Heuristic of every absolute offset within the padded map, and its rank among them.
 
@@ -251,13 +287,13 @@ def _heuristic_tables(lay: _Layout):
     flattened with the padded strides. ``qtab[a] < qtab[b]`` exactly when ``htab[a] < htab[b]``,
     and ``qtab[a] == qtab[b]`` exactly when the float32 values are equal, so the h tie-break is
     done on small integers. The tables are small (one map's worth), so looking ``h`` up for
-    any cell of any problem hits cache instead of a per-problem array.
+    any cell of any problem hits cache instead of a per-problem array. Computed on the host
+    while tracing (constants of the compiled kernel).
     """
-    grid = np.stack(np.unravel_index(np.arange(lay.cells), lay.pshape), -1).astype(np.int32)
-    with jax.ensure_compile_time_eval():  # computed once while tracing, not constant-folded by XLA
-        htab = heuristic(jnp.asarray(grid), lay.movement)
-        qtab = jnp.searchsorted(jnp.sort(htab), htab, side="left").astype(jnp.int32)
-    return htab, qtab
+    grid = np.stack(np.unravel_index(np.arange(lay.cells), lay.pshape), -1).astype(np.float32)
+    htab = _heuristic_np(grid, lay.movement).astype(np.float32)
+    qtab = np.searchsorted(np.sort(htab), htab, side="left").astype(np.int32)
+    return jnp.asarray(htab), jnp.asarray(qtab)
 
 
 def _offset_index(lay: _Layout, flat, goal_flat):
@@ -343,9 +379,9 @@ def _trace_step(lay: _Layout, max_len: int, parent, start, carry):
     return cur, n + going.astype(jnp.int32), rev, going & ~at_start & (n + 1 < max_len)
 
 
-@functools.partial(jax.jit, static_argnames=("movement", "max_len", "lanes"))
-def _astar_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, lanes: int) -> KernelOutput:
-    """Batched A*: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``.
+def _astar_jax(occupancy, start, goal, *, movement: MovementModel, max_len: int, lanes: int) -> KernelOutput:
+    """The JAX kernel (traced inside :func:`_astar_jit`): ``occupancy: bool[B, *S]``,
+    ``start, goal: int32[B, nd]``.
 
     Extras: ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``.
     """
@@ -376,20 +412,132 @@ def _astar_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int,
     return KernelOutput(path, n, visited, st["n"], {"cost": cost, "truncated": st["found"] & ~complete})
 
 
+# ---------------------------------------------------------------------------------------------
+# the compiled kernel (CPU)
+
+_FFI_TARGET = "pbjax_astar"
+IMPLS = ("auto", "compiled", "jax")
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_available() -> bool:
+    """Whether the compiled CPU kernel is built and registered with JAX (registers it once).
+
+    When it is not (the extension ``pbjax.planners._astar_ffi`` failed to build or import, or
+    this JAX has no ``jax.ffi``), warns once and returns False: A* then runs the JAX kernel.
+    """
+    try:
+        from pbjax.planners import _astar_ffi
+
+        for name, capsule in _astar_ffi.registrations().items():
+            jax.ffi.register_ffi_target(name, capsule, platform="cpu")
+    except (ImportError, AttributeError) as e:
+        warnings.warn(
+            f"pbjax.planners.astar: the compiled A* kernel is not available ({e}); A* runs its "
+            "JAX kernel on the CPU (slower). Reinstall pbjax with a C++17 compiler "
+            "(pip install -e .) to build it.",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return False
+    return True
+
+
+@functools.lru_cache(maxsize=None)
+def _cpu_only() -> bool:
+    """Whether the CPU is JAX's only backend in this process (then nothing can be lowered for
+    another platform and the JAX kernel need not be traced at all)."""
+    try:
+        from jax.extend import backend
+
+        return set(backend.backends()) == {"cpu"}
+    except Exception:  # an older JAX without jax.extend.backend: decide per platform
+        return False
+
+
+def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len: int, threads: int) -> KernelOutput:
+    """The compiled kernel: one FFI custom call for the whole batch (CPU only)."""
+    nd = start.shape[-1]
+    lead = start.shape[:-1]
+    out = (
+        jax.ShapeDtypeStruct(lead + (max_len, nd), jnp.float32),  # path
+        jax.ShapeDtypeStruct(lead, jnp.int32),  # path_len
+        jax.ShapeDtypeStruct(occupancy.shape, jnp.bool_),  # visited
+        jax.ShapeDtypeStruct(lead, jnp.int32),  # expansions
+        jax.ShapeDtypeStruct(lead, jnp.float32),  # cost
+        jax.ShapeDtypeStruct(lead, jnp.bool_),  # truncated
+    )
+    call = jax.ffi.ffi_call(_FFI_TARGET, out, vmap_method="broadcast_all")
+    path, n, visited, expansions, cost, truncated = call(
+        occupancy.astype(jnp.bool_),
+        start.astype(jnp.int32),
+        goal.astype(jnp.int32),
+        connectivity=int(movement.connectivity_for(nd)),
+        corner_cutting=bool(movement.corner_cutting),
+        unit_cost=bool(movement.unit_cost),
+        threads=int(threads),
+    )
+    return KernelOutput(path, n, visited, expansions, {"cost": cost, "truncated": truncated})
+
+
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "lanes", "impl", "threads"))
+def _astar_jit(
+    occupancy,
+    start,
+    goal,
+    *,
+    movement: MovementModel,
+    max_len: int,
+    lanes: int = 256,
+    impl: str = "auto",
+    threads: int = 1,
+) -> KernelOutput:
+    """Batched A*: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``; the compiled
+    kernel where the computation is lowered for the CPU, the JAX kernel elsewhere (``impl``
+    ``"auto"``), or the one ``impl`` names.
+
+    Extras: ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``.
+    """
+    run_jax = functools.partial(_astar_jax, movement=movement, max_len=max_len, lanes=lanes)
+    if impl == "jax" or (impl == "auto" and not compiled_available()):
+        return run_jax(occupancy, start, goal)
+    if impl == "compiled" and not compiled_available():
+        raise RuntimeError("astar: impl='compiled' but the compiled kernel is not available (see the warning)")
+    run_compiled = functools.partial(_astar_compiled, movement=movement, max_len=max_len, threads=threads)
+    if impl == "compiled" or _cpu_only():
+        return run_compiled(occupancy, start, goal)
+    return lax.platform_dependent(occupancy, start, goal, cpu=run_compiled, default=run_jax)
+
+
 @register("astar", family="graph", backend="jax", dims=(2, 3))
-def astar(movement: MovementModel | None = None, max_path_len: int | None = None, lanes: int = 256) -> GridPlanner:
-    """A* with the octile heuristic, exact two-level priority queue, batched (JAX).
+def astar(
+    movement: MovementModel | None = None,
+    max_path_len: int | None = None,
+    lanes: int = 256,
+    impl: str = "auto",
+    threads: int = 1,
+) -> GridPlanner:
+    """A* with the octile heuristic, batched: a compiled kernel on the CPU, JAX elsewhere.
 
     Args:
       movement: the movement model (None = MovingAI); ``make`` also takes its fields one by one.
       max_path_len: path buffer length ``L`` (default :func:`pbjax.grid.field.default_max_len`);
         a path that does not fit is reported as empty with ``extras["truncated"]`` set.
-      lanes: how many problems are searched side by side (a speed knob; results do not
-        depend on it).
+      lanes: how many problems the JAX kernel searches side by side (a speed knob; results do
+        not depend on it).
+      impl: ``"auto"`` (the compiled kernel on the CPU, the JAX kernel on accelerators),
+        ``"compiled"`` (CPU only) or ``"jax"``.
+      threads: CPU threads the compiled kernel splits the batch over (results do not depend
+        on it).
 
     The planner's ``plan`` returns ``visited`` = closed set, ``expansions`` = its size, and
     extras ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``.
     """
-    if int(lanes) < 1:
-        raise ValueError(f"lanes: must be >= 1, got {lanes}")
-    return make_grid_planner("astar", _astar_jit, movement, max_path_len, options={"lanes": int(lanes)})
+    if isinstance(lanes, bool) or not isinstance(lanes, (int, np.integer)) or int(lanes) < 1:
+        raise ValueError(f"lanes: must be an integer >= 1, got {lanes!r}")
+    if impl not in IMPLS:
+        raise ValueError(f"impl: must be one of {IMPLS}, got {impl!r}")
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or int(threads) < 1:
+        raise ValueError(f"threads: must be an integer >= 1, got {threads!r}")
+    options = {"lanes": int(lanes), "impl": impl, "threads": int(threads)}
+    return make_grid_planner("astar", _astar_jit, movement, max_path_len, options=options)

@@ -1,0 +1,44 @@
+"""Builds the compiled A* kernel (pbjax.planners._astar_ffi, an XLA FFI handler for the CPU).
+
+Everything else about the package is in pyproject.toml. The kernel is plain C++17 against the
+XLA FFI headers that jaxlib ships (jaxlib is a build requirement, so they are there in an
+isolated build). It is optional: where it cannot be built the install goes on and A* runs its
+JAX kernel instead (pbjax.planners.astar warns once).
+"""
+
+import os
+
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+
+class BuildExt(build_ext):
+    """Adds the XLA FFI headers of the jaxlib in the build environment to the include path."""
+
+    def build_extensions(self):
+        try:
+            import jaxlib
+        except ImportError as e:  # only reachable without build isolation
+            raise RuntimeError(f"building pbjax.planners._astar_ffi needs jaxlib for the XLA FFI headers: {e}") from e
+        include = os.path.join(os.path.dirname(jaxlib.__file__), "include")
+        version = getattr(jaxlib, "__version__", None) or getattr(jaxlib.version, "__version__", "unknown")
+        for ext in self.extensions:
+            ext.include_dirs.append(include)
+            ext.define_macros.append(("PBJAX_JAXLIB_VERSION", f'"{version}"'))
+        super().build_extensions()
+
+
+setup(
+    ext_modules=[
+        Extension(
+            "pbjax.planners._astar_ffi",
+            sources=["pbjax/planners/_csrc/astar_ffi.cc"],
+            language="c++",
+            # -ffp-contract=off: no fused multiply-add, so the heuristic's float32 values are
+            # those of the JAX kernel bit for bit
+            extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=off", "-fvisibility=hidden"],
+            optional=True,
+        )
+    ],
+    cmdclass={"build_ext": BuildExt},
+)
