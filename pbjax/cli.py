@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from pbjax.cliargs import parse_shape
+from pbjax.cliargs import UsageError, check_int, check_number, check_out_dir, parse_shape, png_path
 
 __all__ = ["main", "build_parser"]
 
@@ -26,15 +26,16 @@ def _cmd_maps_generate(args) -> int:
     from pbjax import maps, viz
     from pbjax.moves import MOVINGAI
 
-    if args.n < 1:
-        raise SystemExit("--n: must be at least 1")
+    check_int(args.n, "--n", lo=1)
+    check_int(args.seed, "--seed", lo=0)
+    check_number(args.min_distance, "--min-distance", lo=0.0)
+    out = check_out_dir(args.out, "--out")
     shape = args.shape or ((64, 64) if args.dims == 2 else (28, 28, 28))
     key = jax.random.key(args.seed)
     t0 = time.perf_counter()
     problems = maps.generate(args.family, key, args.n, shape=shape, movement=MOVINGAI, min_distance=args.min_distance)
     jax.block_until_ready(problems.maps)
     dt = time.perf_counter() - t0
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = f"{args.family}_{'x'.join(map(str, shape))}_n{args.n}_seed{args.seed}"
     settings = {"family": args.family, "n": args.n, "seed": args.seed, "shape": list(shape), "min_distance": args.min_distance,
@@ -78,7 +79,7 @@ def _load_any(path: Path, *, n: int, seed: int):
         occ, meta = maps.read_houseexpo(path)
         p = maps.sample_problems_on_map(key, occ, n, resolution=meta["resolution"], family="houseexpo", map_name=meta["name"])
         return p, meta
-    raise SystemExit(f"{path}: unknown file type (expected .npz, .map, .map.scen, .3dmap, .yaml or .json)")
+    raise UsageError(f"FILE: {str(path)!r}: unknown file type (expected .npz, .map, .map.scen, .3dmap, .yaml or .json)")
 
 
 def _cmd_maps_show(args) -> int:
@@ -87,9 +88,17 @@ def _cmd_maps_show(args) -> int:
     from pbjax import viz
 
     path = Path(args.file)
-    if not path.exists():
-        raise SystemExit(f"{path}: no such file")
+    if not path.is_file():
+        raise UsageError(f"FILE: {str(path)!r}: no such file")
+    check_int(args.n, "--n", lo=1)
+    check_int(args.seed, "--seed", lo=0)
+    if args.index is not None:
+        check_int(args.index, "--index", lo=0)
+    out = png_path(args.out, path.with_suffix(".png"), "--out")
     problems, meta = _load_any(path, n=args.n, seed=args.seed)
+    if args.index is not None and args.index >= problems.batch_size:
+        raise UsageError(f"--index: {args.index} is out of range: {path} gives {problems.batch_size} problems here "
+                         f"(indices 0 to {problems.batch_size - 1}; map files give at most --n {args.n})")
     maps = np.asarray(problems.maps)
     fill = maps.reshape(maps.shape[0], -1).mean(axis=1)  # per map of the table, then per problem
     fill = fill if problems.map_index is None else fill[np.asarray(problems.map_index)]
@@ -98,7 +107,6 @@ def _cmd_maps_show(args) -> int:
     print(f"fill rate: mean {fill.mean():.3f}, min {fill.min():.3f}, max {fill.max():.3f}")
     if meta:
         print("metadata: " + json.dumps(meta, default=str)[:2000])
-    out = Path(args.out) if args.out else path.with_suffix(".png")
     if args.index is not None:
         fig = viz.render(problems, args.index)
     else:
@@ -157,9 +165,11 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     s.add_argument("file", help="dataset or map file")
-    s.add_argument("--out", default=None, help="PNG to write (default: next to FILE)")
+    s.add_argument("--out", default=None,
+                   help="PNG to write (.png is added to a name without a suffix; an existing folder gets FILE's name "
+                        "with .png inside it; default: next to FILE)")
     s.add_argument("--n", type=int, default=16, help="how many problems to draw in the grid (default 16)")
-    s.add_argument("--index", type=int, default=None, help="draw only this problem, larger")
+    s.add_argument("--index", type=int, default=None, help="draw only this problem (0 to the count - 1), larger")
     s.add_argument("--seed", type=int, default=0, help="seed for start/goal pairs on ROS / HouseExpo maps")
     s.set_defaults(func=_cmd_maps_show)
 
@@ -179,6 +189,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except UsageError as e:  # a bad argument, found before any work
+        parser.exit(2, f"pbjax: error: {e}\n")
     except (ValueError, KeyError, TypeError, FileNotFoundError) as e:
         # bad input: one clear line naming the argument or file, not a traceback
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
