@@ -57,6 +57,7 @@ can differ from the compiled one's in the last bit: it stores closed cells as ``
 from __future__ import annotations
 
 import functools
+import importlib
 import math
 import warnings
 from typing import NamedTuple
@@ -427,9 +428,8 @@ def compiled_available() -> bool:
     this JAX has no ``jax.ffi``), warns once and returns False: A* then runs the JAX kernel.
     """
     try:
-        from pbjax.planners import _astar_ffi
-
-        for name, capsule in _astar_ffi.registrations().items():
+        ext = importlib.import_module("pbjax.planners._astar_ffi")
+        for name, capsule in ext.registrations().items():
             jax.ffi.register_ffi_target(name, capsule, platform="cpu")
     except (ImportError, AttributeError) as e:
         warnings.warn(
