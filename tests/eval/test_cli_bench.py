@@ -195,3 +195,24 @@ def test_bad_bench_arguments_fail_fast_naming_the_argument(extra, names, data, t
     assert time.perf_counter() - t0 < 5
     err = capsys.readouterr().err
     assert e.value.code == 2 and names in err and "Traceback" not in err, err
+
+
+def test_a_dataset_contributes_its_maps_in_order(tmp_path):
+    from pbjax import maps
+    from pbjax.types import make_problems
+
+    occ = np.zeros((3, 8, 8), bool)
+    occ[1, 2:6, 4] = True
+    occ[2, 0, 5] = True  # three different maps (the dataset file stores equal maps once)
+    start = np.array([[0, 0], [1, 1], [2, 2]])
+    goal = np.array([[7, 7], [6, 6], [5, 1]])
+    maps.save_problems(tmp_path / "d.npz", make_problems(occ, start, goal))
+    p, info = select.load_selected(select.map_files(tmp_path), n=2)
+    assert p.batch_size == 2 and info["pairs_from"] == {"map0": "dataset", "map1": "dataset"}
+    # 2D maps are padded, blocked, to multiples of 64; the extent keeps their size
+    np.testing.assert_array_equal(np.asarray(p.occupancy)[:, :8, :8], occ[:2])
+    assert np.asarray(p.occupancy)[:, 8:, :].all() and (np.asarray(p.extent) == 8).all()
+    np.testing.assert_array_equal(np.asarray(p.goal), goal[:2])
+    p, _ = select.load_selected(select.map_files(tmp_path), n=3, pairs=2)
+    assert p.batch_size == 6 and p.num_maps == 3
+    np.testing.assert_array_equal(np.asarray(p.maps)[:, :8, :8], occ)
