@@ -293,3 +293,29 @@ def test_jax_and_compiled_kernels_agree(shape, movement):
     # the same pop order and float32 arithmetic: the same search, cell for cell
     for x, y in [(a.path, b.path), (a.path_len, b.path_len), (a.visited, b.visited), (a.expansions, b.expansions)]:
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_with_accelerators_the_platform_picks_the_kernel(monkeypatch):
+    # where JAX has accelerator backends, "auto" stages out both kernels and the lowering
+    # platform picks one: exported for CPU and CUDA, the CPU branch is the custom call and the
+    # CUDA branch the JAX loop; run here, the export takes the CPU branch
+    monkeypatch.setattr(astar_mod, "_cpu_only", lambda: False)
+    occ = np.zeros((2, 6, 9), bool)
+    occ[0, 1:5, 4] = True
+    start, goal = np.array([[2, 0], [0, 0]], np.int32), np.array([[2, 8], [5, 8]], np.int32)
+    m = MovementModel().resolve(2)
+
+    def f(o, s, g):
+        return astar_mod._astar_jit(o, s, g, movement=m, max_len=54, lanes=2)
+
+    exp = jax.export.export(
+        jax.jit(f),
+        platforms=("cpu", "cuda"),
+        disabled_checks=[jax.export.DisabledSafetyCheck.custom_call(astar_mod._FFI_TARGET)],
+    )(occ, start, goal)
+    text = exp.mlir_module()
+    assert astar_mod._FFI_TARGET in text and "stablehlo.while" in text
+    out = exp.call(occ, start, goal)
+    ref = compiled(max_path_len=54).plan(None, make_problems(occ, start, goal))
+    np.testing.assert_array_equal(np.asarray(out.path), np.asarray(ref.path))
+    np.testing.assert_array_equal(np.asarray(out.expansions), np.asarray(ref.expansions))
