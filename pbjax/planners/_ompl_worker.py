@@ -3,18 +3,31 @@
 :func:`solve_chunk` is the function the executors run; it and its argument :class:`Spec` are
 plain picklable values, so any ``concurrent.futures`` executor (a local process pool, Dask,
 Ray) can run them. This module imports numpy, the exact grid geometry and (when solving)
-OMPL; the parent side, :mod:`pbjax.planners.ompl`, builds the specs, seeds and pools and
+OMPL, never JAX (the default pool's workers, :mod:`pbjax.planners._procpool`, load only
+this); the parent side, :mod:`pbjax.planners.ompl`, builds the specs, seeds and pools and
 assembles the ``PlanResult``. Behaviour is documented there.
+
+Memory per problem (``peak_memory_mb``): the growth of the bytes the C allocator holds for
+the process, glibc ``mallinfo2()``'s ``uordblks + hblkhd`` (all arenas, so PRM's second
+thread counts too), from just before the problem's OMPL objects are built to just after the
+solve returns, with the planner and its tree or roadmap still alive. Structures that only
+grow during a solve (trees, roadmaps) are at their peak then. Python objects in CPython's
+small-object arenas are not malloc'd and not counted (so for the Python planners, sPRM and
+RT, the figure is their numpy buffers only), and the first solve in a process also counts the
+one-time allocations OMPL keeps (up to about 1 MB). Where ``mallinfo2`` is unavailable (not
+glibc, or glibc < 2.33) it is estimated as ``expansions * (8 * nd + per-vertex bytes)`` with
+the per-vertex bytes of ``ESTIMATE_VERTEX_BYTES_BY_CLASS`` (roadmaps) or
+``ESTIMATE_VERTEX_BYTES`` (trees, the Python planners), and ``memory_measured`` is False.
 """
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import functools
 import itertools
 import math
 import re
-import resource
 import time
 from typing import Any, Callable, Optional
 
@@ -35,6 +48,38 @@ LOG_LEVELS = ("none", "error", "warn", "info", "debug")
 # which the record keeps.
 _RECORDED_TREES = {"RRT": ("start",), "RRTConnect": ("start", "goal"), "PRM": ("valid",)}
 _RECORD_CHECK: Optional[Callable] = None  # test hook: called with (spec, record, planner data) per solve
+
+
+# Fallback memory estimate per planner vertex besides its state: OMPL 2.0.1's heap per vertex
+# measured with mallinfo2 on 2D and 3D grids, about 120 bytes for the trees (RRT, RRT-Connect;
+# RRT* 100-200, KPIECE1 less), about 1.2 kB for the roadmaps of PRM and FMT*.
+ESTIMATE_VERTEX_BYTES = 128
+ESTIMATE_VERTEX_BYTES_BY_CLASS = {"PRM": 1200, "PRMstar": 1200, "LazyPRM": 1200, "LazyPRMstar": 1200, "FMT": 1200, "BFMT": 1200}
+
+
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+
+@functools.lru_cache(maxsize=None)
+def _mallinfo2():
+    """glibc's ``mallinfo2`` as a ctypes function, or None where the C library lacks it."""
+    try:
+        fn = ctypes.CDLL(None).mallinfo2
+    except (OSError, AttributeError):
+        return None
+    fn.restype = _MallInfo2
+    fn.argtypes = []
+    return fn
+
+
+def heap_bytes() -> Optional[int]:
+    """Bytes the C allocator holds for the process (``uordblks + hblkhd``), or None if unknown."""
+    fn = _mallinfo2()
+    if fn is None:
+        return None
+    m = fn()
+    return int(m.uordblks) + int(m.hblkhd)
 
 
 def snake_case(name: str) -> str:
@@ -127,7 +172,8 @@ def _motion_validator_class():
 
 
 class _Budget:
-    """Counts collision checks; past ``cap`` it trips ``ptc`` (an OMPL termination condition).
+    """Counts collision checks; past ``cap`` it trips ``ptc`` (an OMPL termination condition)
+    and records that it did (``tripped``).
 
     The budget is enforced from the collision-check callbacks, not by a Python termination
     condition: OMPL planners that grow a roadmap in a second thread (PRM) deadlock on a
@@ -138,10 +184,12 @@ class _Budget:
         self.cap = cap
         self.count = 0
         self.ptc = None
+        self.tripped = False
 
     def tick(self) -> None:
         self.count += 1
         if self.cap is not None and self.count > self.cap and self.ptc is not None:
+            self.tripped = True
             self.ptc.terminate()
 
 
@@ -178,7 +226,6 @@ def solve_chunk(spec: Spec, occ: np.ndarray, start: np.ndarray, goal: np.ndarray
 
 def _solve_one(spec: Spec, occ, start, goal, extent, seed: int) -> dict:
     t_begin = time.perf_counter()
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     grid = ExactGrid(occ)
     start_f = np.asarray(start, np.float64)
     goal_f = np.asarray(goal, np.float64)
@@ -207,24 +254,38 @@ def _solve_one(spec: Spec, occ, start, goal, extent, seed: int) -> dict:
     out["visited"] = visited_cells(verts, ea, eb, occ.shape)
     out["seed"] = seed
     out["time"] = time.perf_counter() - t_begin
-    out["rss_growth_mb"] = max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024.0
+    if out["memory_bytes"] is None:  # no mallinfo2: the documented estimate
+        out["memory_bytes"] = out["expansions"] * (8 * grid.ndim + ESTIMATE_VERTEX_BYTES_BY_CLASS.get(spec.ompl_class, ESTIMATE_VERTEX_BYTES))
+        out["memory_measured"] = False
+    else:
+        out["memory_measured"] = True
+    out["peak_memory_mb"] = max(0, out.pop("memory_bytes")) / 2**20
     return out
 
 
 def _stop_fn(spec: Spec):
-    """``stop()`` for the Python planners: each call is one collision check against the budget."""
+    """``stop()`` for the Python planners: each call is one collision check against the budget.
+
+    Returns ``(stop, count, hit)``: ``count[0]`` calls so far; ``hit`` the bound that first
+    said stop (``"iterations"`` or ``"time"``), else empty.
+    """
     deadline = None if spec.time_limit is None else time.perf_counter() + spec.time_limit
     cap = spec.max_iterations
     count = [0]
+    hit: list = []
     perf = time.perf_counter
 
     def stop() -> bool:
         count[0] += 1
         if cap is not None and count[0] > cap:
+            hit[:] = hit or ["iterations"]
             return True
-        return deadline is not None and perf() >= deadline
+        if deadline is not None and perf() >= deadline:
+            hit[:] = hit or ["time"]
+            return True
+        return False
 
-    return stop, count
+    return stop, count, hit
 
 
 def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> dict:
@@ -233,6 +294,7 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
 
     og = ompl_geometric()
     nd = grid.ndim
+    heap0 = heap_bytes()
     ou.RNG.setSeed(seed)  # before any OMPL object draws a seed (see module docstring)
     space = ob.RealVectorStateSpace(nd)
     bounds = ob.RealVectorBounds(nd)
@@ -284,6 +346,9 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
     t0 = time.perf_counter()
     status = ss.solve(ptc)
     solve_time = time.perf_counter() - t0
+    heap1 = heap_bytes()  # the planner and its tree / roadmap are alive until the `del` below
+    hit_iterations = budget.tripped
+    hit_time = not hit_iterations and spec.time_limit is not None and solve_time >= spec.time_limit
     mv.record = None  # the tree is complete; simplification's checks are not part of it
     iterations = budget.count
     budget.ptc = None
@@ -329,6 +394,9 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
         "approximate": approximate,
         "status": status_code,
         "iterations": iterations,
+        "hit_max_iterations": hit_iterations,
+        "hit_time_limit": hit_time,
+        "memory_bytes": None if heap0 is None or heap1 is None else heap1 - heap0,
         "solve_time": solve_time,
         "simplify_time": simplify_time,
         "simplified": simplified,
@@ -394,11 +462,13 @@ def _planner_data(ob, si, ss, nd: int):
 def _solve_python(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> dict:
     from ompl import util as ou
 
+    heap0 = heap_bytes()
     rng = ou.RNG(seed)
-    stop, count = _stop_fn(spec)
+    stop, count, hit = _stop_fn(spec)
     t0 = time.perf_counter()
     sol = spec.python_fn(grid, start, goal, rng, stop, extent=np.asarray(extent, np.float64), goal_threshold=spec.goal_threshold, **dict(spec.params))
     solve_time = time.perf_counter() - t0
+    heap1 = heap_bytes()  # `sol` (the tree / roadmap) is alive
     path = np.asarray(sol.path, np.float64).reshape(-1, grid.ndim)
     interpolated = False
     if spec.interpolate is not False and len(path) > 1:
@@ -410,6 +480,9 @@ def _solve_python(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -
         "approximate": False,
         "status": -1,
         "iterations": count[0],
+        "hit_max_iterations": hit == ["iterations"],
+        "hit_time_limit": hit == ["time"],
+        "memory_bytes": None if heap0 is None or heap1 is None else heap1 - heap0,
         "solve_time": solve_time,
         "simplify_time": 0.0,
         "simplified": False,

@@ -13,10 +13,18 @@ samples at a resolution and clips obstacle corners).
 
 Behaviour, per problem:
 
-- Termination: ``time_limit`` seconds and/or a budget of ``max_iterations`` collision checks
-  (state validity plus motion checks; one motion check per iteration for RRT, so for the RRT
-  family it is about the iteration count), whichever comes first. ``extras["iterations"]``
-  records the checks made.
+- Termination: a budget of ``max_iterations`` collision checks (state validity plus motion
+  checks; one motion check per iteration for RRT, so for the RRT family it is about the
+  iteration count) and a ``time_limit`` in seconds, whichever comes first. The budget is the
+  bound that normally ends a failing solve, so a seed gives the same result however loaded
+  the machine is: by default (``max_iterations="auto"``) it is the planner's entry of
+  :data:`DEFAULT_MAX_ITERATIONS` (about 0.3-1 s of solving on one idle core for a 64x64 map,
+  up to about 4x that for 3D or 512x512 maps), and ``time_limit`` (default
+  :data:`DEFAULT_TIME_LIMIT`, 10 s) is a looser safety bound. ``max_iterations=None`` leaves
+  the clock alone (not reproducible under load). ``extras["iterations"]`` records the checks
+  made; ``extras["hit_max_iterations"]`` / ``extras["hit_time_limit"]`` say which bound ended
+  the solve (neither: the planner stopped by itself, at its first solution in
+  ``mode="first"`` or out of work, as FMT* and sPRM are after their samples).
 - ``mode="first"`` stops at the first exact solution (anytime planners such as RRT*, BIT*,
   PRM get a cost threshold of +inf, so any solution satisfies them); ``mode="full"`` keeps
   improving until the limit.
@@ -43,6 +51,10 @@ Behaviour, per problem:
   data) and BIT* (reading it leaks the space information in OMPL 2.0.1) ``visited`` is None,
   so the search-space metric is NaN, expansions are 0 and ``extras["has_planner_data"]`` is
   False.
+- Memory: ``extras["peak_memory_mb"]`` is the C heap the solve holds when it returns, with
+  the planner's tree or roadmap still alive (glibc ``mallinfo2``, measured in the worker
+  around each problem; see :mod:`pbjax.planners._ompl_worker`); ``extras["memory_measured"]``
+  is False where ``mallinfo2`` is missing and the figure is an estimate from the vertex count.
 
 Seeds and determinism: problem ``i`` gets the OMPL seed ``fold_in(key, i)`` (32 bits, never
 0), recorded in ``extras["seed"]``. OMPL's seed is process-global: ``RNG::setSeed`` reseeds
@@ -50,22 +62,30 @@ the generator from which every new OMPL random generator takes its seed. The ada
 in the worker immediately before building problem ``i``'s space, planner and samplers, and a
 problem is solved start to finish by one process, so its random stream depends on its seed
 only, whichever worker runs it and whatever ran there before. Same seed gives the same path
-whenever the run is not cut by the clock: first-solution runs that finish before the time
-limit, and runs bounded by ``max_iterations`` with an ample time limit. Planners that grow
-their roadmap in a second thread (PRM, PRM*) race that thread against the clock and are not
-reproducible.
+whenever the run is not cut by the clock (``extras["hit_time_limit"]`` False), which the
+default iteration budget ensures for the single-threaded planners. Planners that grow their
+roadmap in a second thread (PRM, PRM*) race that thread against the solving thread and are
+not reproducible.
 
 Parallelism: problems are sent in chunks to a :class:`concurrent.futures.Executor`: the one
 given to ``plan(..., executor=)`` or ``make(..., executor=)``, else a process pool over
 ``workers`` processes (default all cores; ``workers=1`` runs in this process). The default
-pool is created on first use, reused by later calls with the same worker count and shut down
-at exit (or by :func:`shutdown_pools`). Any executor works: for a cluster pass e.g. a Dask
-``distributed`` ``Client(...).get_executor()``; the worker function and its arguments are
-plain picklable values.
+pool is created on first use, reused by later calls with the same worker count and killed
+at exit (or shut down by :func:`shutdown_pools`). Any executor works: for a cluster pass e.g.
+a Dask ``distributed`` ``Client(...).get_executor()``; the worker function and its arguments
+are plain picklable values.
 
-The default pool starts its workers with ``spawn`` (the parent runs JAX's threads, which
-``fork`` would copy mid-flight), so a script that plans with it needs the usual
-``if __name__ == "__main__":`` guard; its first call pays the workers' start and imports.
+The default pool is a :class:`~pbjax.planners._procpool.WorkerPool`: fresh interpreters
+(nothing forked from the JAX-threaded parent) whose ``__main__`` is a small bootstrap, so a
+script that plans at top level needs no ``if __name__ == "__main__":`` guard, and which load
+numpy and OMPL but not JAX (a worker starts in about half a second). Workers die with the
+parent, however it ends: ``SIGKILL`` from the kernel on its death (Linux), a watchdog on the
+parent pid, and in the parent a ``SIGTERM`` handler (installed when the first pool starts,
+from the main thread, if ``SIGTERM`` still has its default action) that kills the workers
+before the process ends as it would have. A ``KeyboardInterrupt`` (or any exception) while
+``plan`` waits kills the default pool, so a Ctrl-C stops the running solves; the next
+``plan`` starts a new pool. A Python planner given to the default pool must be importable
+from a module (not defined in ``__main__``).
 
 Planner ids: the OMPL class name in snake case (``rrt``, ``rrt_star``, ``rrt_connect``,
 ``prm``, ``prm_star``, ``bit_star``, ``fmt``, ``bfmt``, ``kpiece1``, ``bkpiece1``,
@@ -90,8 +110,8 @@ import atexit
 import concurrent.futures as cf
 import dataclasses
 import math
-import multiprocessing
 import os
+import signal
 import threading
 from typing import Callable, Mapping, Optional
 
@@ -101,10 +121,13 @@ import numpy as np
 
 from pbjax.moves import MOVINGAI, MovementModel
 from pbjax.planners._ompl_worker import LOG_LEVELS, Spec, ompl_geometric, ompl_params, snake_case, solve_chunk
+from pbjax.planners._procpool import WorkerPool
 from pbjax.planners.registry import register
 from pbjax.types import PlanResult, Problems, validate_problems
 
 __all__ = [
+    "DEFAULT_MAX_ITERATIONS",
+    "DEFAULT_TIME_LIMIT",
     "OMPLPlanner",
     "OMPL_IDS",
     "available_planners",
@@ -177,6 +200,30 @@ _ADAPTER_OPTIONS = (
 )
 # Just under eval's 0.5-cell success radius, leaving room for the float32 rounding of paths.
 DEFAULT_GOAL_THRESHOLD = 0.499
+# Collision-check budget per problem for ``max_iterations="auto"``: about 0.3-1 s of solving on
+# one idle core for a walled-off 64x64 map, where a solve uses the whole budget (OMPL 2.0.1;
+# 3D and 512x512 maps take up to about 4x longer), so the 10 s DEFAULT_TIME_LIMIT stays a loose
+# safety bound even on a loaded machine. Other planners get DEFAULT_MAX_ITERATIONS_OTHER.
+DEFAULT_MAX_ITERATIONS = {
+    "rrt": 50_000,
+    "rrt_connect": 50_000,
+    "rrt_star": 10_000,
+    "informed_rrt_star": 10_000,
+    "sorrt_star": 10_000,
+    "prm": 10_000,
+    "prm_star": 50_000,
+    "bit_star": 5_000,
+    "aorrtc": 10_000,
+    "fmt": 20_000,
+    "bfmt": 20_000,
+    "kpiece1": 20_000,
+    "bkpiece1": 20_000,
+    "lbkpiece1": 20_000,
+    "rt": 10_000,
+    "sprm": 1_000_000,  # ends after its n_samples; the budget only guards against huge roadmaps
+}
+DEFAULT_MAX_ITERATIONS_OTHER = 20_000
+DEFAULT_TIME_LIMIT = 10.0
 
 
 def available_planners() -> dict:
@@ -203,7 +250,9 @@ def register_python_planner(name: str, fn: Callable, params: Mapping[str, type],
     :class:`~pbjax.planners._grid.ExactGrid`, ``start``/``goal`` are ``float64[nd]``, ``rng``
     an ``ompl.util.RNG`` seeded with the problem's seed, ``stop()`` tells when the time or
     iteration budget is spent (each call counts one iteration), and ``params`` the planner
-    parameters the user set (``None`` values are dropped).
+    parameters the user set (``None`` values are dropped). ``fn`` is pickled by reference for
+    the worker processes, so it must be importable from a module (not defined in ``__main__``)
+    unless the planner runs with ``workers=1``.
     """
     _PYTHON_PLANNERS[name] = (fn, dict(params))
     register(name, _factory(name, None), family="sampling", backend="ompl", dims=(2, 3), description=description, overwrite=True)
@@ -273,9 +322,11 @@ class OMPLPlanner:
           ``[B]``): ``seed`` uint32, ``exact`` / ``approximate`` / ``simplified`` /
           ``interpolated`` / ``goal_appended`` / ``path_checked`` / ``has_planner_data`` bool,
           ``status`` int32 (OMPL ``PlannerStatus`` code; -1 for Python planners),
-          ``iterations`` int32, ``solve_time`` / ``simplify_time`` / ``time`` float32 seconds
+          ``iterations`` int32, ``hit_max_iterations`` / ``hit_time_limit`` bool (the bound
+          that ended the solve), ``solve_time`` / ``simplify_time`` / ``time`` float32 seconds
           (bare solve, simplification, and the adapter's whole per-problem time in the worker),
-          ``rss_growth_mb`` float32 (peak resident growth of the worker during the problem).
+          ``peak_memory_mb`` float32 (the solve's C heap, see the module docstring) and
+          ``memory_measured`` bool.
         """
         validate_problems(problems)
         nd = problems.ndim
@@ -287,14 +338,30 @@ class OMPLPlanner:
         seeds = np.asarray(problem_seeds(key, problems.batch_size), dtype=np.uint64)
         b = problems.batch_size
         ex = executor if executor is not None else self.executor
-        if ex is None and _resolve_workers(self.workers) > 1 and b > 1:
+        default_pool = ex is None and _resolve_workers(self.workers) > 1 and b > 1
+        if default_pool:
+            fn = self.spec.python_fn
+            if fn is not None and getattr(fn, "__module__", None) == "__main__":
+                raise ValueError(
+                    f"planner {self.name!r}: its function {fn.__qualname__} is defined in __main__, which the worker processes "
+                    "cannot import; define it in a module, or plan with workers=1"
+                )
             ex = _default_pool(_resolve_workers(self.workers))
         if ex is None:
             out = solve_chunk(self.spec, maps if problems.map_index is None else maps[rows], start, goal, extent, seeds)
         else:
             size = self.chunk_size or max(1, math.ceil(b / (4 * _resolve_workers(self.workers))))
-            futs = [ex.submit(solve_chunk, self.spec, maps[rows[i : i + size]], start[i : i + size], goal[i : i + size], extent[i : i + size], seeds[i : i + size]) for i in range(0, b, size)]
-            out = [r for f in futs for r in f.result()]
+            futs = []
+            try:
+                for i in range(0, b, size):
+                    futs.append(ex.submit(solve_chunk, self.spec, maps[rows[i : i + size]], start[i : i + size], goal[i : i + size], extent[i : i + size], seeds[i : i + size]))
+                out = [r for f in futs for r in f.result()]
+            except BaseException:
+                for f in futs:
+                    f.cancel()
+                if default_pool and not all(f.done() for f in futs):  # e.g. Ctrl-C: stop the running solves too
+                    _discard_pool(ex)
+                raise
         return _assemble(out, maps.shape[1:], nd, start, with_visited=self.spec.has_planner_data)
 
 
@@ -310,25 +377,35 @@ def problem_seeds(key: jax.Array, n: int) -> jax.Array:
 
 # ----------------------------------------------------------------------------- default pool
 _POOLS: dict = {}
-_POOLS_LOCK = threading.Lock()
+_POOLS_LOCK = threading.RLock()  # re-entrant: the SIGTERM handler may run while it is held
 
 
 def _resolve_workers(workers: Optional[int]) -> int:
     return int(workers) if workers else (os.cpu_count() or 1)
 
 
-def _default_pool(n: int) -> cf.ProcessPoolExecutor:
+def _default_pool(n: int) -> WorkerPool:
+    """The default pool of ``n`` workers: created on first use, replaced when it broke."""
     with _POOLS_LOCK:
         pool = _POOLS.get(n)
-        if pool is None:
-            # spawn, not fork: the parent runs JAX's thread pool, which fork would copy mid-flight.
-            pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+        if pool is None or pool.broken:
+            _install_sigterm_handler()
+            pool = WorkerPool(n)
             _POOLS[n] = pool
         return pool
 
 
+def _discard_pool(pool) -> None:
+    """Kills ``pool`` (a default pool) and forgets it; the next ``plan`` starts a new one."""
+    with _POOLS_LOCK:
+        for k, v in list(_POOLS.items()):
+            if v is pool:
+                del _POOLS[k]
+    pool.kill()
+
+
 def shutdown_pools() -> None:
-    """Shuts down the default process pools (they are re-created on the next ``plan``)."""
+    """Shuts down the default process pools, waiting for running tasks (they are re-created on the next ``plan``)."""
     with _POOLS_LOCK:
         pools = list(_POOLS.values())
         _POOLS.clear()
@@ -336,7 +413,35 @@ def shutdown_pools() -> None:
         p.shutdown(wait=True, cancel_futures=True)
 
 
-atexit.register(shutdown_pools)
+def _kill_pools() -> None:
+    """Kills the default pools' workers now (at exit and on ``SIGTERM``: no result is awaited)."""
+    with _POOLS_LOCK:
+        pools = list(_POOLS.values())
+        _POOLS.clear()
+    for p in pools:
+        p.kill()
+
+
+_SIGTERM_INSTALLED = False
+
+
+def _install_sigterm_handler() -> None:
+    """Kills the pools on ``SIGTERM`` when the program left it at the default (see module docstring)."""
+    global _SIGTERM_INSTALLED
+    if _SIGTERM_INSTALLED or threading.current_thread() is not threading.main_thread():
+        return
+    _SIGTERM_INSTALLED = True
+    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def _on_sigterm(signum, frame) -> None:
+    _kill_pools()
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)  # end as SIGTERM would have ended the process
+
+
+atexit.register(_kill_pools)
 
 
 def _assemble(rows: list, shape: tuple, nd: int, start: np.ndarray, with_visited: bool = True) -> PlanResult:
@@ -357,7 +462,9 @@ def _assemble(rows: list, shape: tuple, nd: int, start: np.ndarray, with_visited
     extras["seed"] = jnp.asarray(np.asarray([r["seed"] for r in rows], np.uint32))
     extras["status"] = jnp.asarray(np.asarray([r["status"] for r in rows], np.int32))
     extras["iterations"] = jnp.asarray(np.asarray([min(r["iterations"], 2**31 - 1) for r in rows], np.int32))
-    for k in ("solve_time", "simplify_time", "time", "rss_growth_mb"):
+    for k in ("hit_max_iterations", "hit_time_limit", "memory_measured"):
+        extras[k] = jnp.asarray(np.asarray([r[k] for r in rows], bool))
+    for k in ("solve_time", "simplify_time", "time", "peak_memory_mb"):
         extras[k] = jnp.asarray(np.asarray([r[k] for r in rows], np.float32))
     return PlanResult(
         path=jnp.asarray(path),
@@ -371,8 +478,8 @@ def _assemble(rows: list, shape: tuple, nd: int, start: np.ndarray, with_visited
 # ----------------------------------------------------------------------------- factories
 def _factory(name: str, cls_name: Optional[str]):
     def make_planner(
-        time_limit: Optional[float] = 1.0,
-        max_iterations: Optional[int] = None,
+        time_limit: Optional[float] = DEFAULT_TIME_LIMIT,
+        max_iterations="auto",
         mode: str = "first",
         simplify: bool = False,
         interpolate=False,
@@ -384,12 +491,14 @@ def _factory(name: str, cls_name: Optional[str]):
         search_space: str = "auto",
         **params,
     ) -> OMPLPlanner:
+        if isinstance(max_iterations, str) and max_iterations == "auto":
+            max_iterations = DEFAULT_MAX_ITERATIONS.get(name, DEFAULT_MAX_ITERATIONS_OTHER)
         if time_limit is None and max_iterations is None:
             raise ValueError(f"planner {name!r}: give time_limit and/or max_iterations, else an unsolvable map never ends")
         if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0 and math.isfinite(time_limit)):
             raise ValueError(f"planner {name!r}: time_limit must be a positive number of seconds or None, got {time_limit!r}")
         if max_iterations is not None and (isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1):
-            raise ValueError(f"planner {name!r}: max_iterations must be a positive int or None, got {max_iterations!r}")
+            raise ValueError(f"planner {name!r}: max_iterations must be a positive int, 'auto' (the planner's default budget) or None, got {max_iterations!r}")
         if mode not in ("first", "full"):
             raise ValueError(f"planner {name!r}: mode must be 'first' (stop at the first solution) or 'full' (use the whole budget), got {mode!r}")
         if not isinstance(simplify, bool):
@@ -444,6 +553,10 @@ def _factory(name: str, cls_name: Optional[str]):
 
 
 def _register_all() -> None:
+    from pbjax.planners.sampling import SIDE_PLANNERS
+
+    for pid, (fn, params, description) in SIDE_PLANNERS.items():
+        register_python_planner(pid, fn, params, description)
     try:
         planners = available_planners()
     except ImportError:  # OMPL missing: the JAX planners still work

@@ -16,6 +16,9 @@ exactly (both are single-threaded).
 
 Each "iteration" (the unit of ``max_iterations``) is one sample drawn, plus, for sPRM, one
 edge check.
+
+This module imports numpy only (the OMPL workers load it without JAX);
+:mod:`pbjax.planners.ompl` registers the planners of :data:`SIDE_PLANNERS`.
 """
 
 from __future__ import annotations
@@ -26,9 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pbjax.planners.ompl import register_python_planner
-
-__all__ = ["SideSolution", "sprm", "random_tree", "prm_star_radius"]
+__all__ = ["SIDE_PLANNERS", "SideSolution", "sprm", "random_tree", "prm_star_radius"]
 
 
 class SideSolution(NamedTuple):
@@ -193,15 +194,16 @@ def random_tree(grid, start, goal, rng, stop, *, extent, goal_threshold, range: 
     return SideSolution(path, found >= 0, vs, edges)
 
 
-register_python_planner(
-    "sprm",
-    sprm,
-    {"n_samples": int, "radius": float},
-    "simplified PRM: n uniform samples, fixed connection radius, Dijkstra (Python, OMPL RNG)",
-)
-register_python_planner(
-    "rt",
-    random_tree,
-    {"range": float, "goal_bias": float},
-    "random tree: extend a uniformly random vertex towards a sample (Python, OMPL RNG)",
-)
+# id -> (function, {parameter: type}, description), registered by pbjax.planners.ompl
+SIDE_PLANNERS = {
+    "sprm": (
+        sprm,
+        {"n_samples": int, "radius": float},
+        "simplified PRM: n uniform samples, fixed connection radius, Dijkstra (Python, OMPL RNG)",
+    ),
+    "rt": (
+        random_tree,
+        {"range": float, "goal_bias": float},
+        "random tree: extend a uniformly random vertex towards a sample (Python, OMPL RNG)",
+    ),
+}

@@ -83,7 +83,7 @@ def test_worker_module_imports_only_what_a_worker_solves_with():
     tree = ast.parse(inspect.getsource(W))
     mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-    assert {m.split(".")[0] for m in mods} <= {"__future__", "dataclasses", "functools", "itertools", "math", "re", "resource",
+    assert {m.split(".")[0] for m in mods} <= {"__future__", "ctypes", "dataclasses", "functools", "itertools", "math", "re",
                                                "time", "typing", "numpy", "ompl", "pbjax"}, mods
     assert {m for m in mods if m.startswith("pbjax")} == {"pbjax.planners._grid"}, mods
 
@@ -100,7 +100,9 @@ def test_bad_name_and_parameters_give_clear_errors():
     with pytest.raises(ValueError, match="mode"):
         make("rrt_star", mode="best")
     with pytest.raises(ValueError, match="time_limit and/or max_iterations"):
-        make("rrt", time_limit=None)
+        make("rrt", time_limit=None, max_iterations=None)
+    with pytest.raises(ValueError, match="max_iterations.*'auto'"):
+        make("rrt", max_iterations="lots")
     with pytest.raises(ValueError, match="time_limit"):
         make("rrt", time_limit=-1)
     with pytest.raises(TypeError, match="unknown parameter 'range'"):
@@ -201,8 +203,9 @@ def test_iteration_budget_alone_terminates():
 
 def test_first_solution_vs_full_time():
     occ, p = _easy(1)
-    first = make("rrt_star", time_limit=0.4, workers=1).plan(jax.random.key(0), p)
-    full = make("rrt_star", time_limit=0.4, workers=1, mode="full").plan(jax.random.key(0), p)
+    first = make("rrt_star", time_limit=0.4, max_iterations=None, workers=1).plan(jax.random.key(0), p)
+    full = make("rrt_star", time_limit=0.4, max_iterations=None, workers=1, mode="full").plan(jax.random.key(0), p)
+    assert bool(full.extras["hit_time_limit"][0]) and not bool(first.extras["hit_time_limit"][0])
     assert float(first.extras["solve_time"][0]) < 0.2
     assert float(full.extras["solve_time"][0]) >= 0.35
     assert int(full.expansions[0]) > int(first.expansions[0])
