@@ -25,13 +25,16 @@ start) and :func:`resolve_max_len`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from pbjax.grid.field import default_max_len
 from pbjax.moves import MOVINGAI, MovementModel, as_movement
+from pbjax.planners.budget import chunk_size, compiled_mb, output_mb, resolve_budget_mb
 from pbjax.types import PlanResult, Problems, validate_problems
 
 __all__ = ["KernelOutput", "GridPlanner", "make_grid_planner", "reverse_paths", "resolve_max_len"]
@@ -97,6 +100,8 @@ class GridPlanner:
       options: further static keyword options of the kernel (e.g. ``lanes``), shown in the repr.
       default_len: ``L`` when ``max_path_len`` is None, from the spatial shape ``S``.
       dims: the spatial dimensions the planner supports.
+      memory_budget_mb: the most memory one call may use, in MB (None = the default of
+        :mod:`pbjax.planners.budget`); a batch that would need more is planned in chunks.
     """
 
     name: str
@@ -106,6 +111,7 @@ class GridPlanner:
     options: dict = dataclasses.field(default_factory=dict)
     default_len: Callable[[tuple], int] = default_max_len
     dims: tuple = (2, 3)
+    memory_budget_mb: Optional[float] = None
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
         """Plans every problem of the batch (deterministic: ``key`` is ignored).
@@ -118,18 +124,26 @@ class GridPlanner:
           ``PlanResult`` with ``path: float32[B, L, nd]`` (integer cells), ``path_len``,
           ``visited``, ``expansions`` and the kernel's extras.
 
+        A batch whose search state would exceed the memory budget is planned chunk after
+        chunk inside the same computation (same results, one chunk's state alive at a time).
+
         Raises:
           ValueError: a map dimension the planner does not support (naming the planner), or
             a connectivity that does not fit it (naming ``connectivity``).
+          pbjax.planners.budget.MemoryBudgetError: one problem alone exceeds the budget
+            (raised before anything is allocated).
         """
         del key
         if problems.ndim not in self.dims:
             dims = " and ".join(f"{d}D" for d in self.dims)
             raise ValueError(f"{self.name}: only {dims} maps are supported, got a {problems.ndim}D map")
         validate_problems(problems)
-        movement = self.movement.resolve(problems.ndim)
-        L = resolve_max_len(self.max_path_len, problems.shape, self.default_len)
-        out = self.kernel(problems.occupancy, problems.start, problems.goal, movement=movement, max_len=L, **self.options)
+        kw = self.kernel_options(problems)
+        c = self.chunk_size(problems)
+        if c >= problems.batch_size:
+            out = self.kernel(problems.occupancy, problems.start, problems.goal, **kw)
+        else:
+            out = self._plan_chunks(problems, c, kw)
         return PlanResult(
             path=out.path.astype(jnp.float32),
             path_len=out.path_len.astype(jnp.int32),
@@ -138,13 +152,72 @@ class GridPlanner:
             extras=dict(out.extras),
         )
 
+    def kernel_options(self, problems: Problems) -> dict:
+        """The static keywords the kernel gets for ``problems``: the movement model resolved
+        for their dimension, the path buffer length ``max_len`` and the options."""
+        movement = self.movement.resolve(problems.ndim)
+        L = resolve_max_len(self.max_path_len, problems.shape, self.default_len)
+        return dict(movement=movement, max_len=L, **self.options)
+
+    def problem_memory_mb(self, problems: Problems) -> tuple:
+        """``(compiled, outputs)``: the kernel's compiled memory (arguments, outputs and
+        temporaries; XLA's memory analysis, nothing allocated) and its output size, in MB, for
+        one problem of the shape of ``problems``."""
+        shape = tuple(problems.shape)
+        one = (
+            jax.ShapeDtypeStruct((1,) + shape, jnp.bool_),
+            jax.ShapeDtypeStruct((1, problems.ndim), problems.start.dtype),
+            jax.ShapeDtypeStruct((1, problems.ndim), problems.goal.dtype),
+        )
+        key = tuple(sorted(self.kernel_options(problems).items()))
+        return _one_problem_mb(self.kernel, one, key), _one_problem_out_mb(self.kernel, one, key)
+
+    def chunk_size(self, problems: Problems) -> int:
+        """How many of ``problems`` one kernel call plans under the memory budget (static: it
+        depends on the shapes only; :func:`pbjax.planners.budget.chunk_size`)."""
+        budget = resolve_budget_mb(self.memory_budget_mb, where=f"planner {self.name!r}: memory_budget_mb")
+        return chunk_size(self.name, problems.batch_size, tuple(problems.shape), budget,
+                          lambda: self.problem_memory_mb(problems)[0],
+                          lambda: self.problem_memory_mb(problems)[1])
+
+    def _plan_chunks(self, problems: Problems, c: int, kw: dict) -> KernelOutput:
+        """The kernel over chunks of ``c`` problems in sequence (``lax.map``); the last chunk is
+        padded with copies of the last problem. Each chunk gathers its own maps from the table."""
+        b, nd = problems.batch_size, problems.ndim
+        n = -(-b // c)
+        idx = jnp.minimum(jnp.arange(n * c), b - 1)
+        rows = idx if problems.map_index is None else problems.map_index[idx]
+        maps = problems.maps
+
+        def one_chunk(x):
+            r, s, g = x
+            return self.kernel(maps[r], s, g, **kw)
+
+        xs = (rows.reshape(n, c), problems.start[idx].reshape(n, c, nd), problems.goal[idx].reshape(n, c, nd))
+        out = lax.map(one_chunk, xs)
+        return jax.tree.map(lambda a: a.reshape((n * c,) + a.shape[2:])[:b], out)
+
     def __hash__(self) -> int:  # options is a dict; its values are hashable static options
         opts = tuple(sorted(self.options.items()))
-        return hash((self.name, self.kernel, self.movement, self.max_path_len, opts, self.default_len, self.dims))
+        return hash((self.name, self.kernel, self.movement, self.max_path_len, opts, self.default_len, self.dims,
+                     self.memory_budget_mb))
 
     def __repr__(self) -> str:
         opts = "".join(f", {k}={v!r}" for k, v in self.options.items())
         return f"{type(self).__name__}({self.name!r}, movement={self.movement!r}, max_path_len={self.max_path_len!r}{opts})"
+
+
+@functools.lru_cache(maxsize=64)
+def _one_problem_mb(kernel, one, key) -> float:
+    """Compiled memory (MB) of ``kernel`` for a batch of one (AOT: nothing is allocated)."""
+    fn = jax.jit(functools.partial(kernel, **dict(key)))
+    return compiled_mb(fn.lower(*one).compile())
+
+
+@functools.lru_cache(maxsize=64)
+def _one_problem_out_mb(kernel, one, key) -> float:
+    """Output size (MB) of ``kernel`` for one problem."""
+    return output_mb(jax.eval_shape(functools.partial(kernel, **dict(key)), *one))
 
 
 def make_grid_planner(

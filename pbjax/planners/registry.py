@@ -17,6 +17,7 @@ from typing import Any, Callable, Protocol, runtime_checkable
 import jax
 
 from pbjax.moves import MOVINGAI, MovementModel, as_movement
+from pbjax.planners.budget import resolve_budget_mb
 from pbjax.types import PlanResult, Problems
 
 __all__ = ["Planner", "PlannerInfo", "register", "make", "names", "info", "unregister", "movement_of", "MOVEMENT_FIELDS"]
@@ -96,7 +97,9 @@ def make(name: str, **options: Any) -> Planner:
 
     A factory with a ``movement`` parameter also takes the movement model's fields as loose
     options (``connectivity``, ``corner_cutting``, ``unit_cost``); they are folded into one
-    :class:`pbjax.moves.MovementModel` before the factory sees them.
+    :class:`pbjax.moves.MovementModel` before the factory sees them. ``memory_budget_mb``
+    (MB) sets the budget of a planner that has one (the grid planners,
+    :mod:`pbjax.planners.budget`).
 
     Raises:
       KeyError: for an unknown name (the message lists the registered ones).
@@ -112,12 +115,18 @@ def make(name: str, **options: Any) -> Planner:
         loose = {f: options.pop(f) for f in MOVEMENT_FIELDS if f in options}
         if loose or "movement" in options:
             options["movement"] = as_movement(options.pop("movement", None), where=f"planner {name!r}: movement", **loose)
+    budget = options.pop("memory_budget_mb", None) if "memory_budget_mb" not in params else None
     try:
-        return entry.factory(**options)
+        planner = entry.factory(**options)
     except TypeError as e:
         if "unexpected keyword argument" in str(e):
             raise TypeError(f"planner {name!r}: {e}") from None
         raise
+    if budget is not None:
+        if not (dataclasses.is_dataclass(planner) and "memory_budget_mb" in {f.name for f in dataclasses.fields(planner)}):
+            raise TypeError(f"planner {name!r}: takes no memory_budget_mb (only the grid planners plan in budgeted chunks)")
+        planner = dataclasses.replace(planner, memory_budget_mb=resolve_budget_mb(budget, where=f"planner {name!r}: memory_budget_mb"))
+    return planner
 
 
 def movement_of(planner) -> MovementModel:
