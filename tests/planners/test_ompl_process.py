@@ -78,13 +78,14 @@ _LONG_PLAN = textwrap.dedent(
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_workers_die_with_their_parent_on_sigkill_and_sigterm():
-    """Two parents plan a long OMPL batch on a 2-worker pool; one is SIGKILLed, the other
-    SIGTERMed. Within a few seconds no process they started (workers, or a resource tracker)
-    may be alive. (Before: the spawn workers and multiprocessing's resource tracker were
-    re-parented to pid 1 and kept running.)"""
+def test_workers_die_with_their_parent_on_sigkill_sigterm_and_sigint():
+    """Three parents plan a long OMPL batch on a 2-worker pool; one is SIGKILLed, one
+    SIGTERMed, one SIGINTed (Ctrl-C: KeyboardInterrupt in ``plan``). Within a few seconds no
+    process they started (workers, or a resource tracker) may be alive. (Before: after SIGKILL
+    or SIGTERM the spawn workers and multiprocessing's resource tracker were re-parented to
+    pid 1 and kept running.)"""
     procs = {sig: subprocess.Popen([sys.executable, "-c", _LONG_PLAN], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-             for sig in (signal.SIGKILL, signal.SIGTERM)}
+             for sig in (signal.SIGKILL, signal.SIGTERM, signal.SIGINT)}
     try:
         for p in procs.values():
             assert p.stdout.readline().strip() == "PLANNING", p.stderr.read()
@@ -100,7 +101,7 @@ def test_workers_die_with_their_parent_on_sigkill_and_sigterm():
         for sig, p in procs.items():
             os.kill(p.pid, sig)
         for sig, p in procs.items():
-            assert p.wait(timeout=10) == -sig
+            assert p.wait(timeout=10) == -sig  # (Python ends on an uncaught KeyboardInterrupt by SIGINT)
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and any(_alive(k) for k in kids.values()):
             time.sleep(0.1)
