@@ -22,6 +22,17 @@ def _setting(text: str):
     return k.strip(), list(val) if isinstance(val, tuple) else val
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1 (argparse names the option in its error)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {n}")
+    return n
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Adds the ``train`` sub-command to an ``argparse`` sub-parser set."""
     from pbjax.nets import model_names
@@ -41,7 +52,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="override one config field (repeatable), as part.field or by its one-table name, e.g. "
                         "--set schedule.epochs=3 --set data.shape=[28,28] --set k=12")
     p.add_argument("--workdir", default=None, help="run folder (default runs/MODEL)")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (resume later)")
+    p.add_argument("--max-steps", type=_positive_int, default=None, metavar="N",
+                   help="stop after N >= 1 steps in all, counting those of a resumed run (resume later)")
     p.add_argument("--no-resume", action="store_true", help="ignore existing checkpoints in WORKDIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -68,6 +80,11 @@ def run(args) -> int:
     log.addHandler(console)
     try:
         out = train_and_evaluate(cfg, workdir, max_steps=args.max_steps, resume=not args.no_resume, progress=not args.no_progress)
+    except (ValueError, FileNotFoundError, FloatingPointError) as e:
+        # a checkpoint that cannot be resumed, a bad dataset file, another run's workdir: the
+        # messages name the file or field
+        print(f"pbjax train: {e}", file=sys.stderr)
+        return 1
     except jax.errors.JaxRuntimeError as e:
         if "RESOURCE_EXHAUSTED" not in str(e):
             raise
@@ -85,5 +102,10 @@ def run(args) -> int:
     print(f"{'family':<10} {'n':>6} {'success':>8} {'optimal':>8} {'dev %':>7}")
     for fam, m in out["rollout"].items():
         print(f"{fam:<10} {m['n']:>6} {m['success']:>8.3f} {m['optimal']:>8.3f} {m['deviation']:>7.2f}")
-    print(f"results: {workdir / 'results.json'}; model: {workdir / 'best'}")
+    best = workdir / "best"
+    if (best / "config.json").is_file():
+        print(f"results: {workdir / 'results.json'}; model: {best}")
+    else:  # stopped (--max-steps) before the first epoch ended: no best model is saved yet
+        print(f"results: {workdir / 'results.json'}; no model saved yet: stopped at step {out['steps']} before the first "
+              f"epoch ended (run again without --max-steps to resume)")
     return 0

@@ -40,3 +40,26 @@ def test_out_of_memory_names_the_fields_that_set_it(tmp_path, capsys, monkeypatc
     err = capsys.readouterr().err
     assert "out of memory for gppn with batch_size=32, channels=150, k=40, shape=[64, 64]" in err
     assert "Out of memory allocating 49041244752 bytes." in err and "more" not in err and "--set schedule.batch_size=" in err
+
+
+def test_max_steps_must_be_a_positive_integer(tmp_path, capsys):
+    import pytest
+
+    for bad in ("-1", "0", "2.5", "x"):
+        with pytest.raises(SystemExit) as e:
+            _parse(["train", "vin", "--max-steps", bad, "--workdir", str(tmp_path / "w")])
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert "argument --max-steps: expected an integer >= 1" in err and bad in err
+    assert _parse(["train", "vin", "--max-steps", "1"]).max_steps == 1
+    assert not (tmp_path / "w").exists()
+
+
+def test_a_run_stopped_before_any_epoch_names_no_missing_model(tmp_path, capsys, monkeypatch):
+    def one_step(cfg, workdir, **kw):  # what train_and_evaluate returns after one step of a longer first epoch
+        return {"steps": 1, "train_seconds": 0.1, "data_seconds": 0.1, "best_epoch": None, "test": {}, "rollout": {}}
+
+    monkeypatch.setattr(importlib.import_module("pbjax.train.fit"), "train_and_evaluate", one_step)
+    assert cli.run(_parse(["train", "vin", "--max-steps", "1", "--workdir", str(tmp_path / "w")])) == 0
+    out = capsys.readouterr().out
+    assert "no model saved yet: stopped at step 1" in out and "model: " not in out
