@@ -15,6 +15,7 @@ import json
 from pathlib import Path
 from typing import Any, Mapping
 
+from pbjax.checkpoint_errors import CheckpointError, describe, quiet_orbax
 from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.nets.config import ModelConfig
 from pbjax.nets.registry import build, model_config_from_dict, model_field_names
@@ -82,6 +83,7 @@ def load_network(path):
 
     Raises:
       FileNotFoundError: when ``path`` holds no saved model.
+      CheckpointError: when its ``config.json`` or parameters cannot be read (naming the file).
     """
     import jax
     import orbax.checkpoint as ocp
@@ -90,13 +92,21 @@ def load_network(path):
     path = Path(path).resolve()
     if not (path / "config.json").is_file() or not (path / "params").is_dir():
         raise FileNotFoundError(f"{str(path)!r} holds no saved model (expected config.json and params/)")
-    blob = json.loads((path / "config.json").read_text())
+    try:
+        blob = json.loads((path / "config.json").read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CheckpointError(path, describe(e, path)) from None
+    if not isinstance(blob, dict) or "config" not in blob:
+        raise CheckpointError(path, "config.json has no 'config' entry")
     net = network_config_from_dict(blob["config"], where=str(path / "config.json"))
     model = nnx.eval_shape(lambda: build(net.model, jax.random.key(0), movement=net.movement))  # shapes only, no compile
     state = nnx.state(model, nnx.Param)
     like = nnx.to_pure_dict(state)
-    with ocp.StandardCheckpointer() as c:
-        params = c.restore(path / "params", jax.tree.map(ocp.utils.to_shape_dtype_struct, like))
+    try:
+        with ocp.StandardCheckpointer() as c, quiet_orbax():
+            params = c.restore(path / "params", jax.tree.map(ocp.utils.to_shape_dtype_struct, like))
+    except Exception as e:  # orbax / TensorStore raise many types for a damaged folder
+        raise CheckpointError(path, describe(e, path)) from None
     nnx.replace_by_pure_dict(state, params)
     nnx.update(model, state)
     return model, net, blob

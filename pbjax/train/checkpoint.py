@@ -2,14 +2,20 @@
 
 - :func:`save_state` / :func:`restore_state`: the full training state (parameters, optimiser
   state, best parameters, step) plus JSON metadata (config, history, counters), so that an
-  interrupted run resumes exactly.
+  interrupted run resumes exactly. Resuming takes the newest intact checkpoint: a damaged
+  newer one (a truncated array file, broken JSON) is moved aside with a warning.
 - :func:`save_model` / :func:`load_model`: one model's parameters and training config, the
   form the learned planners load (also the form of shipped weights), written and read by
   :mod:`pbjax.nets.saved`.
+
+A folder that cannot be read raises :class:`CheckpointError` (a ``ValueError``) naming the
+folder, the step and the damaged file.
 """
 
 from __future__ import annotations
 
+import logging
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +23,18 @@ import jax
 import orbax.checkpoint as ocp
 from flax import nnx
 
+from pbjax.checkpoint_errors import CheckpointError, describe, is_mismatch, quiet_orbax
 from pbjax.nets import architecture, build, load_network, model_dir, save_network
 from pbjax.train.config import TrainConfig
 
-__all__ = ["checkpoint_manager", "latest_step", "save_state", "restore_state", "save_model", "load_model", "build_model",
-           "load_init_params", "model_dir"]
+__all__ = ["CheckpointError", "CheckpointWarning", "checkpoint_manager", "latest_step", "save_state", "restore_state",
+           "save_model", "load_model", "build_model", "load_init_params", "model_dir"]
+
+log = logging.getLogger("pbjax.train")
+
+
+class CheckpointWarning(UserWarning):
+    """A damaged training checkpoint was skipped (moved aside) and an older one resumed."""
 
 
 def checkpoint_manager(directory, *, max_to_keep: int = 2) -> ocp.CheckpointManager:
@@ -31,7 +44,8 @@ def checkpoint_manager(directory, *, max_to_keep: int = 2) -> ocp.CheckpointMana
 
 
 def latest_step(directory) -> int | None:
-    """The newest saved step under ``directory``, or None when there is none."""
+    """The newest saved step under ``directory``, or None when there is none (intact or not:
+    :func:`restore_state` checks)."""
     directory = Path(directory).resolve()
     if not directory.is_dir():
         return None
@@ -45,18 +59,81 @@ def save_state(manager: ocp.CheckpointManager, step: int, state: dict, meta: dic
     manager.wait_until_finished()
 
 
+def _restore_one(manager: ocp.CheckpointManager, abstract, step: int) -> tuple[dict, dict]:
+    """Checkpoint ``step`` or CheckpointError; a tree of other shapes is a CheckpointError
+    with ``mismatch = True``."""
+    folder = Path(manager.directory) / str(step)
+    try:
+        with quiet_orbax():
+            out = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
+                                                                 meta=ocp.args.JsonRestore()))
+    except Exception as e:  # orbax / TensorStore / json raise many types for a damaged folder
+        if is_mismatch(e):
+            err = CheckpointError(manager.directory, f"holds a training state of other shapes than this run's "
+                                  f"({str(e).splitlines()[0][:200]}); was it made with a different config? Use a new "
+                                  f"workdir or resume=False (pbjax train --no-resume)", step)
+            err.mismatch = True
+            raise err from None
+        raise CheckpointError(manager.directory, describe(e, folder), step) from None
+    if not isinstance(out.meta, dict):
+        raise CheckpointError(manager.directory, f"meta/metadata holds {type(out.meta).__name__}, not a JSON object", step)
+    return out.state, out.meta
+
+
+def _set_aside(directory: Path, step: int) -> Path:
+    """Moves ``directory/step`` to ``directory.corrupt/step`` (a free name) and returns it."""
+    dest_dir = directory.parent / f"{directory.name}.corrupt"
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    dest, k = dest_dir / str(step), 1
+    while dest.exists():
+        dest, k = dest_dir / f"{step}-{k}", k + 1
+    (directory / str(step)).rename(dest)
+    return dest
+
+
 def restore_state(manager: ocp.CheckpointManager, like: dict, step: int | None = None) -> tuple[dict, dict, int]:
     """Restores ``(state, meta, step)``; ``like`` gives the pytree structure, shapes and dtypes.
 
+    With ``step`` None, the newest intact checkpoint: each newer one that cannot be read
+    (truncated or overwritten array files, broken JSON metadata) is moved from
+    ``DIR/<step>`` to ``DIR.corrupt/<step>`` (so later saves of that step succeed) with a
+    :class:`CheckpointWarning` (also logged to the ``pbjax.train`` logger) naming the step,
+    the damaged file and the step resumed instead. Nothing is moved when no checkpoint is
+    intact.
+
     Raises:
       FileNotFoundError: when the manager's directory holds no checkpoint.
+      CheckpointError: checkpoint ``step`` (given) cannot be read; no checkpoint is intact;
+        or the newest one holds a tree of other shapes than ``like`` (another model).
     """
-    step = manager.latest_step() if step is None else int(step)
-    if step is None:
-        raise FileNotFoundError(f"no checkpoint in {str(manager.directory)!r}")
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
-    out = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
-    return out.state, out.meta, step
+    directory = Path(manager.directory)
+    if step is not None:
+        state, meta = _restore_one(manager, abstract, int(step))
+        return state, meta, int(step)
+    steps = sorted(manager.all_steps(), reverse=True)
+    if not steps:
+        raise FileNotFoundError(f"no checkpoint in {str(directory)!r}")
+    skipped = []
+    for s in steps:
+        try:
+            state, meta = _restore_one(manager, abstract, s)
+        except CheckpointError as e:
+            if getattr(e, "mismatch", False):
+                raise
+            skipped.append((s, e.reason))
+            continue
+        for bad, reason in skipped:
+            moved = _set_aside(directory, bad)
+            msg = f"{directory}: checkpoint step {bad} is damaged ({reason}); moved it to {moved} and resumed from step {s}"
+            log.warning(msg)
+            warnings.warn(msg, CheckpointWarning, stacklevel=2)
+        if skipped:
+            manager.reload()
+        return state, meta, s
+    lines = "; ".join(f"step {s}: {reason}" for s, reason in skipped)
+    raise CheckpointError(directory, f"no intact checkpoint ({lines}); delete the folder or use resume=False "
+                          f"(pbjax train --no-resume) to start over")
 
 
 def build_model(cfg: TrainConfig, key: jax.Array) -> nnx.Module:
