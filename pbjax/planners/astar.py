@@ -64,6 +64,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import jaxlib
 import numpy as np
 from jax import lax
 
@@ -440,7 +441,23 @@ def compiled_available() -> bool:
             stacklevel=2,
         )
         return False
+    built, running = getattr(ext, "jaxlib_version", "unknown"), getattr(jaxlib, "__version__", "unknown")
+    if _version(built) > _version(running):
+        warnings.warn(
+            f"pbjax.planners.astar: the compiled A* kernel was built against jaxlib {built} but jaxlib "
+            f"{running} is running; if A* fails, reinstall pbjax (pip install -e .) to rebuild it.",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     return True
+
+
+def _version(v: str) -> tuple:
+    """``"0.10.2"`` -> ``(0, 10, 2)``; anything unparsable -> ``()`` (compares as oldest)."""
+    try:
+        return tuple(int(x) for x in v.split(".")[:3])
+    except ValueError:
+        return ()
 
 
 @functools.lru_cache(maxsize=None)
