@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import secrets
 from pathlib import Path
 from typing import Iterator
 
@@ -15,13 +15,19 @@ __all__ = ["atomic_path", "atomic_write_text"]
 def atomic_path(path) -> Iterator[Path]:
     """Yields a temporary path next to ``path``; on success it is synced and renamed over ``path``.
 
+    The file gets the mode a plain ``open`` would give (0o666 less the umask, e.g. 0o644).
     On any error the temporary file is removed and ``path`` is left as it was, so a crash or
     a bad input never leaves a half-written or corrupted file behind.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    while True:  # mkstemp would make the file 0o600; O_EXCL with mode 0o666 lets the umask decide
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            break
+        except FileExistsError:
+            continue
     try:
         yield Path(tmp)
         with open(tmp, "rb") as f:
