@@ -10,20 +10,27 @@
 - compiles each JAX planner ahead of time (``jit(...).lower(...).compile()``) so compile time is
   measured apart from planning time, and reads the peak memory from the compiled executable's
   memory analysis (arguments + outputs + temporaries);
-- times the planning call after ``block_until_ready``;
+- times the planning call after ``block_until_ready``; with ``timing="per_problem"`` it also
+  plans each problem of the chunk alone (a batch of one, compiled once and warmed up) and
+  records that call's wall time as the problem's ``time``;
 - computes the nine metrics (:func:`pbjax.eval.metrics`) with the distance transform shared by
   all planners of a chunk and the optimum by all planners judged under the same movement model;
   each planner is judged under its own model (``pbjax.planners.registry.movement_of``) unless
   ``movement`` overrides it, and the rows say which (``movement``, ``planner_movement``);
 - with ``out``, writes one CSV per (planner, trial, chunk) atomically (temp file +
-  ``os.replace``) and skips finished ones when started again, so an interrupted run resumes
-  without losing or duplicating rows; at the end it writes ``results.csv`` with
-  ``results.provenance.json`` beside it.
+  ``os.replace``) and after it a record (``chunks/<name>.json``: the run, planner, trial,
+  chunk, row count and the sha256 of the file's bytes). Started again, it reuses a chunk
+  file only when it matches its record (a file without one, from before records, only when it
+  parses, has the expected columns, row count, planner, trial, chunk, problems and seed; its
+  record is written then); any other chunk file is recomputed with a warning naming it. So an
+  interrupted run resumes without losing or duplicating rows, and ``results.csv`` (with
+  ``results.provenance.json`` beside it) is written, atomically, from verified chunks only.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -32,7 +39,7 @@ import sys
 import warnings
 import weakref
 from pathlib import Path
-from typing import Any, Mapping, Optional, Union
+from typing import Any, Mapping, NamedTuple, Optional, Union
 
 import jax
 import jax.numpy as jnp
@@ -42,16 +49,19 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from pbjax.eval.metrics import METRICS, clearance_field, metrics, optimal_lengths
 from pbjax.eval.provenance import provenance, write_json
-from pbjax.fileio import atomic_write_text
+from pbjax.fileio import atomic_path, atomic_write_text
 from pbjax.moves import MovementModel, as_movement
 from pbjax.progress import Progress
 from pbjax.timing import timed
-from pbjax.types import Problems, validate_problems, validate_result
+from pbjax.types import PER_PROBLEM, Problems, validate_problems, validate_result
 
-__all__ = ["benchmark", "resolve_planners", "Progress", "RESULT_COLUMNS"]
+__all__ = ["benchmark", "resolve_planners", "Progress", "RESULT_COLUMNS", "TIME_KINDS", "MEMORY_KINDS", "TIMINGS"]
 
-# columns added after the first results format; chunk files without them are still read
-_ADDED_COLUMNS = ("path_cost", "movement", "planner_movement")
+# columns added after the first results format, in the order they came; chunk files that end
+# before either group are still read (the missing columns filled, see _fill_added)
+_MOVEMENT_COLUMNS = ("path_cost", "movement", "planner_movement")
+_TIMING_COLUMNS = ("amortised_time_s", "time_kind", "memory_kind")
+_ADDED_COLUMNS = _MOVEMENT_COLUMNS + _TIMING_COLUMNS
 
 #: Columns of every results DataFrame, in order (metric columns as in DESIGN.md §5).
 RESULT_COLUMNS = (
@@ -60,6 +70,22 @@ RESULT_COLUMNS = (
     + ("optimal", "expansions", "path_waypoints", "batch_time_s", "batch_size", "compile_s", "load_s", "memory_batch_mb", "chunk")
     + _ADDED_COLUMNS
 )
+
+#: What the ``time`` column holds (``time_kind``): the planning call's seconds / batch size, or
+#: the problem's own seconds (planned alone, or timed per problem by a host-side planner).
+TIME_KINDS = ("batch/B", "per problem")
+#: What ``max_memory`` holds (``memory_kind``): a JAX planner's compiled executable memory /
+#: batch size, a host-side planner's peak resident growth of its worker, or "none" (NaN).
+MEMORY_KINDS = ("compiled/B", "worker RSS", "none")
+TIMINGS = ("batch", "per_problem")
+
+# the header of each chunk-file format read -> its number of columns
+_FORMATS = {
+    ",".join(RESULT_COLUMNS[:n]): n
+    for n in (len(RESULT_COLUMNS) - len(_ADDED_COLUMNS), len(RESULT_COLUMNS) - len(_TIMING_COLUMNS), len(RESULT_COLUMNS))
+}
+_INT_COLUMNS = ("trial", "problem", "map_id", "seed", "expansions", "path_waypoints", "batch_size", "chunk")
+_TEXT_COLUMNS = ("planner", "family", "map_name", "movement", "planner_movement", "time_kind", "memory_kind")
 
 _MB = 1024.0 * 1024.0
 
@@ -210,6 +236,19 @@ def _cache_for(planner) -> dict:
     return cache
 
 
+class _Call(NamedTuple):
+    """What one :class:`_Runner` call measured."""
+
+    result: Any
+    seconds: float  # the planning call on the whole (padded) chunk
+    compile_s: float  # compile time of this call (0 when reused)
+    memory_mb: float  # per call: compiled memory, or the host-side workers' peak growth
+    time_s: np.ndarray  # [B] seconds per problem, as time_kind says
+    memory_per_mb: np.ndarray  # [B] MB per problem, as memory_kind says
+    time_kind: str
+    memory_kind: str
+
+
 class _Runner:
     """Runs one planner: AOT-compiled for JAX planners (cached per layout), eager otherwise.
 
@@ -226,18 +265,10 @@ class _Runner:
         self.jax = _is_jax_planner(label, planner)
         self._cache = _cache_for(planner)
 
-    def __call__(self, key, problems) -> tuple:
-        """Returns ``(result, seconds, compile_s, memory_mb_per_batch, time_s[B], memory_mb[B])``.
-
-        JAX planners: time = batch time / B and memory = the executable's memory / B. Host-side
-        planners (OMPL) may report ``extras["time"]`` and ``extras["rss_growth_mb"]`` (peak
-        resident growth of the worker) per problem; those are used instead, and the batch
-        memory is their maximum.
-        """
-        compile_s, mem = 0.0, float("nan")
-        call = None
+    def _compiled(self, key, problems) -> tuple:
+        """``(callable, compile_s, memory_mb)``; the planner's ``plan`` when it is host-side."""
         if self.jax:
-            lk = _layout_key((key, problems))
+            lk, compile_s = _layout_key((key, problems)), 0.0
             if lk not in self._cache:
                 try:
                     self._cache[lk] = _Compiled(self.planner, key, problems)
@@ -245,22 +276,46 @@ class _Runner:
                 except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError, jax.errors.TracerBoolConversionError):
                     self.jax = False  # a host-side planner that was not declared as such
             if self.jax:
-                call = self._cache[lk]
-                mem = call.memory_mb
-        result, seconds = timed(call if call is not None else self.planner.plan, key, problems)
+                return self._cache[lk], compile_s, self._cache[lk].memory_mb
+        return self.planner.plan, 0.0, float("nan")
+
+    def __call__(self, key, problems, singles: Optional[list] = None) -> _Call:
+        """Plans the chunk ``problems``; with ``singles`` (each real problem of the chunk as a
+        batch of one) it also plans each alone and times that call.
+
+        Time per problem: batch time / B (``"batch/B"``), or with ``singles`` the problem's own
+        call (``"per problem"``; a JAX planner's batch-of-one executable is compiled and called
+        once untimed first). Host-side planners (OMPL) that report ``extras["time"]`` per problem
+        give that instead. Memory per problem: a JAX planner's executable memory / B
+        (``"compiled/B"``); host-side planners may report ``extras["rss_growth_mb"]`` (peak
+        resident growth of the worker, ``"worker RSS"``), and the batch memory is its maximum.
+        """
+        call, compile_s, mem = self._compiled(key, problems)
+        result, seconds = timed(call, key, problems)
         b = result.batch_size
-        per_time = np.full(b, seconds / b)
+        per_time, time_kind = np.full(b, seconds / b), "batch/B"
         per_mem = np.full(b, mem / b)
+        memory_kind = "compiled/B" if self.jax and np.isfinite(mem) else "none"
         extras = result.extras if isinstance(result.extras, dict) else {}
         if not self.jax:  # the Python side path reports its own per-problem figures
             for name in ("rss_growth_mb", "peak_memory_mb"):
                 if name in extras:
                     per_mem = np.asarray(extras[name], np.float64).reshape(b)
                     mem = float(np.nanmax(per_mem)) if b else float("nan")
+                    memory_kind = "worker RSS"
                     break
             if "time" in extras:
-                per_time = np.asarray(extras["time"], np.float64).reshape(b)
-        return result, seconds, compile_s, mem, per_time, per_mem
+                per_time, time_kind = np.asarray(extras["time"], np.float64).reshape(b), "per problem"
+        if singles and time_kind == "batch/B":
+            one, one_compile_s, _ = self._compiled(key, singles[0])
+            if one_compile_s:
+                compile_s += one_compile_s
+                timed(one, key, singles[0])  # the first call of a new executable is not timed
+            per_time = per_time.copy()
+            for i, single in enumerate(singles):
+                per_time[i] = timed(one, key, single)[1]
+            time_kind = "per problem"
+        return _Call(result, seconds, compile_s, mem, per_time, per_mem, time_kind, memory_kind)
 
 
 # --------------------------------------------------------------------------------------------
@@ -283,8 +338,9 @@ def _names(problems: Problems, idx: np.ndarray, field: str) -> list:
     return [table[i] if table else f"map{i}" for i in ids]
 
 
-def _rows(runner, trial, seed, chunk, lo, n_real, problems_chunk, result, m, seconds, compile_s, load_s, mem) -> pd.DataFrame:
+def _rows(runner, trial, seed, chunk, lo, n_real, problems_chunk, call: _Call, m, load_s) -> pd.DataFrame:
     m = {k: np.asarray(v)[:n_real] for k, v in jax.device_get(m).items()}
+    result = call.result
     b = problems_chunk.batch_size
     idx = np.arange(n_real)
     cols: dict[str, Any] = {
@@ -300,15 +356,18 @@ def _rows(runner, trial, seed, chunk, lo, n_real, problems_chunk, result, m, sec
         cols[name] = m[name].astype(bool) if name == "success" else m[name].astype(np.float64)
     cols["expansions"] = np.asarray(result.expansions)[:n_real].astype(np.int64)
     cols["path_waypoints"] = np.asarray(result.path_len)[:n_real].astype(np.int64)
-    cols["batch_time_s"] = np.full(n_real, seconds)
+    cols["batch_time_s"] = np.full(n_real, call.seconds)
     cols["batch_size"] = np.full(n_real, b, np.int64)
-    cols["compile_s"] = np.full(n_real, compile_s)
+    cols["compile_s"] = np.full(n_real, call.compile_s)
     cols["load_s"] = np.full(n_real, load_s)
-    cols["memory_batch_mb"] = np.full(n_real, mem)
+    cols["memory_batch_mb"] = np.full(n_real, call.memory_mb)
     cols["chunk"] = np.full(n_real, chunk, np.int64)
     cols["path_cost"] = m["path_cost"].astype(np.float64)
     cols["movement"] = [runner.judge.describe()] * n_real
     cols["planner_movement"] = [runner.own.describe()] * n_real
+    cols["amortised_time_s"] = np.full(n_real, call.seconds / b)
+    cols["time_kind"] = [call.time_kind] * n_real
+    cols["memory_kind"] = [call.memory_kind] * n_real
     return pd.DataFrame(cols, columns=list(RESULT_COLUMNS))
 
 
@@ -319,18 +378,40 @@ def _to_csv(df: pd.DataFrame) -> str:
 
 
 def _read_csv(path) -> pd.DataFrame:
-    text = {c: str for c in ("planner", "family", "map_name", "movement", "planner_movement")}
-    df = pd.read_csv(path, keep_default_na=True, dtype=text)
+    df = pd.read_csv(path, keep_default_na=True, dtype={c: str for c in _TEXT_COLUMNS})
     df["family"] = df["family"].fillna("")
     return df
 
 
-def _fill_added(rows: str, runner) -> str:
-    """Rows of a chunk file from before :data:`_ADDED_COLUMNS` with those columns appended:
-    ``path_cost`` = ``path_length`` (those runs had Euclidean costs), ``movement`` and
-    ``planner_movement`` = the runner's (the manifest check made sure the run judged under it).
-    Every original field is kept as written."""
-    at = RESULT_COLUMNS.index("path_length")
+def _number(field: str) -> float:
+    return float(field) if field else math.nan
+
+
+def _added_fields(fields: list, have: int, runner) -> list:
+    """The fields a row of a chunk file with the first ``have`` columns lacks: ``path_cost`` =
+    ``path_length`` (runs before it had Euclidean costs), ``movement`` and ``planner_movement``
+    = the runner's (the manifest check made sure the run judged under it), the amortised time
+    from the batch columns, ``time_kind`` "batch/B" where ``time`` is that figure (float32
+    rounding allowed) and "per problem" otherwise (a host-side planner's own times), and
+    ``memory_kind`` from the runner's backend where ``max_memory`` is known."""
+    col = dict(zip(RESULT_COLUMNS[:have], fields))
+    amortised = _number(col["batch_time_s"]) / int(col["batch_size"])
+    time = _number(col["time"])
+    known = math.isfinite(_number(col["max_memory"]))
+    added = {
+        "path_cost": col.get("path_length"),
+        "movement": runner.judge.describe(),
+        "planner_movement": runner.own.describe(),
+        "amortised_time_s": repr(amortised),
+        "time_kind": "batch/B" if math.isclose(time, amortised, rel_tol=1e-6) else "per problem",
+        "memory_kind": ("compiled/B" if runner.jax else "worker RSS") if known else "none",
+    }
+    return [added[name] for name in RESULT_COLUMNS[have:]]
+
+
+def _fill_added(rows: str, runner, have: int) -> str:
+    """Rows of a chunk file with the first ``have`` of :data:`RESULT_COLUMNS`, with the rest
+    appended (:func:`_added_fields`). Every original field is kept as written."""
     buf = io.StringIO()
     tail = csv.writer(buf, lineterminator="")
     out = []
@@ -340,30 +421,174 @@ def _fill_added(rows: str, runner) -> str:
         (fields,) = csv.reader([line])
         buf.seek(0)
         buf.truncate()
-        tail.writerow([fields[at], runner.judge.describe(), runner.own.describe()])
+        tail.writerow(_added_fields(fields, have, runner))
         out.append(line + "," + buf.getvalue() + "\n")
     return "".join(out)
 
 
 def _join_csv(units: list) -> str:
-    """One CSV text from chunk files written by :func:`_to_csv`: the header of
+    """One CSV text from verified chunk files written by :func:`_to_csv`: the header of
     :data:`RESULT_COLUMNS`, then every file's rows as written (no parse and re-format:
-    serialising is the slow part). ``units``: ``[(path, runner)]``; files of the format before
-    :data:`_ADDED_COLUMNS` get those columns filled (:func:`_fill_added`)."""
-    header = ",".join(RESULT_COLUMNS)
-    old = ",".join(RESULT_COLUMNS[: -len(_ADDED_COLUMNS)])
+    serialising is the slow part). ``units``: ``[(text, runner)]``; files of an earlier
+    format (:data:`_ADDED_COLUMNS` missing) get those columns filled (:func:`_fill_added`)."""
     parts = []
-    for path, runner in units:
-        head, _, rows = path.read_text().partition("\n")
-        if head == old:
-            rows = _fill_added(rows, runner)
-        elif head != header:
-            raise ValueError(
-                f"out: {path} has columns {head!r}, expected {header!r}; it holds results of another pbjax version "
-                "(delete the folder or pick another)"
-            )
-        parts.append(rows)
-    return header + "\n" + "".join(parts)
+    for text, runner in units:
+        head, _, rows = text.partition("\n")
+        have = _FORMATS[head]
+        parts.append(rows if have == len(RESULT_COLUMNS) else _fill_added(rows, runner, have))
+    return ",".join(RESULT_COLUMNS) + "\n" + "".join(parts)
+
+
+# --------------------------------------------------------------------------------------------
+# verifying chunk files on resume
+
+
+def _record_path(path: Path) -> Path:
+    return path.with_suffix(".json")
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _fingerprint(problems: Problems) -> str:
+    """sha256 of every array and name table of ``problems`` (which problems a run planned)."""
+    h = hashlib.sha256()
+    for name in ("maps", "map_index") + PER_PROBLEM:
+        a = getattr(problems, name)
+        a = None if a is None else np.ascontiguousarray(np.asarray(a))
+        h.update(f"{name}:{None if a is None else (str(a.dtype), a.shape)};".encode())
+        if a is not None:
+            h.update(a.tobytes())
+    h.update(json.dumps([list(problems.families), list(problems.map_names)]).encode())
+    return h.hexdigest()
+
+
+def _run_id(config: dict, problems: Problems) -> str:
+    """Names one run: its manifest config and the problems it planned."""
+    text = json.dumps(config, sort_keys=True, default=str) + _fingerprint(problems)
+    return _sha256(text.encode())[:32]
+
+
+class _Unit(NamedTuple):
+    """One chunk file: a (planner, trial, chunk) and the problems ``lo:hi`` it holds."""
+
+    runner: Any
+    trial: int
+    chunk: int
+    lo: int
+    hi: int
+
+
+def _record(unit: _Unit, run: str, data: bytes) -> dict:
+    return {
+        "run": run,
+        "planner": unit.runner.label,
+        "trial": unit.trial,
+        "chunk": unit.chunk,
+        "problems": [unit.lo, unit.hi],
+        "rows": unit.hi - unit.lo,
+        "sha256": _sha256(data),
+    }
+
+
+def _check_record(path: Path, data: bytes, unit: _Unit, run: str) -> Optional[str]:
+    """Why the chunk file ``path`` (bytes ``data``) does not match its record, or None."""
+    rec_path = _record_path(path)
+    try:
+        rec = json.loads(rec_path.read_text())
+    except (OSError, ValueError) as e:
+        return f"has an unreadable record {rec_path.name} ({e})"
+    want = _record(unit, run, data)
+    if not isinstance(rec, dict):
+        return f"has an unreadable record {rec_path.name}"
+    if rec.get("run") != run:
+        return f"was written by another run (its record {rec_path.name} names run {rec.get('run')!r}, this run is {run!r})"
+    for name in ("planner", "trial", "chunk", "problems", "rows"):
+        if rec.get(name) != want[name]:
+            return f"is recorded as {name} {rec.get(name)!r} in {rec_path.name}, expected {want[name]!r}"
+    if rec.get("sha256") != want["sha256"]:
+        return f"does not match the sha256 recorded in {rec_path.name} (the file was changed or cut)"
+    return None
+
+
+def _check_rows(data: bytes, unit: _Unit, seed: int) -> Optional[str]:
+    """Why a chunk file without a record is not this unit's rows, or None: it must parse as a
+    results chunk of a known format, with one well-formed row per problem ``lo:hi`` of this
+    planner, trial, chunk and seed."""
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        return f"is not UTF-8 text ({e})"
+    head, _, rows = text.partition("\n")
+    have = _FORMATS.get(head)
+    if have is None:
+        return f"has columns {head[:300]!r}, not those of a results chunk of this pbjax version or an earlier one"
+    n = 0
+    for lineno, line in enumerate(rows.splitlines(), start=2):
+        if not line:
+            continue
+        try:
+            (fields,) = csv.reader([line])
+        except (csv.Error, ValueError) as e:
+            return f"line {lineno} is not a CSV row ({e})"
+        if len(fields) != have:
+            return f"line {lineno} has {len(fields)} fields, expected {have}"
+        n += 1
+    if n != unit.hi - unit.lo:
+        return f"has {n} rows, expected {unit.hi - unit.lo} (problems {unit.lo}..{unit.hi - 1})"
+    try:
+        df = _read_csv(io.StringIO(text))
+    except (ValueError, pd.errors.ParserError) as e:
+        return f"does not parse ({e})"
+    for name in df.columns:
+        col = df[name]
+        if name == "success":
+            ok = pd.api.types.is_bool_dtype(col)
+        elif name in _INT_COLUMNS:
+            ok = pd.api.types.is_integer_dtype(col)
+        elif name in _TEXT_COLUMNS:
+            ok = True
+        else:
+            ok = pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col)
+        if not ok:
+            return f"column {name!r} holds values of the wrong type ({col.dtype})"
+    expect = {
+        "planner": unit.runner.label,
+        "trial": unit.trial,
+        "chunk": unit.chunk,
+        "seed": seed,
+    }
+    for name, value in expect.items():
+        if not (df[name] == value).all():
+            return f"holds rows of another {name} (expected {value!r})"
+    if not np.array_equal(df["problem"].to_numpy(), np.arange(unit.lo, unit.hi)):
+        return f"does not hold problems {unit.lo}..{unit.hi - 1} in order"
+    return None
+
+
+def _reusable(out: Path, units: list, run: str, seed: int) -> dict:
+    """``{unit: sha256}`` of the chunk files that may be reused. A file that matches its record
+    is reused; a file without a record is checked row by row (:func:`_check_rows`) and, if it
+    passes, gets one. Any other file gets a warning naming it and is left to be recomputed."""
+    ok = {}
+    for u in units:
+        path = _chunk_path(out, u.runner.label, u.trial, u.chunk)
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            continue
+        if _record_path(path).exists():
+            why = _check_record(path, data, u, run)
+        else:
+            why = _check_rows(data, u, seed)
+            if why is None:
+                write_json(_record_path(path), _record(u, run, data))
+        if why is None:
+            ok[u] = _sha256(data)
+        else:
+            warnings.warn(f"benchmark: chunk file {path} {why}; recomputing it", stacklevel=3)
+    return ok
 
 
 def _movement_config(runners) -> dict:
@@ -372,15 +597,18 @@ def _movement_config(runners) -> dict:
 
 
 def _upgrade_config(old: dict, runners, nd: int) -> dict:
-    """A manifest config of the first format (flat ``connectivity`` / ``corner_cutting``, every
-    planner judged under them) in today's form; the planners' own models are the runners'."""
-    if not isinstance(old, dict) or "movement" in old or "connectivity" not in old:
+    """A manifest config of an earlier format in today's form: the first format had flat
+    ``connectivity`` / ``corner_cutting`` (every planner judged under them; the planners' own
+    models are the runners'), and configs before ``timing`` timed batches."""
+    if not isinstance(old, dict):
         return old
     old = dict(old)
-    judged = MovementModel(connectivity=old.pop("connectivity"), corner_cutting=bool(old.pop("corner_cutting", False)))
-    judged = judged.resolve(nd).to_dict()
-    own = {r.label: r.own.to_dict() for r in runners}
-    old["movement"] = {label: {"judged": judged, "planner": own.get(label)} for label in old.get("planners", [])}
+    if "movement" not in old and "connectivity" in old:
+        judged = MovementModel(connectivity=old.pop("connectivity"), corner_cutting=bool(old.pop("corner_cutting", False)))
+        judged = judged.resolve(nd).to_dict()
+        own = {r.label: r.own.to_dict() for r in runners}
+        old["movement"] = {label: {"judged": judged, "planner": own.get(label)} for label in old.get("planners", [])}
+    old.setdefault("timing", "batch")
     return old
 
 
@@ -414,6 +642,7 @@ def benchmark(
     generator: Any = None,
     load_time: Optional[float] = None,
     shard: bool = True,
+    timing: str = "batch",
 ) -> pd.DataFrame:
     """Runs every planner on every problem ``trials`` times and evaluates the nine metrics.
 
@@ -424,8 +653,10 @@ def benchmark(
       key: a JAX PRNG key or an int seed. Trial ``t``, chunk ``c`` uses
         ``fold_in(fold_in(key, t), c)``.
       trials: runs per (planner, problem); deterministic planners repeat the same path.
-      out: folder for incremental results (``chunks/*.csv``, ``manifest.json``, ``results.csv``,
-        ``results.provenance.json``); started again with the same arguments, a run resumes.
+      out: folder for incremental results (``chunks/*.csv`` with a ``chunks/*.json`` record
+        each, ``manifest.json``, ``results.csv``, ``results.provenance.json``); started again
+        with the same arguments, a run resumes, reusing only chunk files that match their
+        record (others are recomputed with a warning naming them).
       chunk_size: problems per planner call (default: the whole batch); the last chunk is
         padded to this size so every planner compiles once.
       movement: the :class:`pbjax.moves.MovementModel` (or its dict) every planner is judged
@@ -436,15 +667,25 @@ def benchmark(
       generator: map generator / loader settings, stored in the provenance.
       load_time: seconds spent generating or loading ``problems``, stored in the provenance.
       shard: shard each chunk over all JAX devices (a mesh over the batch axis).
+      timing: what ``time`` holds. ``"batch"``: the chunk's planning call / its batch size
+        (one figure for every problem of a chunk), or a host-side planner's own per-problem
+        times where it reports them. ``"per_problem"``: besides the batch call (whose
+        results the rows hold), each problem is planned alone (a batch of one, same key,
+        compiled once and warmed up) and its own wall seconds recorded, so ``time`` follows the
+        problem's difficulty; this costs one call per problem.
 
     Returns:
       A long-format DataFrame, one row per planner x problem x trial, with the columns of
-      :data:`RESULT_COLUMNS`: ``time`` is seconds per problem (batch time / batch size),
+      :data:`RESULT_COLUMNS`: ``time`` seconds per problem as ``time_kind`` says (``"batch/B"``
+      or ``"per problem"``), ``amortised_time_s`` the planning call / batch size,
       ``batch_time_s`` the whole call, ``compile_s`` the compile time (0 when reused),
-      ``load_s`` the time to place the chunk on the devices, ``max_memory`` MB per problem and
-      ``memory_batch_mb`` per call; ``path_cost`` the cost the deviation compares
-      (:func:`pbjax.eval.metrics`), ``movement`` the model the metrics used and
-      ``planner_movement`` the planner's own (``MovementModel.describe()`` strings).
+      ``load_s`` the time to place the chunk on the devices, ``max_memory`` MB per problem as
+      ``memory_kind`` says (``"compiled/B"``: a JAX planner's compiled executable memory,
+      arguments + outputs + temporaries, / batch size; ``"worker RSS"``: a host-side
+      planner's peak resident growth of its worker; ``"none"``: NaN) and ``memory_batch_mb`` per call;
+      ``path_cost`` the cost the deviation compares (:func:`pbjax.eval.metrics`),
+      ``movement`` the model the metrics used and ``planner_movement`` the planner's own
+      (``MovementModel.describe()`` strings).
     """
     validate_problems(problems)
     judge = None if movement is None else as_movement(movement)
@@ -457,6 +698,8 @@ def benchmark(
             )
     if int(trials) < 1:
         raise ValueError(f"trials: must be at least 1, got {trials}")
+    if timing not in TIMINGS:
+        raise ValueError(f"timing: expected one of {TIMINGS}, got {timing!r}")
     key, seed = _key_and_seed(key)
     b = problems.batch_size
     if b == 0:
@@ -479,49 +722,69 @@ def benchmark(
         "seed": seed,
         "movement": _movement_config(runners),
         "generator": generator,
+        "timing": timing,
     }
+    units = [_Unit(r, t, c, c * size, min((c + 1) * size, b)) for c in range(n_chunks) for r in runners for t in range(int(trials))]
+    done: dict = {}  # unit -> sha256 of its verified chunk file
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         _manifest(out, config, runners, problems.ndim)
-    units = [(c, r, t) for c in range(n_chunks) for r in runners for t in range(int(trials))]
+        run = _run_id(config, problems)
+        done = _reusable(out, units, run, seed)
     bar = Progress(len(units), enabled=sys.stderr.isatty() if progress is None else progress)
     frames: dict = {}
+    per_chunk = len(runners) * int(trials)
     for c in range(n_chunks):
-        todo = [(r, t) for r in runners for t in range(int(trials)) if out is None or not _chunk_path(out, r.label, t, c).exists()]
+        todo = [u for u in units[c * per_chunk : (c + 1) * per_chunk] if u not in done]
         if not todo:
-            bar.update(len(runners) * int(trials), f"chunk {c + 1}/{n_chunks} (done before)")
+            bar.update(per_chunk, f"chunk {c + 1}/{n_chunks} (done before)")
             continue
         lo, hi = c * size, min((c + 1) * size, b)
         chunk, load_s = timed(lambda: _place(_pad_batch(problems[lo:hi], size, n_maps), mesh))
+        singles = [jax.device_put(problems[i]) for i in range(lo, hi)] if timing == "per_problem" else None
         optimal = {}  # per judging model
         clear = clearance_field(chunk)
-        if len(todo) < len(runners) * int(trials):
-            bar.update(len(runners) * int(trials) - len(todo), f"chunk {c + 1}/{n_chunks} (partly done before)")
-        for r, t in todo:
+        if len(todo) < per_chunk:
+            bar.update(per_chunk - len(todo), f"chunk {c + 1}/{n_chunks} (partly done before)")
+        for u in todo:
+            r, t = u.runner, u.trial
             k = jax.random.fold_in(jax.random.fold_in(key, t), c)
-            result, seconds, compile_s, mem, per_time, per_mem = r(k, chunk)
-            validate_result(result, chunk)
+            call = r(k, chunk, singles)
+            validate_result(call.result, chunk)
             if r.judge not in optimal:
                 optimal[r.judge] = optimal_lengths(chunk, movement=r.judge)
             m = metrics(
                 chunk,
-                result,
+                call.result,
                 movement=r.judge,
                 optimal=optimal[r.judge],
                 clearance=clear,
-                time_s=per_time,
-                memory_mb=per_mem,
+                time_s=call.time_s,
+                memory_mb=call.memory_per_mb,
             )
-            df = _rows(r, t, seed, c, lo, hi - lo, chunk, result, m, seconds, compile_s, load_s, mem)
+            df = _rows(r, t, seed, c, lo, hi - lo, chunk, call, m, load_s)
             if out is not None:
-                atomic_write_text(_chunk_path(out, r.label, t, c), _to_csv(df))
+                path = _chunk_path(out, r.label, t, c)
+                data = _to_csv(df).encode()
+                _record_path(path).unlink(missing_ok=True)  # a stale record never vouches for the new file
+                with atomic_path(path) as tmp:
+                    tmp.write_bytes(data)
+                write_json(_record_path(path), _record(u, run, data))
+                done[u] = _sha256(data)
             else:
-                frames[(r.label, t, c)] = df
+                frames[u] = df
             bar.update(1, f"{r.label} trial {t} chunk {c + 1}/{n_chunks}")
-    order = [(r, t, c) for r in runners for t in range(int(trials)) for c in range(n_chunks)]
+    order = sorted(units, key=lambda u: (runners.index(u.runner), u.trial, u.chunk))
     if out is None:
-        return pd.concat([frames[(r.label, t, c)] for r, t, c in order], ignore_index=True)
-    text = _join_csv([(_chunk_path(out, r.label, t, c), r) for r, t, c in order])
+        return pd.concat([frames[u] for u in order], ignore_index=True)
+    texts = []
+    for u in order:  # results.csv holds verified bytes only
+        path = _chunk_path(out, u.runner.label, u.trial, u.chunk)
+        data = path.read_bytes()
+        if _sha256(data) != done[u]:
+            raise RuntimeError(f"out: {path} changed while this benchmark ran (is another run writing into {out}?); run again")
+        texts.append((data.decode("utf-8"), u.runner))
+    text = _join_csv(texts)
     atomic_write_text(out / "results.csv", text)
     df = _read_csv(io.StringIO(text))
     prov = provenance(seeds={"seed": seed, "trials": int(trials)}, generator=generator, extra={"config": config, "load_time_s": load_time})

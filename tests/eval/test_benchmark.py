@@ -20,7 +20,7 @@ from pbjax import moves as mv
 from pbjax.eval import RESULT_COLUMNS, benchmark
 from pbjax.moves import MOVINGAI, MovementModel
 
-TIMING = ["time", "batch_time_s", "compile_s", "load_s"]
+TIMING = ["time", "batch_time_s", "compile_s", "load_s", "amortised_time_s"]
 # one planner object for the module: the runner caches its compiled executable per object and
 # input layout, so the tests below compile A* once
 ASTAR = pbjax.planners.make("astar")
@@ -113,11 +113,11 @@ def test_shared_maps_give_the_results_of_copied_maps():
     shared, copied = _shared()
     assert shared.num_maps == 4 and copied.num_maps == 20
     tables = Tables()
-    dijkstra = pbjax.planners.make("dijkstra")
-    planners = {"astar": ASTAR, "dijkstra": dijkstra, "straight": tables}
+    fresh = pbjax.planners.make("astar")  # a new object: an empty executable cache
+    planners = {"astar": ASTAR, "fresh": fresh, "straight": tables}
     a = benchmark(planners, shared, key=2, chunk_size=8)
-    assert len(_cache_for(dijkstra)) == 1
-    b = benchmark({"astar": ASTAR, "dijkstra": "dijkstra", "straight": StraightLine()}, copied, key=2, chunk_size=8)
+    assert len(_cache_for(fresh)) == 1
+    b = benchmark({"astar": ASTAR, "fresh": "astar", "straight": StraightLine()}, copied, key=2, chunk_size=8)
     cols = [c for c in RESULT_COLUMNS if c not in TIMING + ["max_memory", "memory_batch_mb"]]
     pd.testing.assert_frame_equal(a[cols], b[cols])
     assert a[a.planner == "astar"].success.any()
@@ -159,7 +159,9 @@ def test_rows_columns_and_metrics():
     assert set(df.family) == {"a", "b"} and (df.seed == 3).all()
     assert (df[df.planner == "straight"].compile_s == 0).all()  # host-side: nothing compiled
     assert (df.time > 0).all() and (df.batch_size == 8).all()
-    assert np.allclose(df.time, df.batch_time_s / df.batch_size)
+    assert np.allclose(df.time, df.batch_time_s / df.batch_size)  # timing="batch": the amortised figure
+    assert (df.amortised_time_s == df.batch_time_s / df.batch_size).all() and set(df.time_kind) == {"batch/B"}
+    assert list(df.drop_duplicates("planner").memory_kind) == ["compiled/B", "none"]  # straight reports no memory
     astar = df[df.planner == "astar"]
     assert (astar.memory_batch_mb > 0).all() and np.isfinite(astar.search_space).all()
     assert np.isnan(df[df.planner == "straight"].max_memory).all()  # host-side: no compiled analysis
@@ -211,17 +213,23 @@ def test_resume_after_interruption(tmp_path):
     # resuming with different settings into the same folder is refused
     with pytest.raises(ValueError, match="different run"):
         benchmark(["astar"], p, key=1, trials=2, chunk_size=8, out=out)
-    # a chunk file with other columns (another pbjax version) is refused, naming the file
+    # a chunk file with other columns (another pbjax version) is not merged: it is recomputed,
+    # with a warning naming it
     first = sorted((out / "chunks").glob("*.csv"))[0]
     first.write_text(first.read_text().replace("planner,", "planner_name,", 1))
-    with pytest.raises(ValueError, match=f"{first.name}.*columns"):
-        benchmark({"astar": astar, "straight": StraightLine()}, p, key=1, trials=2, chunk_size=8, out=out)
+    again_a = Counting(astar)
+    with pytest.warns(UserWarning, match=f"{first.name} does not match the sha256"):
+        fourth = benchmark({"astar": again_a, "straight": StraightLine()}, p, key=1, trials=2, chunk_size=8, out=out)
+    assert again_a.calls == 1 and first.read_text().startswith("planner,")
+    pd.testing.assert_frame_equal(fourth.drop(columns=TIMING + ["memory_batch_mb", "max_memory"]),
+                                  full.drop(columns=TIMING + ["memory_batch_mb", "max_memory"]))
 
 
 def test_resume_results_folder_of_the_first_format(tmp_path):
     """A folder written before the movement columns (flat connectivity / corner_cutting in the
-    manifest, chunk files without path_cost / movement / planner_movement) resumes: nothing
-    is redone and the rows come back with those columns filled."""
+    manifest, chunk files without path_cost / movement / planner_movement and the timing
+    columns, no chunk records) resumes: nothing is redone, the rows come back with those
+    columns filled, and each chunk file gets its record."""
     from pbjax.eval.benchmark import _ADDED_COLUMNS, _to_csv
 
     p = _problems(n=20)
@@ -229,6 +237,7 @@ def test_resume_results_folder_of_the_first_format(tmp_path):
     full = benchmark({"astar": ASTAR, "straight": StraightLine()}, p, key=1, chunk_size=8, out=out)
     for f in (out / "chunks").glob("*.csv"):
         f.write_text(_to_csv(pd.read_csv(f, dtype={"family": str}).drop(columns=list(_ADDED_COLUMNS))))
+        f.with_suffix(".json").unlink()
     manifest = json.loads((out / "manifest.json").read_text())
     del manifest["config"]["movement"]
     manifest["config"].update(connectivity=None, corner_cutting=False)
@@ -238,6 +247,7 @@ def test_resume_results_folder_of_the_first_format(tmp_path):
     resumed = benchmark({"astar": again_a, "straight": again_s}, p, key=1, chunk_size=8, out=out)
     assert again_a.calls + again_s.calls == 0
     pd.testing.assert_frame_equal(resumed, full)
+    assert len(list((out / "chunks").glob("*.json"))) == 6
     # the old manifest judged every planner under no corner cutting: judging under corner
     # cutting now is another run
     with pytest.raises(ValueError, match="different run"), pytest.warns(UserWarning):
