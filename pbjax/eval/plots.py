@@ -15,20 +15,21 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from pbjax.eval.tables import bootstrap_mean
+from pbjax.eval.tables import bootstrap_mean, measured_label
 from pbjax.types import PlanResult, Problems
 
 __all__ = ["PLOT_METRICS", "bar_plot", "violin_plot", "plot_metrics", "plot_run", "save_figure"]
 
-#: (metric, axis label, subset) plotted by :func:`plot_metrics`; subset as in the tables.
+#: (metric, axis label, subset) plotted by :func:`plot_metrics`; subset as in the tables. The time
+#: and memory labels get what was measured appended (:func:`pbjax.eval.tables.measured_label`).
 PLOT_METRICS = (
     ("success", "Success rate (%)", "all"),
     ("path_length", "Path length", "success"),
     ("distance_left", "Distance left if failed", "failed"),
-    ("time", "Time per problem (s)", "success"),
+    ("time", "Time (s)", "success"),
     ("path_deviation", "Path deviation (%)", "success"),
     ("search_space", "Search space (%)", "success"),
-    ("max_memory", "Max memory per problem (MB)", "success"),
+    ("max_memory", "Max memory (MB)", "success"),
     ("obstacle_clearance", "Obstacle clearance", "success"),
     ("smoothness", "Smoothness (deg)", "success"),
 )
@@ -130,6 +131,7 @@ def plot_metrics(df: pd.DataFrame, out, *, metrics: Optional[Sequence[str]] = No
             continue
         if metric not in df.columns or not np.isfinite(df[metric].astype(np.float64)).any():
             continue
+        label = measured_label(df, metric, label)
         paths += save_figure(bar_plot(df, metric, subset=subset, label=label, by=by, hue=hue), out / f"bar_{metric}", formats)
         if metric != "success":
             paths += save_figure(violin_plot(df, metric, subset=subset, label=label, by=by), out / f"violin_{metric}", formats)

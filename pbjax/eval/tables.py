@@ -4,6 +4,15 @@ Functions of the results DataFrame only. A table spec is a tuple of columns
 ``(label, metric, subset, scale)``: ``subset`` is ``"all"`` (every run), ``"success"`` (successful
 runs only) or ``"failed"`` (failed runs only), and ``scale`` multiplies the metric (100 turns the
 success flag into a rate in %).
+
+Time and memory say what they measured: the column ``"Time (s)"`` becomes ``"Time (s, batch/B)"``
+(the planning call's seconds / batch size, one figure for a whole chunk) or ``"Time (s, per
+problem)"`` (each problem's own seconds), from the results' ``time_kind`` column (inferred for
+results without it); ``"Max memory (MB)"`` becomes ``"Max memory (MB, compiled/B)"`` (a JAX
+planner's compiled executable memory / batch size) or ``"(MB, worker RSS)"`` (a host-side
+planner's peak resident growth), from ``memory_kind``. Results that mix kinds get one column per
+kind, each over the runs of that kind. A cell shows ``mean [lo, hi]`` only where the values vary;
+a constant group shows its value alone.
 """
 
 from __future__ import annotations
@@ -15,7 +24,7 @@ import jax
 import numpy as np
 import pandas as pd
 
-__all__ = ["TABLES", "summary_table", "to_markdown", "to_latex", "bootstrap_mean"]
+__all__ = ["TABLES", "summary_table", "to_markdown", "to_latex", "bootstrap_mean", "time_kinds", "memory_kinds", "measured_label"]
 
 #: The paper's tables. II/III (2D): deviation, distance left if failed, time, success rate;
 #: IV (3D): success, length, deviation, time, smoothness; "full": all the per-run metrics.
@@ -46,6 +55,64 @@ TABLES = {
     ),
 }
 TABLES["III"] = TABLES["II"]
+
+# the base labels that get what was measured appended, and the column that says it
+_KIND_OF = {("time", "Time (s)"): "time_kind", ("max_memory", "Max memory (MB)"): "memory_kind"}
+
+
+def time_kinds(df: pd.DataFrame) -> Optional[pd.Series]:
+    """What each row's ``time`` holds: ``"batch/B"`` or ``"per problem"`` (the ``time_kind``
+    column; for results without it, ``"batch/B"`` where ``time`` equals ``batch_time_s /
+    batch_size`` up to float32 rounding). None when neither can be read."""
+    known = df["time_kind"] if "time_kind" in df.columns else pd.Series(np.nan, index=df.index, dtype=object)
+    if not {"time", "batch_time_s", "batch_size"} <= set(df.columns):
+        return known if known.notna().all() else None
+    amortised = df["batch_time_s"].astype(np.float64) / df["batch_size"].astype(np.float64)
+    same = np.isclose(df["time"].astype(np.float64), amortised, rtol=1e-6, atol=0.0)
+    return known.where(known.notna(), np.where(same, "batch/B", "per problem"))
+
+
+def memory_kinds(df: pd.DataFrame) -> Optional[pd.Series]:
+    """What each row's ``max_memory`` holds (the ``memory_kind`` column: ``"compiled/B"``,
+    ``"worker RSS"`` or ``"none"``), or None for results without it."""
+    if "memory_kind" not in df.columns:
+        return None
+    return df["memory_kind"].fillna("none").astype(str)
+
+
+def measured_label(df: pd.DataFrame, metric: str, label: str) -> str:
+    """``label`` with what ``df``'s ``metric`` measured: ``"Time (s)"`` -> ``"Time (s, batch/B)"``,
+    ``"Max memory (MB)"`` -> ``"Max memory (MB, compiled/B)"``; kinds joined by "or" where the
+    rows mix them; ``label`` unchanged for other metrics and labels, or when unknown."""
+    kinds = _kinds(df, metric, label)
+    if not kinds:
+        return label
+    return f"{label[:-1]}, {' or '.join(kinds)})"
+
+
+def _kinds(df: pd.DataFrame, metric: str, label: str) -> list:
+    if (metric, label) not in _KIND_OF:
+        return []
+    series = time_kinds(df) if metric == "time" else memory_kinds(df)
+    if series is None:
+        return []
+    return [k for k in dict.fromkeys(series) if isinstance(k, str) and k and k != "none"]
+
+
+def _measured_spec(df: pd.DataFrame, spec: tuple) -> list:
+    """``[(label, metric, subset, scale, rows)]``: each time / memory column relabelled with what
+    it measured, one column per kind where the results mix them (``rows``: a boolean row mask
+    of that kind, or None for every row)."""
+    out = []
+    for label, metric, subset, scale in spec:
+        kinds = _kinds(df, metric, label)
+        if len(kinds) <= 1:
+            out.append((measured_label(df, metric, label), metric, subset, scale, None))
+            continue
+        series = (time_kinds if metric == "time" else memory_kinds)(df)
+        for k in kinds:
+            out.append((f"{label[:-1]}, {k})", metric, subset, scale, (series == k).to_numpy()))
+    return out
 
 
 def bootstrap_mean(values, key, *, n_boot: int = 1000, ci: float = 0.95) -> tuple:
@@ -92,7 +159,8 @@ def summary_table(
 
     Returns:
       DataFrame indexed by ``by`` with ``runs`` and, per table column, ``label``,
-      ``label lo`` and ``label hi``.
+      ``label lo`` and ``label hi``; time and memory labels say what was measured (module
+      docstring), e.g. ``"Time (s, batch/B)"``.
     """
     if isinstance(table, str) and table not in TABLES:
         raise KeyError(f"table: unknown table {table!r}; choose from {sorted(TABLES)}")
@@ -102,16 +170,20 @@ def summary_table(
     if missing:
         raise KeyError(f"df: missing columns {missing}")
     key = jax.random.key(seed)
+    spec = _measured_spec(df, spec)
     rows, index = [], []
-    for gi, (name, g) in enumerate(df.groupby(by, sort=False)):
+    for gi, (name, g) in enumerate(df.assign(_row=np.arange(len(df))).groupby(by, sort=False)):
         ok = g["success"].astype(bool).to_numpy()
+        at = g["_row"].to_numpy()  # the group's row positions in df
         row = {"runs": len(g)}
-        for ci_, (label, metric, subset, scale) in enumerate(spec):
+        for ci_, (label, metric, subset, scale, mask) in enumerate(spec):
             v = g[metric].astype(np.float64).to_numpy() * scale
+            keep = np.ones(len(g), bool) if mask is None else mask[at]
             if subset == "success":
-                v = v[ok]
+                keep &= ok
             elif subset == "failed":
-                v = v[~ok]
+                keep &= ~ok
+            v = v[keep]
             m, lo, hi = bootstrap_mean(v, jax.random.fold_in(jax.random.fold_in(key, gi), ci_), n_boot=n_boot, ci=ci)
             row[label], row[f"{label} lo"], row[f"{label} hi"] = m, lo, hi
         rows.append(row)
@@ -143,13 +215,19 @@ def _cells(table: pd.DataFrame, digits: int, sep: str) -> tuple:
         cells = [str(i) for i in idx] + [str(int(row["runs"]))]
         for lab in labels:
             m, lo, hi = row[lab], row[f"{lab} lo"], row[f"{lab} hi"]
-            cells.append("-" if not np.isfinite(m) else f"{_fmt(m, digits)}{sep}{_fmt(lo, digits)}, {_fmt(hi, digits)}]")
+            if not np.isfinite(m):
+                cells.append("-")
+            elif lo == hi:  # the values do not vary: no interval
+                cells.append(_fmt(m, digits))
+            else:
+                cells.append(f"{_fmt(m, digits)}{sep}{_fmt(lo, digits)}, {_fmt(hi, digits)}]")
         body.append(cells)
     return header, body
 
 
 def to_markdown(table: pd.DataFrame, *, digits: int = 2) -> str:
-    """A GitHub Markdown table, each cell ``mean [lo, hi]``."""
+    """A GitHub Markdown table, each cell ``mean [lo, hi]`` (``mean`` alone where the values do
+    not vary)."""
     header, body = _cells(table, digits, " [")
     widths = [max(len(r[j]) for r in [header] + body) for j in range(len(header))]
     line = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
@@ -164,7 +242,8 @@ def _tex(s: str) -> str:
 
 
 def to_latex(table: pd.DataFrame, *, digits: int = 2, caption: Optional[str] = None, label: Optional[str] = None) -> str:
-    """A booktabs LaTeX table, each cell ``mean [lo, hi]`` (the interval in small type)."""
+    """A booktabs LaTeX table, each cell ``mean [lo, hi]`` (the interval in small type; ``mean``
+    alone where the values do not vary)."""
     header, body = _cells(table, digits, "\x00")
     n_idx = len(table.index.names)
     lines = [r"\begin{table}[t]", r"\centering"]

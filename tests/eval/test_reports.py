@@ -31,6 +31,7 @@ def _df():
                     compile_s=1.0, load_s=0.0, memory_batch_mb=6.0, chunk=0, path_cost=10.0 + i,
                     movement="8-connected, no corner cutting, Euclidean",
                     planner_movement="8-connected, no corner cutting, Euclidean",
+                    amortised_time_s=0.01, time_kind="per problem", memory_kind="compiled/B",
                 )
             )
     return pd.DataFrame(rows, columns=list(ev.RESULT_COLUMNS))
@@ -41,13 +42,44 @@ def test_summary_table_hand_computed():
     assert list(t.index) == ["A", "B"] and list(t["runs"]) == [4, 4]
     assert t.loc["A", "Path deviation (%)"] == pytest.approx(15.0)
     assert t.loc["A", "Distance left if failed"] == pytest.approx(4.0)
-    assert t.loc["A", "Time (s)"] == pytest.approx(0.015)  # successful runs only
+    assert t.loc["A", "Time (s, per problem)"] == pytest.approx(0.015)  # successful runs only
     assert t.loc["A", "Success rate (%)"] == pytest.approx(50.0)
     assert np.isnan(t.loc["B", "Distance left if failed"])  # B never failed
     assert t.loc["A", "Path deviation (%) lo"] >= 10.0 and t.loc["A", "Path deviation (%) hi"] <= 20.0
     t4 = ev.summary_table(_df(), "IV", by=["family", "planner"])
     assert t4.loc[("block", "B"), "Smoothness (deg)"] == pytest.approx(32.5)
     assert t4.loc[("uniform", "A"), "Path length"] == pytest.approx(10.5)
+
+
+def test_time_and_memory_columns_say_what_they_measured():
+    df = _df()
+    full = ev.summary_table(df, "full")
+    assert "Time (s, per problem)" in full.columns and "Max memory (MB, compiled/B)" in full.columns
+    # results written before time_kind: batch/B where time is batch_time_s / batch_size
+    old = df.drop(columns=["time_kind", "memory_kind", "amortised_time_s"]).assign(time=df.batch_time_s / df.batch_size)
+    old["time"] = old["time"].astype(np.float32).astype(np.float64)  # as the metrics store it
+    t = ev.summary_table(old, "full")
+    assert "Time (s, batch/B)" in t.columns and "Max memory (MB)" in t.columns
+    # mixed kinds: one column per kind, each over its own runs
+    mixed = df.assign(time_kind=np.where(df.planner == "A", "batch/B", "per problem"),
+                      memory_kind=np.where(df.planner == "A", "compiled/B", "worker RSS"))
+    t = ev.summary_table(mixed, "full")
+    assert t.loc["A", "Time (s, batch/B)"] == pytest.approx(0.015) and np.isnan(t.loc["A", "Time (s, per problem)"])
+    assert t.loc["B", "Time (s, per problem)"] == pytest.approx(0.025) and np.isnan(t.loc["B", "Time (s, batch/B)"])
+    assert "Max memory (MB, worker RSS)" in t.columns
+    fig_labels = {ev.tables.measured_label(mixed, "time", "Time (s)"), ev.tables.measured_label(df, "time", "Time (s)")}
+    assert fig_labels == {"Time (s, batch/B or per problem)", "Time (s, per problem)"}
+
+
+def test_intervals_only_where_values_vary():
+    t = ev.summary_table(_df(), "full")
+    row = {r.split("|")[1].strip(): [c.strip() for c in r.strip("|").split("|")] for r in ev.to_markdown(t).splitlines()[2:]}
+    head = [c.strip() for c in ev.to_markdown(t).splitlines()[0].strip("|").split("|")]
+    mem, dev, ok = head.index("Max memory (MB, compiled/B)"), head.index("Path deviation (%)"), head.index("Success rate (%)")
+    assert row["A"][mem] == "1.50" and row["B"][ok] == "100.00"  # constant: the value alone
+    assert row["A"][dev].startswith("15.00 [") and row["A"][ok].startswith("50.00 [")
+    tex = ev.to_latex(t)
+    assert "& 1.50 &" in tex and "& 1.50 {" not in tex and "15.00 {\\scriptsize [" in tex
 
 
 def test_bootstrap_interval_matches_normal_theory():
