@@ -75,8 +75,10 @@ RESULT_COLUMNS = (
 #: the problem's own seconds (planned alone, or timed per problem by a host-side planner).
 TIME_KINDS = ("batch/B", "per problem")
 #: What ``max_memory`` holds (``memory_kind``): a JAX planner's compiled executable memory /
-#: batch size, a host-side planner's peak resident growth of its worker, or "none" (NaN).
-MEMORY_KINDS = ("compiled/B", "worker RSS", "none")
+#: batch size, a host-side planner's heap growth during the solve (glibc's allocator, measured
+#: in the worker), the peak resident growth of its worker (results of older versions), or
+#: "none" (NaN).
+MEMORY_KINDS = ("compiled/B", "heap per solve", "worker RSS", "none")
 TIMINGS = ("batch", "per_problem")
 
 # the header of each chunk-file format read -> its number of columns
@@ -287,8 +289,9 @@ class _Runner:
         call (``"per problem"``; a JAX planner's batch-of-one executable is compiled and called
         once untimed first). Host-side planners (OMPL) that report ``extras["time"]`` per problem
         give that instead. Memory per problem: a JAX planner's executable memory / B
-        (``"compiled/B"``); host-side planners may report ``extras["rss_growth_mb"]`` (peak
-        resident growth of the worker, ``"worker RSS"``), and the batch memory is its maximum.
+        (``"compiled/B"``); host-side planners report ``extras["peak_memory_mb"]`` (the heap
+        the solve allocated, ``"heap per solve"``; ``extras["rss_growth_mb"]``, the worker's
+        resident growth, is ``"worker RSS"``), and the batch memory is its maximum.
         """
         call, compile_s, mem = self._compiled(key, problems)
         result, seconds = timed(call, key, problems)
@@ -298,11 +301,11 @@ class _Runner:
         memory_kind = "compiled/B" if self.jax and np.isfinite(mem) else "none"
         extras = result.extras if isinstance(result.extras, dict) else {}
         if not self.jax:  # the Python side path reports its own per-problem figures
-            for name in ("rss_growth_mb", "peak_memory_mb"):
+            for name, kind in (("peak_memory_mb", "heap per solve"), ("rss_growth_mb", "worker RSS")):
                 if name in extras:
                     per_mem = np.asarray(extras[name], np.float64).reshape(b)
                     mem = float(np.nanmax(per_mem)) if b else float("nan")
-                    memory_kind = "worker RSS"
+                    memory_kind = kind
                     break
             if "time" in extras:
                 per_time, time_kind = np.asarray(extras["time"], np.float64).reshape(b), "per problem"
@@ -681,8 +684,9 @@ def benchmark(
       ``batch_time_s`` the whole call, ``compile_s`` the compile time (0 when reused),
       ``load_s`` the time to place the chunk on the devices, ``max_memory`` MB per problem as
       ``memory_kind`` says (``"compiled/B"``: a JAX planner's compiled executable memory,
-      arguments + outputs + temporaries, / batch size; ``"worker RSS"``: a host-side
-      planner's peak resident growth of its worker; ``"none"``: NaN) and ``memory_batch_mb`` per call;
+      arguments + outputs + temporaries, / batch size; ``"heap per solve"``: a host-side
+      planner's heap growth during the solve; ``"worker RSS"``: its worker's resident growth,
+      in results of older versions; ``"none"``: NaN) and ``memory_batch_mb`` per call;
       ``path_cost`` the cost the deviation compares (:func:`pbjax.eval.metrics`),
       ``movement`` the model the metrics used and ``planner_movement`` the planner's own
       (``MovementModel.describe()`` strings).

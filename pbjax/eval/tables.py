@@ -9,8 +9,8 @@ Time and memory say what they measured: the column ``"Time (s)"`` becomes ``"Tim
 (the planning call's seconds / batch size, one figure for a whole chunk) or ``"Time (s, per
 problem)"`` (each problem's own seconds), from the results' ``time_kind`` column (inferred for
 results without it); ``"Max memory (MB)"`` becomes ``"Max memory (MB, compiled/B)"`` (a JAX
-planner's compiled executable memory / batch size) or ``"(MB, worker RSS)"`` (a host-side
-planner's peak resident growth), from ``memory_kind``. Results that mix kinds get one column per
+planner's compiled executable memory / batch size) or ``"(MB, heap per solve)"`` (a host-side
+planner's heap growth during its solve; ``"worker RSS"`` in older results), from ``memory_kind``. Results that mix kinds get one column per
 kind, each over the runs of that kind. A cell shows ``mean [lo, hi]`` only where the values vary;
 a constant group shows its value alone.
 """
@@ -74,7 +74,7 @@ def time_kinds(df: pd.DataFrame) -> Optional[pd.Series]:
 
 def memory_kinds(df: pd.DataFrame) -> Optional[pd.Series]:
     """What each row's ``max_memory`` holds (the ``memory_kind`` column: ``"compiled/B"``,
-    ``"worker RSS"`` or ``"none"``), or None for results without it."""
+    ``"heap per solve"``, ``"worker RSS"`` or ``"none"``), or None for results without it."""
     if "memory_kind" not in df.columns:
         return None
     return df["memory_kind"].fillna("none").astype(str)

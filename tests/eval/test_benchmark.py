@@ -364,3 +364,5 @@ def test_ompl_side_path_continuous_metrics():
     # per-problem solve times from the adapter, not batch time / B
     assert df.time.nunique() > 1 and (df.time <= df.batch_time_s).all()
     assert (df.compile_s == 0).all() and np.isfinite(df.max_memory).all()
+    # memory: the heap each solve allocated, measured in the worker (never a constant 0)
+    assert (df.memory_kind == "heap per solve").all() and (df.max_memory > 0).all()
