@@ -65,6 +65,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed (>= 0) for maps, pairs and planners (default 0)")
     p.add_argument("--trials", type=int, default=1, help="runs per planner and problem (default 1)")
     p.add_argument("--chunk-size", type=int, default=None, help="problems per planner call, >= 1 (default: all at once)")
+    p.add_argument("--timing", choices=("batch", "per_problem"), default="batch",
+                   help="JAX planners' time column: the call's seconds / batch size (batch, default) or each "
+                        "problem planned alone after the compile (per_problem; slower); the amortised figure "
+                        "is kept in amortised_time_s either way")
     add_movement_args(p, what="(judge every planner under this model; default: each planner under its own)")
     p.add_argument("--table", default=None, choices=("II", "III", "IV", "full"), help="table layout (default II in 2D, IV in 3D)")
     p.add_argument("--out", default="results", help="output folder (default results/)")
@@ -177,6 +181,7 @@ def run(args) -> int:
                 trials=args.trials,
                 out=out,
                 chunk_size=args.chunk_size,
+                timing=args.timing,
                 movement=movement,
                 progress=not args.quiet,
                 generator=settings,

@@ -216,3 +216,18 @@ def test_a_dataset_contributes_its_maps_in_order(tmp_path):
     p, _ = select.load_selected(select.map_files(tmp_path), n=3, pairs=2)
     assert p.batch_size == 6 and p.num_maps == 3
     np.testing.assert_array_equal(np.asarray(p.maps)[:, :8, :8], occ)
+
+
+def test_timing_reaches_the_benchmark(dao, tmp_path, captured, capsys):
+    argv = ["bench", "--maps", str(dao / "ost003d.map"), "--pairs", "1", "--planners", "dijkstra", "--quiet",
+            "--out", str(tmp_path / "res")]
+    with pytest.raises(_Stop):
+        main(argv)
+    assert captured["timing"] == "batch"
+    captured.clear()
+    with pytest.raises(_Stop):
+        main(argv + ["--timing", "per_problem"])
+    assert captured["timing"] == "per_problem"
+    with pytest.raises(SystemExit) as e:
+        main(argv + ["--timing", "sometimes"])
+    assert e.value.code == 2 and "--timing" in capsys.readouterr().err
