@@ -108,16 +108,20 @@ def _orbax_noise(u) -> bool:
 def quiet_orbax():
     """Within the block (and the garbage collection that ends it), the "Event loop is closed"
     and aborted-read reports orbax prints after a failed read are dropped; other unraisable
-    exceptions still reach ``sys.unraisablehook``."""
-    previous = sys.unraisablehook
+    exceptions still reach ``sys.unraisablehook`` and ``sys.excepthook``."""
+    previous, previous_except = sys.unraisablehook, sys.excepthook
 
     def hook(u):
         if not _orbax_noise(u):
             previous(u)
 
-    sys.unraisablehook = hook
+    def except_hook(kind, value, tb):  # TensorStore's callbacks report through PyErr_Print
+        if not (isinstance(value, RuntimeError) and "Event loop is closed" in str(value)):
+            previous_except(kind, value, tb)
+
+    sys.unraisablehook, sys.excepthook = hook, except_hook
     try:
         yield
     finally:
         gc.collect()
-        sys.unraisablehook = previous
+        sys.unraisablehook, sys.excepthook = previous, previous_except

@@ -6,6 +6,7 @@ import argparse
 import ast
 import logging
 import sys
+import warnings
 from pathlib import Path
 
 __all__ = ["add_parser", "run"]
@@ -64,6 +65,7 @@ def run(args) -> int:
     """Runs ``pbjax train`` with parsed ``args``; returns the exit status."""
     import jax
 
+    from pbjax.train.checkpoint import CheckpointWarning
     from pbjax.train.config import TrainConfig, load_config
     from pbjax.train.fit import train_and_evaluate
 
@@ -79,7 +81,10 @@ def run(args) -> int:
     log = logging.getLogger("pbjax.train")
     log.addHandler(console)
     try:
-        out = train_and_evaluate(cfg, workdir, max_steps=args.max_steps, resume=not args.no_resume, progress=not args.no_progress)
+        with warnings.catch_warnings():
+            # the console handler above prints the run's log, which has the same line
+            warnings.simplefilter("ignore", CheckpointWarning)
+            out = train_and_evaluate(cfg, workdir, max_steps=args.max_steps, resume=not args.no_resume, progress=not args.no_progress)
     except (ValueError, FileNotFoundError, FloatingPointError) as e:
         # a checkpoint that cannot be resumed, a bad dataset file, another run's workdir: the
         # messages name the file or field
