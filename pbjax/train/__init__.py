@@ -1,6 +1,6 @@
 """Training for learned planners: labels, datasets, the optax loop, orbax checkpoints."""
 
-from pbjax.train.checkpoint import build_model, load_model, save_model
+from pbjax.train.checkpoint import CheckpointError, CheckpointWarning, build_model, load_model, save_model
 from pbjax.train.config import DataConfig, OptimConfig, ScheduleConfig, TrainConfig, load_config
 from pbjax.train.data import (
     Dataset,
@@ -43,6 +43,8 @@ __all__ = [
     "rollout_metrics",
     "train_and_evaluate",
     "plot_history",
+    "CheckpointError",
+    "CheckpointWarning",
     "build_model",
     "save_model",
     "load_model",
