@@ -25,6 +25,10 @@ import numpy as np
 __all__ = ["MemoryBudgetError", "default_budget_mb", "resolve_budget_mb", "compiled_mb", "chunk_size"]
 
 _MB = float(1 << 20)
+#: XLA's memory analysis of the one-problem kernel, times this, is the memory one more problem
+#: of a chunk costs: on the Warframe map A1 (89 M cells) the JAX A* in chunks of 2 peaked at
+#: 9.3 GB resident against an analysed 4.4 GB (while-loop buffers, the runtime's own copies).
+SAFETY = 2.0
 #: A batch whose bound ``B x cells x`` this many bytes fits the budget is planned whole with
 #: no memory analysis (the grid kernels use well under it per cell).
 CHEAP_BYTES_PER_CELL = 64
@@ -96,7 +100,8 @@ def chunk_size(
       shape: spatial map shape ``S``.
       budget_mb: the budget.
       per_problem_mb: the kernel's compiled memory for a batch of one (called only when the
-        cheap bound ``B x cells x`` :data:`CHEAP_BYTES_PER_CELL` bytes exceeds the budget).
+        cheap bound ``B x cells x`` :data:`CHEAP_BYTES_PER_CELL` bytes exceeds the budget);
+        each problem of a chunk is counted at :data:`SAFETY` times it.
       per_problem_out_mb: the kernel's output size for one problem (kept for the whole batch).
 
     Raises:
@@ -105,7 +110,7 @@ def chunk_size(
     cells = int(np.prod(shape))
     if batch * cells * CHEAP_BYTES_PER_CELL / _MB <= budget_mb:
         return batch
-    one = per_problem_mb()
+    one = per_problem_mb() * SAFETY
     if not math.isfinite(one):  # no memory analysis: the cheap bound
         one = cells * CHEAP_BYTES_PER_CELL / _MB
     outputs = batch * per_problem_out_mb()

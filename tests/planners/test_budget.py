@@ -23,10 +23,10 @@ def _problems(n=5, shape=(24, 20)):
 
 def _chunk_budget(planner, p, c):
     """A budget under which ``planner`` plans ``p`` in chunks of ``c``: the batch's outputs
-    plus ``c + 1/2`` times one problem's compiled memory."""
+    plus ``c + 1/2`` times one problem's compiled memory (with the safety factor)."""
     one, out = planner.problem_memory_mb(p)
     assert one > out > 0
-    return p.batch_size * out + (c + 0.5) * one
+    return p.batch_size * out + (c + 0.5) * one * budget.SAFETY
 
 
 @pytest.mark.parametrize("name,kw", [("dijkstra", {}), ("astar", {"impl": "jax"}), ("astar", {})])
@@ -73,7 +73,7 @@ def test_chunk_size_arithmetic_by_hand():
 
     def one():
         calls.append(1)
-        return 10.0
+        return 10.0 / budget.SAFETY  # 10 MB a problem, safety included
 
     # cheap bound: 4 problems x 100 cells x 64 B fits 1 MB, no memory analysis
     assert budget.chunk_size("x", 4, (10, 10), 1.0, one, lambda: 0.5) == 4 and not calls
@@ -85,11 +85,12 @@ def test_chunk_size_arithmetic_by_hand():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("impl", ["auto", "jax"])
+@pytest.mark.parametrize("impl", ["auto", pytest.param("jax", id="jax-30min")])
 def test_astar_on_twelve_problems_of_a_large_voxel_map(data, impl):
-    """12 scenario problems of the Warframe map A1 (255 x 390 x 896 voxels): the JAX kernel alone
-    would hold about 4 GB per problem at once; under a 6 GB budget it plans them in chunks and
-    every cost is the scenario's optimum."""
+    """12 scenario problems of the Warframe map A1 (255 x 390 x 896 voxels) under a 6 GB budget,
+    every cost the scenario's optimum: the compiled CPU kernel (about 10 s, 3 GB resident) and
+    the JAX kernel, which needs about 1.7 GB per problem and plans them in chunks (tens of
+    minutes on a 2-core CPU)."""
     from pbjax.maps.io import load_voxel
 
     p = load_voxel(data / "voxel3d" / "A1.3dmap", max_problems=12)
