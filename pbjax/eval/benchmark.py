@@ -51,6 +51,7 @@ from pbjax.eval.metrics import METRICS, clearance_field, metrics, optimal_length
 from pbjax.eval.provenance import provenance, write_json
 from pbjax.fileio import atomic_path, atomic_write_text
 from pbjax.moves import MovementModel, as_movement
+from pbjax.planners.budget import compiled_mb
 from pbjax.progress import Progress
 from pbjax.timing import timed
 from pbjax.types import PER_PROBLEM, Problems, validate_problems, validate_result
@@ -88,8 +89,6 @@ _FORMATS = {
 }
 _INT_COLUMNS = ("trial", "problem", "map_id", "seed", "expansions", "path_waypoints", "batch_size", "chunk")
 _TEXT_COLUMNS = ("planner", "family", "map_name", "movement", "planner_movement", "time_kind", "memory_kind")
-
-_MB = 1024.0 * 1024.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -194,22 +193,10 @@ class _Compiled:
     def __init__(self, planner, key, problems):
         fn = jax.jit(lambda k, p: planner.plan(k, p))
         self.executable, self.compile_s = timed(lambda: fn.lower(key, problems).compile())
-        self.memory_mb = _memory_mb(self.executable)
+        self.memory_mb = compiled_mb(self.executable)
 
     def __call__(self, key, problems):
         return self.executable(key, problems)
-
-
-def _memory_mb(executable) -> float:
-    """Arguments + outputs + temporaries (less aliased buffers) of a compiled executable, in MB."""
-    try:
-        m = executable.memory_analysis()
-    except Exception:  # noqa: BLE001 - not every backend implements it
-        return float("nan")
-    if m is None:
-        return float("nan")
-    total = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes - m.alias_size_in_bytes
-    return total / _MB
 
 
 def _layout_key(tree) -> tuple:
