@@ -90,8 +90,9 @@ from a module (not defined in ``__main__``).
 Planner ids: the OMPL class name in snake case (``rrt``, ``rrt_star``, ``rrt_connect``,
 ``prm``, ``prm_star``, ``bit_star``, ``fmt``, ``bfmt``, ``kpiece1``, ``bkpiece1``,
 ``lbkpiece1``, ``informed_rrt_star``, ``sorrt_star``, ``aorrtc`` on OMPL 2.0.1; see
-:data:`OMPL_IDS` and :func:`available_planners`), plus the paper's ``sprm`` and ``rt``
-(:mod:`pbjax.planners.sampling`, which OMPL lacks). Planner parameters are the scalar
+:data:`OMPL_IDS` and :func:`available_planners`), plus the paper's ``sprm_ompl`` and ``rt_ompl``
+(:mod:`pbjax.planners.sampling`, which OMPL lacks; ``sprm`` and ``rt`` are their batched JAX
+kernels, :mod:`pbjax.planners.sprm_jax` and :mod:`pbjax.planners.rt_jax`). Planner parameters are the scalar
 setters of the OMPL class in snake case (``range``, ``goal_bias``, ``max_nearest_neighbors``,
 ...; :func:`planner_parameters` lists them) and are checked by name and type at ``make``.
 
@@ -219,8 +220,8 @@ DEFAULT_MAX_ITERATIONS = {
     "kpiece1": 20_000,
     "bkpiece1": 20_000,
     "lbkpiece1": 20_000,
-    "rt": 10_000,
-    "sprm": 1_000_000,  # ends after its n_samples; the budget only guards against huge roadmaps
+    "rt_ompl": 10_000,
+    "sprm_ompl": 1_000_000,  # ends after its n_samples; the budget only guards against huge roadmaps
 }
 DEFAULT_MAX_ITERATIONS_OTHER = 20_000
 DEFAULT_TIME_LIMIT = 10.0
@@ -289,7 +290,7 @@ class OMPLPlanner:
     """A planner on the OMPL side path; built by ``pbjax.planners.make(name, **options)``.
 
     Attributes:
-      name: registry id (``"rrt_connect"``, ``"sprm"``, ...).
+      name: registry id (``"rrt_connect"``, ``"sprm_ompl"``, ...).
       spec: the planner, its parameters and the termination/post-processing options.
       workers: processes of the default pool (None = all cores; 1 = run in this process).
       executor: a ``concurrent.futures.Executor`` to use instead of the default pool.
@@ -555,8 +556,8 @@ def _factory(name: str, cls_name: Optional[str]):
 def _register_all() -> None:
     from pbjax.planners.sampling import SIDE_PLANNERS
 
-    for pid, (fn, params, description) in SIDE_PLANNERS.items():
-        register_python_planner(pid, fn, params, description)
+    for pid, (fn, params, description) in SIDE_PLANNERS.items():  # "sprm" / "rt" are the JAX kernels
+        register_python_planner(f"{pid}_ompl", fn, params, description)
     try:
         planners = available_planners()
     except ImportError:  # OMPL missing: the JAX planners still work

@@ -24,7 +24,7 @@ from pbjax.planners._grid import ExactGrid, segment_cells_many, visited_cells
 from pbjax.planners.ompl import available_planners, problem_seeds, solve_chunk
 from pbjax.types import validate_result
 
-MAIN = ["rrt", "rrt_star", "rrt_connect", "prm", "sprm", "rt"]
+MAIN = ["rrt", "rrt_star", "rrt_connect", "prm", "sprm_ompl", "rt_ompl"]
 OMPL_IDS = sorted(available_planners())
 ALL = sorted(names(backend="ompl"))
 
@@ -57,7 +57,7 @@ def _legal(occ, res, problems, i, goal=True):
 # ------------------------------------------------------------------ registry and errors
 def test_every_installed_ompl_planner_is_registered():
     assert {"rrt", "rrt_star", "rrt_connect", "prm"} <= set(OMPL_IDS)
-    assert set(OMPL_IDS) | {"sprm", "rt"} <= set(ALL)
+    assert set(OMPL_IDS) | {"sprm_ompl", "rt_ompl"} <= set(ALL)
     for n in ALL:
         assert pbjax.planners.info(n).backend == "ompl" and pbjax.planners.info(n).family == "sampling"
 
@@ -106,7 +106,7 @@ def test_bad_name_and_parameters_give_clear_errors():
     with pytest.raises(ValueError, match="time_limit"):
         make("rrt", time_limit=-1)
     with pytest.raises(TypeError, match="unknown parameter 'range'"):
-        make("sprm", range=2.0)
+        make("sprm_ompl", range=2.0)
 
 
 # ------------------------------------------------------------------ easy maps, legality
@@ -125,7 +125,7 @@ def test_every_planner_solves_easy_map_with_legal_paths(name):
         np.testing.assert_array_equal(np.asarray(res.path[i, n:]), np.broadcast_to(np.asarray(res.path[i, n - 1]), (L - n, 2)))
 
 
-@pytest.mark.parametrize("name", ["rrt", "rrt_connect", "prm", "kpiece1", "lbkpiece1", "bkpiece1", "fmt", "rt", "sprm"])
+@pytest.mark.parametrize("name", ["rrt", "rrt_connect", "prm", "kpiece1", "lbkpiece1", "bkpiece1", "fmt", "rt_ompl", "sprm_ompl"])
 def test_paths_on_cluttered_maps_are_legal(name):
     rng = np.random.default_rng(7)  # test data only
     occ = rng.random((6, 32, 32)) < 0.28
@@ -161,7 +161,7 @@ def test_corner_pinch_is_not_crossed():
     occ[1:4, 1:4] = False  # room A
     occ[4:8, 4:8] = False  # room B touches A only at the corner of cells (3,3) and (4,4)
     p = _problems(occ, [[2, 2]], [[6, 6]])
-    for name in ["rrt_connect", "rrt", "prm", "rt", "sprm"]:
+    for name in ["rrt_connect", "rrt", "prm", "rt_ompl", "sprm_ompl"]:
         res = make(name, time_limit=0.3, workers=1).plan(jax.random.key(0), p)
         assert not bool(res.extras["exact"][0]), name
         if int(res.path_len[0]):
@@ -176,7 +176,7 @@ def _walled():
     return occ, _problems(occ, [[5, 3]], [[5, 16]])
 
 
-@pytest.mark.parametrize("name", ["rrt", "rrt_star", "rrt_connect", "prm", "kpiece1", "fmt", "bit_star", "rt", "sprm"])
+@pytest.mark.parametrize("name", ["rrt", "rrt_star", "rrt_connect", "prm", "kpiece1", "fmt", "bit_star", "rt_ompl", "sprm_ompl"])
 def test_unsolvable_map_fails_within_time_limit(name):
     occ, p = _walled()
     t = time.perf_counter()
@@ -185,7 +185,7 @@ def test_unsolvable_map_fails_within_time_limit(name):
     assert not bool(res.extras["exact"][0])
     n = int(res.path_len[0])
     if n:  # an approximate solution: kept, legal, and far from the goal
-        assert bool(res.extras["approximate"][0]) or name in ("rt", "sprm")
+        assert bool(res.extras["approximate"][0]) or name in ("rt_ompl", "sprm_ompl")
         assert continuous_path_is_legal(occ, np.asarray(res.path[0]), n, start=[5, 3])
         assert np.linalg.norm(np.asarray(res.path[0, n - 1]) - [5, 16]) > 0.5
     else:
@@ -194,7 +194,7 @@ def test_unsolvable_map_fails_within_time_limit(name):
 
 def test_iteration_budget_alone_terminates():
     occ, p = _walled()
-    for name in ["rrt", "prm", "rt"]:
+    for name in ["rrt", "prm", "rt_ompl"]:
         res = make(name, time_limit=None, max_iterations=3000, workers=1).plan(jax.random.key(0), p)
         assert not bool(res.extras["exact"][0])
         assert 3000 <= int(res.extras["iterations"][0]) < 3000 + 1000, name
@@ -225,7 +225,7 @@ def test_simplify_and_interpolate_are_recorded_and_legal():
 
 
 # ------------------------------------------------------------------ seeds and parallelism
-@pytest.mark.parametrize("name", ["rrt", "rrt_connect", "rrt_star", "kpiece1", "sprm", "rt"])
+@pytest.mark.parametrize("name", ["rrt", "rrt_connect", "rrt_star", "kpiece1", "sprm_ompl", "rt_ompl"])
 def test_same_seed_same_path(name):
     occ, p = _easy()
     pl = make(name, time_limit=1.0, workers=1)
@@ -275,7 +275,7 @@ def test_3d_maps():
     occ[:, 5, :] = True
     occ[2:4, 5, 7:9] = False  # a hole in the wall
     p = _problems(occ, [[1, 1, 1], [4, 8, 2]], [[4, 8, 8], [1, 1, 8]])
-    for name in ["rrt_connect", "rrt", "prm", "sprm", "rt"]:
+    for name in ["rrt_connect", "rrt", "prm", "sprm_ompl", "rt_ompl"]:
         res = make(name, time_limit=1.0, workers=1).plan(jax.random.key(0), p)
         validate_result(res, p)
         assert res.path.shape[2] == 3 and res.visited.shape == (2, 6, 10, 10)
@@ -286,7 +286,7 @@ def test_3d_maps():
 # ------------------------------------------------------------------ result contents
 def test_visited_and_expansions_cover_the_tree():
     occ, p = _easy()
-    res = make("rt", time_limit=1.0, workers=1).plan(jax.random.key(0), p)
+    res = make("rt_ompl", time_limit=1.0, workers=1).plan(jax.random.key(0), p)
     vis = np.asarray(res.visited)
     for i in range(p.batch_size):
         pts = np.asarray(res.path[i, : int(res.path_len[i])])
@@ -294,7 +294,7 @@ def test_visited_and_expansions_cover_the_tree():
             for c in segment_cells(a, b):
                 assert vis[i][tuple(c)]
         assert int(res.expansions[i]) >= len(pts)
-    sp = make("sprm", n_samples=40, time_limit=1.0, workers=1).plan(jax.random.key(0), p)
+    sp = make("sprm_ompl", n_samples=40, time_limit=1.0, workers=1).plan(jax.random.key(0), p)
     np.testing.assert_array_equal(np.asarray(sp.expansions), 42)  # samples + start + goal
     bit = make("bit_star", time_limit=1.0, workers=1).plan(jax.random.key(0), p)
     assert bit.visited is None and not np.asarray(bit.extras["has_planner_data"]).any()

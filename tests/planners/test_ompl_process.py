@@ -160,7 +160,7 @@ def test_worker_processes_do_not_import_jax():
         out = pool.submit(solve_chunk, make("rrt_connect", max_iterations=500).spec, *arrays).result()
         first = time.perf_counter() - t
         assert out[0]["iterations"] > 500 and not out[0]["exact"]
-        for name in ("rt", "sprm"):  # the Python planners' module loads without JAX too
+        for name in ("rt_ompl", "sprm_ompl"):  # the Python planners' module loads without JAX too
             assert not pool.submit(solve_chunk, make(name, max_iterations=500).spec, *arrays).result()[0]["exact"]
         assert pool.submit(eval, "sorted(m for m in __import__('sys').modules if m.split('.')[0] in ('jax', 'flax'))").result() == []
         assert pool.submit(eval, "__import__('pbjax').make_problems.__name__").result() == "make_problems"
@@ -231,7 +231,7 @@ def test_default_budget_reproduces_a_seed_under_load():
         np.testing.assert_array_equal(np.asarray(r.visited), np.asarray(idle.visited))
 
 
-@pytest.mark.parametrize("name", ["rrt", "rt"])
+@pytest.mark.parametrize("name", ["rrt", "rt_ompl"])
 def test_which_bound_ended_the_solve(name):
     occ, p = _walled()
     clock = make(name, workers=1, time_limit=0.05, max_iterations=10**9, mode="full").plan(jax.random.key(0), p)
@@ -249,7 +249,7 @@ def test_which_bound_ended_the_solve(name):
 def test_defaults_are_an_iteration_budget_with_a_looser_clock():
     from pbjax.planners.ompl import DEFAULT_MAX_ITERATIONS, DEFAULT_TIME_LIMIT
 
-    for name in ["rrt", "rrt_connect", "rrt_star", "prm", "sprm", "rt", "kpiece1"]:
+    for name in ["rrt", "rrt_connect", "rrt_star", "prm", "sprm_ompl", "rt_ompl", "kpiece1"]:
         spec = make(name).spec
         assert spec.max_iterations == DEFAULT_MAX_ITERATIONS[name] and spec.time_limit == DEFAULT_TIME_LIMIT
     assert make("rrt", max_iterations=None).spec.max_iterations is None
