@@ -7,7 +7,7 @@ import jax.numpy as jnp
 
 from pbjax.grid.cells import neighbours
 
-__all__ = ["grid_inputs", "take_goal_step", "GOAL_LOGIT"]
+__all__ = ["grid_inputs", "take_goal_step", "shifted_taps", "GOAL_LOGIT"]
 
 # the logit a legal move into the goal gets under ``goal_step`` (about; a GPPN value head's
 # goal cost to go is its negative): above any score a network gives
@@ -45,3 +45,22 @@ def take_goal_step(logits: jax.Array, goal: jax.Array, moves) -> jax.Array:
     b, hh, ww = logits.shape[-4:-1]
     at_goal = jnp.zeros((b, hh, ww), bool).at[jnp.arange(b), goal[:, 0], goal[:, 1]].set(True)
     return jnp.where(neighbours(at_goal, moves, False), jnp.asarray(GOAL_LOGIT, logits.dtype), logits)
+
+
+def shifted_taps(a: jax.Array, kernel: int) -> list[jax.Array]:
+    """The ``kernel**2`` windows a SAME cross-correlation reads, zeros off the map.
+
+    Args:
+      a: ``float[..., H, W]``.
+      kernel: odd window side ``F``.
+
+    Returns:
+      ``kernel**2`` arrays shaped like ``a``, in row-major tap order ``(dy, dx)``: entry
+      ``dy * F + dx`` holds ``a[..., y + dy - F // 2, x + dx - F // 2]`` at ``(y, x)``, so a
+      SAME correlation with weights ``w[F, F]`` is ``sum_t w.ravel()[t] * taps[t]``. As plain
+      slices they fuse into whatever reads them.
+    """
+    p = kernel // 2
+    hh, ww = a.shape[-2:]
+    ap = jnp.pad(a, [(0, 0)] * (a.ndim - 2) + [(p, p), (p, p)])
+    return [ap[..., dy : dy + hh, dx : dx + ww] for dy in range(kernel) for dx in range(kernel)]

@@ -23,7 +23,11 @@ Options beyond the paper (arguments of :class:`GPPN`):
 
 The recurrence runs in channels-first (NCHW) layout, about 1.5x faster for fwd+bwd on the CPU
 than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so on a CPU keep
-``hidden`` small (16-32) and on a GPU use the paper's 150.
+``hidden`` small (16-32) and on a GPU use the paper's 150. :meth:`GPPN.infer` (what the
+planner runs) computes the same logits without deep supervision in a channels-outermost
+layout (``[C, B, H, W]``): one matmul per step gives the gates and the recurrence conv's
+per-tap projections of ``h`` together, the map channels' share of that conv is computed once,
+and every gate is a contiguous block for the elementwise LSTM update.
 
 The shipped model, its training recipe and the ablations behind each option are in
 ``docs/learned-planners.md``.
@@ -41,7 +45,7 @@ from flax import nnx
 
 from pbjax.grid.cells import neighbours, shift
 from pbjax.moves import MOVINGAI, MovementModel, as_movement
-from pbjax.nets.common import GOAL_LOGIT, grid_inputs, take_goal_step
+from pbjax.nets.common import GOAL_LOGIT, grid_inputs, shifted_taps, take_goal_step
 from pbjax.nets.config import ModelConfig, init_only
 from pbjax.nets.registry import register_model
 
@@ -174,6 +178,59 @@ class GPPN(nnx.Module):
             d = d.at[n, goal[:, 0], goal[:, 1]].set(-GOAL_LOGIT)
         nb = neighbours(d, self.moves)  # off-map moves are illegal: masked later
         return -(self.cost_scale[...] * jnp.asarray(self.step_cost, jnp.float32) + nb)
+
+    def infer(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
+        """The logits of ``__call__`` (no ``steps``), equal up to float rounding, computed
+        faster: for inference (``legal_reads`` models run ``__call__``).
+
+        The state is held channels-outermost, ``h, c: [hidden, B, H, W]``. The recurrence
+        conv of ``[h, map]`` splits into the map channels' part (fixed: one conv before the
+        loop, bias included) and the ``h`` part, which is ``sum_t P_t`` shifted by tap ``t``
+        for the per-tap projections ``P_t = w_conv[:, :hidden, t] . h``. One matmul per step,
+        ``[4 hidden + F^2 inputs, hidden] x [hidden, B H W]``, gives both the gates' ``w_h h``
+        and the ``P_t``; each gate is then a contiguous block of rows and the update fuses
+        into one elementwise pass. (A per-cell matmul in NHWC with ``hidden`` = 16 inputs is
+        several times slower on the CPU, and the NCHW einsum of ``__call__`` slower still.)
+        """
+        if self.legal_reads:
+            return self(occupancy, goal)
+        x = grid_inputs(occupancy, goal)
+        hid = self.hid(x)
+        cbhw = lambda a: jnp.transpose(a, (3, 0, 1, 2))  # noqa: E731
+        h, c = cbhw(self.h0(hid)), cbhw(self.c0(hid))
+        n = self.hidden
+        free = x if self.goal_every_step else x[..., :1]  # NHWC map channels the recurrence reads
+        keep = free[..., 0][None] if self.mask_blocked else None
+        if keep is not None:
+            h, c = h * keep, c * keep
+        w_conv = self.w_conv[...]  # OIHW [inputs, n + n_map, F, F]
+        n_in, f = w_conv.shape[0], w_conv.shape[-1]
+        fixed = jax.lax.conv_general_dilated(free, jnp.transpose(w_conv[:, n:], (2, 3, 1, 0)), (1, 1), "SAME",
+                                             dimension_numbers=("NHWC", "HWIO", "NHWC"))
+        fixed = cbhw(fixed) + self.b_conv[...][:, None, None, None]  # [inputs, B, H, W]
+        w_taps = jnp.transpose(w_conv[:, :n], (2, 3, 0, 1)).reshape(f * f * n_in, n)  # row (t, j): tap t, input j
+        w_all = jnp.concatenate([self.w_h[...], w_taps], 0)  # [4n + F^2 inputs, n]
+        w_x, b = self.w_x[...], self.b_gates[...][:, None, None, None]
+
+        def step(carry, _):
+            h, c = carry
+            proj = jnp.einsum("oi,ibhw->obhw", w_all, h)
+            pt = proj[4 * n :].reshape((f * f, n_in) + h.shape[1:])
+            inp = fixed
+            for t in range(f * f):  # tap t of the correlation reads the projection at s + offset(t)
+                inp = inp + shifted_taps(pt[t], f)[t]
+            wx = w_x[:, 0, None, None, None] * inp[0] if n_in == 1 else jnp.einsum("oi,ibhw->obhw", w_x, inp)
+            g = proj[: 4 * n] + wx + b
+            i, fg, o, u = g[:n], g[n : 2 * n], g[2 * n : 3 * n], g[3 * n :]
+            c = jax.nn.sigmoid(fg) * c + jax.nn.sigmoid(i) * jnp.tanh(u)
+            if keep is not None:
+                c = c * keep
+            h = jax.nn.sigmoid(o) * jnp.tanh(c)
+            return (h, c), None
+
+        (h, c), _ = jax.lax.scan(step, (h, c), None, length=self.k)
+        bchw = lambda a: jnp.transpose(a, (1, 0, 2, 3))  # noqa: E731
+        return self._head(bchw(h), bchw(c), goal)
 
     def __call__(self, occupancy: jax.Array, goal: jax.Array, steps: tuple[int, ...] | None = None) -> jax.Array:
         if steps is not None and (not steps or any(not 1 <= int(t) <= self.k for t in steps)):

@@ -8,7 +8,10 @@ original attends to the agent's cell only; dense labels train every cell at once
 
 The recurrence ``q = W_r * r + W_v * v`` has ``W_r * r`` computed once outside the loop and
 runs in channels-first (NCHW) layout, about 2x faster for fwd+bwd on the CPU than the
-textbook NHWC ``Conv([r, v])`` per iteration.
+textbook NHWC ``Conv([r, v])`` per iteration. :meth:`VIN.infer` (what the planner runs) computes
+the same logits without gradients: each iteration is written as ``F * F`` shifted slices of
+``v`` times the scalar weights of every ``q`` channel, which XLA fuses with the channel max
+into one pass over the map (the 1-channel convolution per iteration was most of the time).
 
 The map is surrounded by a ring of blocked cells before ``h`` (as wide as the ``q`` kernel's
 radius): a zero-padded ``q`` conv would read ``r = v = 0`` off the map, as good as the goal's
@@ -29,7 +32,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pbjax.moves import MOVINGAI, MovementModel, as_movement
-from pbjax.nets.common import grid_inputs, take_goal_step
+from pbjax.nets.common import grid_inputs, shifted_taps, take_goal_step
 from pbjax.nets.config import ModelConfig, init_only
 from pbjax.nets.registry import register_model
 
@@ -157,6 +160,50 @@ class VIN(nnx.Module):
 
     def __call__(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
         q, _ = self.values(occupancy, goal)
+        out = self.policy(q)
+        return take_goal_step(out, goal, self.moves) if self.goal_step else out
+
+    def infer(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
+        """The logits of ``__call__``, equal up to float rounding, computed faster: for inference.
+
+        Each iteration reads the ``F * F`` shifted windows of ``v`` (:func:`shifted_taps`)
+        and forms every ``q`` channel as ``qr_c + sum_t w_v[t, c] * v_t``, then their max,
+        all elementwise, so XLA runs an iteration as one fused pass over the map instead of a
+        1-channel convolution and a reduction over a materialised ``q``. (The shipped VIN's
+        ``v`` is still changing at every cell after its ``k`` iterations, so stopping at a
+        fixed point would save nothing there.)
+        """
+        p = self.w_v.shape[0] // 2
+        f = 2 * p + 1
+        if p:
+            occupancy = jnp.pad(occupancy, ((0, 0), (p, p), (p, p)), constant_values=True)
+        gp = goal + p
+        x = grid_inputs(occupancy, gp)
+        r = self.reward_scale * self.r(self.h(x))[..., 0]  # [B, H, W]
+        w_r = self.w_r[...].reshape(f * f, -1)  # [taps, C]
+        w_v = self.w_v[...].reshape(f * f, -1)
+        n_q = w_v.shape[1]
+
+        def corr(taps, w, c):
+            return sum(w[t, c] * a for t, a in enumerate(taps))
+
+        tr = shifted_taps(r, f)
+        qr = jnp.stack([corr(tr, w_r, c) for c in range(n_q)])  # [C, B, H, W], fixed over the iterations
+
+        def q_of(v):
+            tv = shifted_taps(v, f)
+            return [qr[c] + corr(tv, w_v, c) for c in range(n_q)]
+
+        def vmax(qs):
+            out = qs[0]
+            for q in qs[1:]:
+                out = jnp.maximum(out, q)
+            return out
+
+        v, _ = jax.lax.scan(lambda v, _: (vmax(q_of(v)), None), jnp.max(qr, 0), None, length=self.k - 1)
+        q = jnp.stack(q_of(v), -1)
+        if p:
+            q = q[:, p:-p, p:-p]
         out = self.policy(q)
         return take_goal_step(out, goal, self.moves) if self.goal_step else out
 

@@ -50,44 +50,48 @@ def rollout(logits, legal, start, goal, *, max_steps: int, movement: MovementMod
     Returns:
       ``(path int32[B, max_steps + 1, 2], path_len int32[B], visited bool[B, H, W],
       steps int32[B], stop int32[B])``.
+
+    One ``while_loop`` steps every unfinished rollout of the batch at once, with the batch
+    as an explicit axis: each step gathers one move per problem and writes one waypoint and
+    one visited cell per problem in place, so a step costs ``O(B)`` whatever the path
+    buffer's length (a ``vmap``-ed per-problem loop selects the whole carry, path and
+    visited arrays included, at every step).
     """
-    mv = jnp.asarray(movement.moves(2))
+    mv = jnp.asarray(movement.moves(2), jnp.int32)
     neg = jnp.finfo(jnp.float32).min
-    act = jnp.argmax(jnp.where(legal, logits, neg), -1)
+    act = jnp.argmax(jnp.where(legal, logits, neg), -1).astype(jnp.int32)
     has = jnp.any(legal, -1)
+    b, h, w = act.shape
+    rows = jnp.arange(b)
+    start, goal = jnp.asarray(start, jnp.int32), jnp.asarray(goal, jnp.int32)
+    path0 = jnp.broadcast_to(start[:, None], (b, max_steps + 1, 2))
+    vis0 = jnp.zeros((b, h, w), bool).at[rows, start[:, 0], start[:, 1]].set(True)
+    stop0 = jnp.where(jnp.all(start == goal, -1), STOP_GOAL, 0).astype(jnp.int32)
 
-    def one(act, has, s, g):
-        h, w = act.shape
-        path0 = jnp.broadcast_to(s, (max_steps + 1, 2))
-        vis0 = jnp.zeros((h, w), bool).at[s[0], s[1]].set(True)
-        stop0 = jnp.where(jnp.all(s == g), STOP_GOAL, 0)
+    def cond(c):
+        return jnp.any(c[4] == 0)
 
-        def cond(c):
-            return c[4] == 0
+    def body(c):
+        t, pos, path, vis, stop = c
+        live = stop == 0
+        a = act[rows, pos[:, 0], pos[:, 1]]
+        stuck = ~has[rows, pos[:, 0], pos[:, 1]]
+        nxt = pos + mv[a]
+        loop = vis[rows, nxt[:, 0], nxt[:, 1]]  # a stuck problem's nxt may leave the map: clamped, and unused
+        move = live & ~stuck & ~loop
+        pos2 = jnp.where(move[:, None], nxt, pos)
+        t2 = t + move.astype(t.dtype)
+        path = path.at[rows, t2].set(pos2)  # a problem that does not move rewrites its current waypoint
+        vis = vis.at[rows, pos2[:, 0], pos2[:, 1]].set(True)
+        now = jnp.where(stuck, STOP_STUCK, jnp.where(loop, STOP_LOOP, jnp.where(jnp.all(pos2 == goal, -1), STOP_GOAL,
+                                                                                 jnp.where(t2 >= max_steps, STOP_CAP, 0))))
+        return t2, pos2, path, vis, jnp.where(live, now, stop)
 
-        def body(c):
-            t, pos, path, vis, stop = c
-            a = act[pos[0], pos[1]]
-            stuck = ~has[pos[0], pos[1]]
-            nxt = pos + mv[a]
-            loop = vis[nxt[0], nxt[1]]
-            move = ~stuck & ~loop
-            pos2 = jnp.where(move, nxt, pos)
-            path = jnp.where(move, path.at[t + 1].set(nxt), path)
-            vis = vis.at[pos2[0], pos2[1]].set(True)
-            t2 = t + move.astype(t.dtype)
-            stop = jnp.where(
-                stuck, STOP_STUCK, jnp.where(loop, STOP_LOOP, jnp.where(jnp.all(pos2 == g), STOP_GOAL, jnp.where(t2 >= max_steps, STOP_CAP, 0)))
-            )
-            return t2, pos2, path, vis, stop
-
-        t, pos, path, vis, stop = jax.lax.while_loop(cond, body, (jnp.int32(0), s, path0, vis0, stop0))
-        n = t + 1
-        last = path[t]
-        path = jnp.where((jnp.arange(max_steps + 1) < n)[:, None], path, last)
-        return path, n, vis, t, stop
-
-    return jax.vmap(one)(act, has, start, goal)
+    t, pos, path, vis, stop = jax.lax.while_loop(cond, body, (jnp.zeros(b, jnp.int32), start, path0, vis0, stop0))
+    n = t + 1
+    last = path[rows, t]
+    path = jnp.where((jnp.arange(max_steps + 1) < n[:, None])[..., None], path, last[:, None])
+    return path, n, vis, t, stop
 
 
 class LearnedPlanner:
@@ -95,7 +99,9 @@ class LearnedPlanner:
 
     Args:
       name: planner name.
-      model: an ``nnx`` module ``model(occupancy, goal) -> logits[B, H, W, K]``.
+      model: an ``nnx`` module ``model(occupancy, goal) -> logits[B, H, W, K]``; its
+        ``model.infer(occupancy, goal)``, where it has one (VIN, GPPN), gives the same logits
+        faster and is what the planner runs.
       config: its :class:`pbjax.nets.NetworkConfig` (model config, the movement model it was
         trained under, step cap; ``TrainConfig.network``).
       max_steps: fixed step cap; default ``ceil(config.max_steps_factor * (H + W))``.
@@ -122,13 +128,14 @@ class LearnedPlanner:
         self.max_steps = None if max_steps is None else int(max_steps)
         self.batch_size = int(batch_size)
         graphdef, state = nnx.split(model)
-        self._params = state
+        self._graphdef, self._params = graphdef, state
 
         movement = config.movement
 
         @jax.jit
         def forward(state, occ, goal):
-            logits = nnx.merge(graphdef, state)(occ, goal)
+            net = nnx.merge(graphdef, state)
+            logits = net.infer(occ, goal) if hasattr(net, "infer") else net(occ, goal)  # infer: the same logits, faster
             return logits, legal_moves(occ, movement=movement)
 
         self._forward = forward
