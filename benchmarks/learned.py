@@ -4,7 +4,11 @@ Prints, per planner, the compile time (first call) apart from the median over ``
 timed ``plan`` calls (network forward pass in batches + batched greedy rollout, after
 ``block_until_ready``) in ms per map, with the split between forward pass and rollout, and
 the success rate judged by ``pbjax.eval.metrics`` (never by the planner). The same-run
-baseline is ``astar`` on the same maps.
+baselines are ``astar`` on the same maps and, with ``--old`` (default on), the formulation
+the learned planners ran before ``infer`` and the batched rollout: the networks' training
+forward pass ``model(occupancy, goal)`` in the same batches and the per-problem ``vmap``-ed
+rollout loop (:func:`rollout_vmap`, kept here), timed in the same run and checked to give
+the same paths.
 
 Example::
 
@@ -15,9 +19,69 @@ Example::
 from __future__ import annotations
 
 import argparse
+from functools import partial
 
 import jax
+import jax.numpy as jnp
 import numpy as np
+
+
+@partial(jax.jit, static_argnames=("max_steps", "movement"))
+def rollout_vmap(logits, legal, start, goal, *, max_steps, movement):
+    """The learned planners' rollout before the batched loop: one ``while_loop`` per problem, ``vmap``-ed."""
+    from pbjax.planners.learned import STOP_CAP, STOP_GOAL, STOP_LOOP, STOP_STUCK
+
+    mv = jnp.asarray(movement.moves(2))
+    act = jnp.argmax(jnp.where(legal, logits, jnp.finfo(jnp.float32).min), -1)
+    has = jnp.any(legal, -1)
+
+    def one(act, has, s, g):
+        path0 = jnp.broadcast_to(s, (max_steps + 1, 2))
+        vis0 = jnp.zeros(act.shape, bool).at[s[0], s[1]].set(True)
+
+        def body(c):
+            t, pos, path, vis, stop = c
+            stuck = ~has[pos[0], pos[1]]
+            nxt = pos + mv[act[pos[0], pos[1]]]
+            loop = vis[nxt[0], nxt[1]]
+            move = ~stuck & ~loop
+            pos2 = jnp.where(move, nxt, pos)
+            path = jnp.where(move, path.at[t + 1].set(nxt), path)
+            vis = vis.at[pos2[0], pos2[1]].set(True)
+            t2 = t + move.astype(t.dtype)
+            stop = jnp.where(stuck, STOP_STUCK, jnp.where(loop, STOP_LOOP, jnp.where(
+                jnp.all(pos2 == g), STOP_GOAL, jnp.where(t2 >= max_steps, STOP_CAP, 0))))
+            return t2, pos2, path, vis, stop
+
+        stop0 = jnp.where(jnp.all(s == g), STOP_GOAL, 0)
+        t, pos, path, vis, stop = jax.lax.while_loop(lambda c: c[4] == 0, body, (jnp.int32(0), s, path0, vis0, stop0))
+        path = jnp.where((jnp.arange(max_steps + 1) < t + 1)[:, None], path, path[t])
+        return path, t + 1, vis, t, stop
+
+    return jax.vmap(one)(act, has, start, goal)
+
+
+def old_policy(planner, problems):
+    """``planner.policy`` with the networks' training forward pass (``model(occupancy, goal)``)."""
+    from flax import nnx
+
+    from pbjax.grid.legal import legal_moves
+
+    if not hasattr(planner, "_old_forward"):
+        graphdef = planner._graphdef
+        planner._old_forward = jax.jit(lambda st, o, g: (nnx.merge(graphdef, st)(o, g), legal_moves(o, movement=planner.movement)))
+    b, bs = problems.batch_size, planner.batch_size
+    outs = []
+    for lo in range(0, b, bs):
+        chunk = problems[lo : lo + bs]
+        occ, goal = chunk.occupancy, chunk.goal
+        n = occ.shape[0]
+        if n < bs and b > bs:
+            occ = jnp.concatenate([occ, jnp.repeat(occ[:1], bs - n, 0)])
+            goal = jnp.concatenate([goal, jnp.repeat(goal[:1], bs - n, 0)])
+        lg, lm = planner._old_forward(planner._params, occ, goal)
+        outs.append((lg[:n], lm[:n]))
+    return jnp.concatenate([o[0] for o in outs]), jnp.concatenate([o[1] for o in outs])
 
 
 def main(argv=None) -> int:
@@ -28,7 +92,10 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-size", type=int, default=64, help="maps per forward pass (default 64)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-old", dest="old", action="store_false", help="skip the old formulation's same-run timing")
     args = ap.parse_args(argv)
+    if args.n < 1 or args.batch_size < 1 or args.repeats < 1:
+        ap.error(f"--n, --batch-size, --repeats: expected integers >= 1, got {args.n}, {args.batch_size}, {args.repeats}")
 
     from pbjax import eval as ev
     from pbjax import planners as registry
@@ -65,6 +132,27 @@ def main(argv=None) -> int:
         per = ", ".join(f"{f} {100 * ok[fam == i].mean():.1f}" for i, f in enumerate(families))
         print(f"  {name:<6} {1e3 * t_plan / b:9.3f} ms/map (forward {1e3 * t_fwd / b:.3f} + rollout {1e3 * t_roll / b:.3f}; "
               f"first call incl. compile {first:.1f} s) = {t_plan / t_base:.1f}x astar | success {100 * ok.mean():.1f} % ({per})")
+        if args.old:
+            old_logits, _ = jax.block_until_ready(old_policy(p, problems))  # compiles
+            # the old and new forward passes alternately, so a change in the shared machine's load hits both
+            ts_old, ts_new = [], []
+            for _ in range(args.repeats):
+                ts_old.append(median_seconds(lambda: old_policy(p, problems), 1))
+                ts_new.append(median_seconds(lambda: p.policy(problems), 1))
+            t_ofwd, t_fwd = float(np.median(ts_old)), float(np.median(ts_new))
+
+            def old_roll():
+                return rollout_vmap(old_logits, legal, problems.start, problems.goal, max_steps=cap, movement=p.movement)
+
+            jax.block_until_ready(old_roll())
+            t_oroll = median_seconds(old_roll, args.repeats)
+            o_path, o_n = (np.asarray(a) for a in old_roll()[:2])
+            same = np.array_equal(o_path, np.asarray(res.path)) and np.array_equal(o_n, np.asarray(res.path_len))
+            t_old = t_ofwd + t_oroll
+            print(f"  {name + '-old':<10} {1e3 * t_old / b:9.3f} ms/map (forward {1e3 * t_ofwd / b:.3f} + rollout "
+                  f"{1e3 * t_oroll / b:.3f}; new forward timed alternately with it {1e3 * t_fwd / b:.3f}) | "
+                  f"new/old: forward {t_fwd / t_ofwd:.3f}, rollout {t_roll / t_oroll:.3f}, "
+                  f"forward+rollout {(t_fwd + t_roll) / t_old:.3f} | same paths: {same}")
     return 0
 
 

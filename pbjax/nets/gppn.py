@@ -179,9 +179,14 @@ class GPPN(nnx.Module):
         nb = neighbours(d, self.moves)  # off-map moves are illegal: masked later
         return -(self.cost_scale[...] * jnp.asarray(self.step_cost, jnp.float32) + nb)
 
-    def infer(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
+    def infer(self, occupancy: jax.Array, goal: jax.Array, *, chunk: int = 4) -> jax.Array:
         """The logits of ``__call__`` (no ``steps``), equal up to float rounding, computed
         faster: for inference (``legal_reads`` models run ``__call__``).
+
+        The batch runs ``chunk`` maps at a time (``lax.map``; the last chunk padded with
+        copies of the first map), so a step's state and gates stay small enough for the
+        cache: on 64x64 maps with 16 hidden channels, 4 maps a chunk took 0.45-0.6x the time
+        per map of one 30-map chunk.
 
         The state is held channels-outermost, ``h, c: [hidden, B, H, W]``. The recurrence
         conv of ``[h, map]`` splits into the map channels' part (fixed: one conv before the
@@ -194,6 +199,18 @@ class GPPN(nnx.Module):
         """
         if self.legal_reads:
             return self(occupancy, goal)
+        bsz = occupancy.shape[0]
+        if bsz > chunk:
+            n_chunks = -(-bsz // chunk)
+            pad = n_chunks * chunk - bsz
+            occ = jnp.concatenate([occupancy, jnp.repeat(occupancy[:1], pad, 0)]) if pad else occupancy
+            gl = jnp.concatenate([goal, jnp.repeat(goal[:1], pad, 0)]) if pad else goal
+            out = jax.lax.map(lambda a: self._infer(*a), (occ.reshape((n_chunks, chunk) + occ.shape[1:]), gl.reshape(n_chunks, chunk, 2)))
+            return out.reshape((n_chunks * chunk,) + out.shape[2:])[:bsz]
+        return self._infer(occupancy, goal)
+
+    def _infer(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
+        """:meth:`infer` on one chunk."""
         x = grid_inputs(occupancy, goal)
         hid = self.hid(x)
         cbhw = lambda a: jnp.transpose(a, (3, 0, 1, 2))  # noqa: E731

@@ -106,8 +106,12 @@ def test_infer_gives_the_training_forward_pass_logits(make):
     occ = jnp.asarray(rng.random((3, 9, 11)) < 0.3)
     goal = jnp.asarray([[2, 5], [0, 0], [8, 10]])
     want = np.asarray(nnx.jit(lambda m, o, g: m(o, g))(m, occ, goal))
+    tol = 1e-5 * np.abs(want[np.abs(want) < 1e5]).max()
     got = np.asarray(nnx.jit(lambda m, o, g: m.infer(o, g))(m, occ, goal))
-    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5 * np.abs(want[np.abs(want) < 1e5]).max())
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=tol)
+    if isinstance(m, GPPN):  # chunks of 2 maps, the last one padded
+        got = np.asarray(nnx.jit(lambda m, o, g: m.infer(o, g, chunk=2))(m, occ, goal))
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=tol)
 
 
 def _shipped_against_reference(name, n, maps=None):
