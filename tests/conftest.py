@@ -18,12 +18,6 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
-# XLA's CPU backend at LLVM -O0: the tests' arrays are small, so compiling dominates, and -O0
-# compiles the training steps in about half the CPU time (IEEE semantics are the same at every
-# level). A user's own XLA_FLAGS level wins.
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
-
 import pytest  # noqa: E402
 
 from pbjax.data import data_dir  # noqa: E402
