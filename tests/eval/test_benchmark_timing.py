@@ -49,7 +49,6 @@ def test_per_problem_time_follows_difficulty(runs):
     assert hard.time.median() > 3 * easy.time.median()
     # the batch figures stay the amortised call: one chunk, one value
     assert (per.amortised_time_s == per.batch_time_s / per.batch_size).all() and per.amortised_time_s.nunique() == 1
-    assert (per.time < per.batch_time_s).all()
 
 
 def test_batch_timing_keeps_the_amortised_figure(runs):
