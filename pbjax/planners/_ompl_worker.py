@@ -154,6 +154,7 @@ def _motion_validator_class():
                 self.free3 = grid.segment_free3
                 self.budget = budget
                 self.record = record  # endpoints of every successful check, while not None
+                self.on_edge = None  # called with the endpoints of every successful check
 
             def checkMotion(self, s1, s2):
                 self.budget.tick()
@@ -163,8 +164,11 @@ def _motion_validator_class():
                 else:
                     m = (s1[0], s1[1], s1[2], s2[0], s2[1], s2[2])
                     ok = self.free3(*m)
-                if ok and self.record is not None:
-                    self.record.append(m)
+                if ok:
+                    if self.record is not None:
+                        self.record.append(m)
+                    if self.on_edge is not None:
+                        self.on_edge(m)
                 return ok
 
         _MV = ExactMotionValidator
@@ -338,13 +342,19 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
         getattr(planner, setters[k][0])(v)
     ss.setPlanner(planner)
     ss.setup()
+    stepped = spec.ompl_class in STEPPED_ROADMAPS
+    if stepped:
+        import scipy.sparse.csgraph  # noqa: F401  (for _grow_roadmap's query; loaded before the clock starts)
     # Only C++ conditions here (see _Budget); the iteration cap trips `ptc` from the callbacks.
     ptc = ob.timedPlannerTerminationCondition(spec.time_limit) if spec.time_limit is not None else ob.plannerNonTerminatingCondition()
     if spec.mode == "first":
         ptc = ob.plannerOrTerminationCondition(ptc, ob.exactSolnPlannerTerminationCondition(ss.getProblemDefinition()))
     budget.ptc = ptc
     t0 = time.perf_counter()
-    status = ss.solve(ptc)
+    if stepped:
+        geo_stepped, status = _grow_roadmap(ob, og, spec, ss, planner, mv, ptc, start, goal, nd)
+    else:
+        status = ss.solve(ptc)
     solve_time = time.perf_counter() - t0
     heap1 = heap_bytes()  # the planner and its tree / roadmap are alive until the `del` below
     hit_iterations = budget.tripped
@@ -353,18 +363,24 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
     iterations = budget.count
     budget.ptc = None
     pdef = ss.getProblemDefinition()
-    exact = bool(pdef.hasExactSolution())
-    approximate = bool(pdef.hasApproximateSolution()) and not exact
+    if stepped:
+        exact, approximate = geo_stepped is not None, False
+    else:
+        exact = bool(pdef.hasExactSolution())
+        approximate = bool(pdef.hasApproximateSolution()) and not exact
     simplified = interpolated = False
     simplify_time = 0.0
     path = np.zeros((0, nd))
     if exact or approximate:
         if exact and spec.simplify:
             t1 = time.perf_counter()
-            ss.simplifySolution(0.0)
+            if stepped:
+                ss.getPathSimplifier().simplifyMax(geo_stepped)
+            else:
+                ss.simplifySolution(0.0)
             simplify_time = time.perf_counter() - t1
             simplified = True
-        geo = ss.getSolutionPath()
+        geo = geo_stepped if stepped else ss.getSolutionPath()
         if spec.interpolate is not False:
             if spec.interpolate is True:
                 geo.interpolate()
@@ -386,6 +402,7 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
     status_code = int(status)
     # Release in dependency order: nothing may keep the Python motion validator alive past
     # the SpaceInformation that holds it (that is what nanobind would report as a leak).
+    geo_stepped = None
     del ptc, status, pdef, planner, ss, s_state, g_state, objective
     del mv, valid, si, space, bounds
     return {
@@ -407,6 +424,88 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
         "edge_a": ea,
         "edge_b": eb,
     }
+
+
+# Roadmap planners whose OMPL ``solve`` is not reproducible: it grows the roadmap in the
+# calling thread while a second thread polls for a solution every millisecond (so where the
+# growth stops depends on the clock), and it alternates sampling with random-walk expansion
+# by wall-clock time (``magic::ROADMAP_BUILD_TIME``). The adapter grows their roadmaps
+# itself instead (:func:`_grow_roadmap`), in one thread, by sampling only.
+STEPPED_ROADMAPS = ("PRM", "PRMstar")
+
+
+def _grow_roadmap(ob, og, spec: Spec, ss, planner, mv, ptc, start, goal, nd: int):
+    """Grow a PRM / PRM* roadmap reproducibly; the solution path (``PathGeometric`` or None)
+    and the OMPL status code.
+
+    One ``solve`` with an already-terminated condition adds the start and goal milestones
+    (PRM's own code, which returns at once), then ``growRoadmapPtc`` samples milestones and
+    connects each to its neighbours (k nearest for PRM, k log n for PRM*), all in this
+    thread. Every successful connection (a successful motion check, exactly when PRM adds
+    an edge) joins two components of a union-find kept here; in ``mode="first"`` the growth
+    stops after the milestone that joins the start's and the goal's components, otherwise at
+    the iteration budget or the time limit. The path is the shortest start-goal path on the
+    final roadmap (Dijkstra over the planner data, edge cost the Euclidean length, which is
+    the cost PRM's own query minimises). With the same seed and no time limit hit, the same
+    roadmap and path result, whatever the load.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    done = ob.plannerAlwaysTerminatingCondition() if hasattr(ob, "plannerAlwaysTerminatingCondition") else None
+    if done is None:
+        done = ob.plannerNonTerminatingCondition()
+        done.terminate()
+    ss.solve(done)  # adds the start and goal milestones, grows nothing
+    s_key = tuple(float(v) for v in start)
+    g_key = tuple(float(v) for v in goal)
+    parent: dict = {}
+
+    def find(x):
+        root = x
+        while parent.get(root, root) != root:
+            root = parent[root]
+        while parent.get(x, x) != root:
+            parent[x], x = root, parent[x]
+        return root
+
+    connected = [False]
+    first = spec.mode == "first"
+
+    def on_edge(m) -> None:
+        a, b = find(tuple(m[:nd])), find(tuple(m[nd:]))
+        if a != b:
+            parent[a] = b
+            if find(s_key) == find(g_key):
+                connected[0] = True
+                if first:
+                    ptc.terminate()  # checked by growRoadmap after this milestone's connections
+
+    mv.on_edge = on_edge
+    if not (first and np.array_equal(start, goal)):
+        planner.growRoadmapPtc(ptc)
+    mv.on_edge = None
+    verts, ia, ib = _planner_data(ob, ss.getSpaceInformation(), ss, nd)
+    hit = [i for i, v in enumerate(map(tuple, verts)) if v == s_key], [i for i, v in enumerate(map(tuple, verts)) if v == g_key]
+    geo = None
+    if hit[0] and hit[1]:
+        si_, gi = hit[0][0], hit[1][0]
+        w = np.linalg.norm(verts[ia] - verts[ib], axis=1)
+        g = coo_matrix((w, (ia, ib)), shape=(len(verts), len(verts))).tocsr()
+        dist, pred = dijkstra(g, directed=False, indices=si_, return_predecessors=True)
+        if np.isfinite(dist[gi]):
+            order = [gi]
+            while order[-1] != si_:
+                order.append(int(pred[order[-1]]))
+            si = ss.getSpaceInformation()
+            geo = og.PathGeometric(si)
+            state = si.allocState()
+            for i in reversed(order):
+                for k in range(nd):
+                    state[k] = float(verts[i, k])
+                geo.append(state)
+    status = ob.PlannerStatus(ob.PlannerStatus.EXACT_SOLUTION if geo is not None else ob.PlannerStatus.TIMEOUT)
+    return geo, status
 
 
 def _recorded_tree(nd: int, roots, motions: list, valid_states: list, start, goal):

@@ -63,9 +63,12 @@ in the worker immediately before building problem ``i``'s space, planner and sam
 problem is solved start to finish by one process, so its random stream depends on its seed
 only, whichever worker runs it and whatever ran there before. Same seed gives the same path
 whenever the run is not cut by the clock (``extras["hit_time_limit"]`` False), which the
-default iteration budget ensures for the single-threaded planners. Planners that grow their
-roadmap in a second thread (PRM, PRM*) race that thread against the solving thread and are
-not reproducible.
+default iteration budget ensures. OMPL's own ``PRM::solve`` (PRM, PRM*) is not reproducible
+(a second thread polls for a solution every millisecond while the roadmap grows, and growth
+alternates with random-walk expansion by wall-clock time), so the adapter grows those
+roadmaps itself in one thread, by sampling only, and stops after the milestone that joins the
+start's and the goal's components (``mode="first"``) or at the budget; the path is the
+shortest start-goal path on the roadmap (see ``_ompl_worker._grow_roadmap``).
 
 Parallelism: problems are sent in chunks to a :class:`concurrent.futures.Executor`: the one
 given to ``plan(..., executor=)`` or ``make(..., executor=)``, else a process pool over

@@ -225,7 +225,7 @@ def test_simplify_and_interpolate_are_recorded_and_legal():
 
 
 # ------------------------------------------------------------------ seeds and parallelism
-@pytest.mark.parametrize("name", ["rrt", "rrt_connect", "rrt_star", "kpiece1", "sprm_ompl", "rt_ompl"])
+@pytest.mark.parametrize("name", ["rrt", "rrt_connect", "rrt_star", "kpiece1", "prm", "prm_star", "sprm_ompl", "rt_ompl"])
 def test_same_seed_same_path(name):
     occ, p = _easy()
     pl = make(name, time_limit=1.0, workers=1)
