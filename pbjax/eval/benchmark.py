@@ -56,7 +56,7 @@ from pbjax.progress import Progress
 from pbjax.timing import timed
 from pbjax.types import PER_PROBLEM, Problems, validate_problems, validate_result
 
-__all__ = ["benchmark", "resolve_planners", "Progress", "RESULT_COLUMNS", "TIME_KINDS", "MEMORY_KINDS", "TIMINGS"]
+__all__ = ["benchmark", "check_out", "resolve_planners", "Progress", "RESULT_COLUMNS", "TIME_KINDS", "MEMORY_KINDS", "TIMINGS"]
 
 # columns added after the first results format, in the order they came; chunk files that end
 # before either group are still read (the missing columns filled, see _fill_added)
@@ -262,7 +262,8 @@ class _Runner:
                 try:
                     self._cache[lk] = _Compiled(self.planner, key, problems)
                     compile_s = self._cache[lk].compile_s
-                except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError, jax.errors.TracerBoolConversionError):
+                except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError, jax.errors.TracerBoolConversionError,
+                        jax.errors.UnexpectedTracerError):  # e.g. sprm's plan splits large batches over host threads
                     self.jax = False  # a host-side planner that was not declared as such
             if self.jax:
                 return self._cache[lk], compile_s, self._cache[lk].memory_mb
@@ -600,6 +601,35 @@ def _upgrade_config(old: dict, runners, nd: int) -> dict:
         old["movement"] = {label: {"judged": judged, "planner": own.get(label)} for label in old.get("planners", [])}
     old.setdefault("timing", "batch")
     return old
+
+
+def check_out(out, **expected) -> None:
+    """Checks, before any maps are loaded or planned, that folder ``out`` is empty of results
+    or holds those of a run with the ``expected`` manifest config entries (e.g.
+    ``planners=[...]``, ``trials=1``, ``timing="batch"``; ``generator={...}`` compares only the
+    keys given). :func:`benchmark` checks the whole config again when it starts.
+
+    Raises:
+      ValueError naming ``out``, the manifest and the entry that differs.
+    """
+    path = Path(out) / "manifest.json"
+    if not path.exists():
+        return
+    try:
+        old = json.loads(path.read_text()).get("config") or {}
+    except (OSError, ValueError, AttributeError) as e:
+        raise ValueError(f"out: {str(out)!r} holds a manifest that cannot be read ({path}: {e}); pick another folder or delete it") from None
+    old.setdefault("timing", "batch")
+    for k, want in expected.items():
+        have = old.get(k)
+        if isinstance(want, Mapping) and isinstance(have, Mapping):
+            diff = {j: (have.get(j), v) for j, v in json.loads(json.dumps(want, default=str)).items() if have.get(j) != v}
+        else:
+            want_j = json.loads(json.dumps(want, default=str))
+            diff = {} if have == want_j else {k: (have, want_j)}
+        if diff:
+            said = "; ".join(f"{j}: {a!r} there, {b!r} now" for j, (a, b) in diff.items())
+            raise ValueError(f"out: {str(out)!r} holds results of a different run ({path}: {said}); pick another folder or delete it")
 
 
 def _manifest(out: Path, config: dict, runners, nd: int) -> None:

@@ -141,6 +141,14 @@ def _check(args):
     else:
         nd = len(args.shape) if args.shape else args.dims
     planners = _make_planners(names, options, nd)
+    from pbjax.eval.benchmark import check_out
+
+    settings = {"maps": [str(m) for m in args.maps], "n": args.n} if args.maps else {"n_per_family": args.n}
+    settings.update(pairs=args.pairs, planner_options=options)
+    try:  # a folder holding another run is refused before the maps load
+        check_out(out, planners=names, trials=args.trials, timing=args.timing, generator=settings)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     return out, files, planners, options
 
 

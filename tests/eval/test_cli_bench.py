@@ -231,3 +231,26 @@ def test_timing_reaches_the_benchmark(dao, tmp_path, captured, capsys):
     with pytest.raises(SystemExit) as e:
         main(argv + ["--timing", "sometimes"])
     assert e.value.code == 2 and "--timing" in capsys.readouterr().err
+
+
+def test_an_out_folder_of_another_run_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "res"
+    base = ["bench", "--families", "uniform", "--n", "2", "--shape", "16x16", "--quiet", "--no-plots", "--out", str(out)]
+    assert main(base + ["--planners", "dijkstra"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())["config"]
+    assert manifest["planners"] == ["dijkstra"]
+
+    def boom(*a, **k):
+        raise AssertionError("work started before the arguments were checked")
+
+    monkeypatch.setattr(pbjax.eval, "benchmark", boom)
+    monkeypatch.setattr(pbjax.eval, "generate_families", boom)
+    for extra, said in [(["--planners", "astar"], "planners"), (["--planners", "dijkstra", "--trials", "2"], "trials"),
+                        (["--planners", "dijkstra", "--n", "3"], "n_per_family"),
+                        (["--planners", "dijkstra", "--option", "dijkstra.connectivity=4"], "planner_options")]:
+        with pytest.raises(SystemExit) as e:
+            main(base[:3] + base[5:] + extra if "--n" in extra else base + extra)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and "different run" in err and said in err and str(out) in err, err
+    with pytest.raises(AssertionError, match="work started"):  # the same run again may resume
+        main(base + ["--planners", "dijkstra"])
