@@ -8,8 +8,9 @@ planner's median wall time to the numba A*'s (``benchmarks/numba_astar.py``: one
 heuristic, the same movement model, and the same output: paths, closed sets, expansions) and to
 ``dijkstra``'s. Ratios survive a noisy, shared CPU better than the times.
 
-Planner names: any registered planner, plus ``astar_jax`` (``astar`` forced onto its JAX
-kernel, ``impl="jax"``; ``astar`` itself runs the compiled kernel on the CPU) and ``numba``
+Planner names: any registered planner, plus ``astar_jax`` and ``dijkstra_jax`` (``astar`` /
+``dijkstra`` forced onto their JAX kernels, ``impl="jax"``; ``astar`` and ``dijkstra`` run the
+compiled search kernel on the CPU) and ``numba``
 (the baseline; needs the ``bench`` extra: ``pip install -e '.[bench]'``).
 
 Map sets (fixed seed): ``--n`` maps per family (uniform / block / house) at ``--shape``
@@ -40,7 +41,7 @@ from pbjax.maps.io.common import stack_problems
 from pbjax.timing import time_calls
 
 FAMILIES = ("uniform", "block", "house")
-EXTRA = ("astar_jax", "numba")
+EXTRA = ("astar_jax", "dijkstra_jax", "numba")
 
 
 def problems_for(key, n, shape, families=FAMILIES):
@@ -63,7 +64,7 @@ def planner_fn(name, problems):
             return out["expansions"], out["path_len"]
 
         return run
-    p = planners.make("astar", impl="jax") if name == "astar_jax" else planners.make(name)
+    p = planners.make(name[: -len("_jax")], impl="jax") if name.endswith("_jax") else planners.make(name)
 
     def run():
         r = p.plan(jax.random.key(0), problems)
@@ -96,7 +97,7 @@ def main(argv=None):
     ap.add_argument("--n3d", type=int, default=0, help="3D maps per family")
     ap.add_argument("--shape3d", type=str, default="28x28x28")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--planners", type=str, default="astar,astar_jax,dijkstra,numba")
+    ap.add_argument("--planners", type=str, default="astar,astar_jax,dijkstra,dijkstra_jax,numba")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     names = [s for s in args.planners.split(",") if s]

@@ -472,8 +472,10 @@ def _cpu_only() -> bool:
         return False
 
 
-def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len: int, threads: int) -> KernelOutput:
-    """The compiled kernel: one FFI custom call for the whole batch (CPU only)."""
+def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len: int, threads: int, heuristic: bool = True) -> KernelOutput:
+    """The compiled kernel: one FFI custom call for the whole batch (CPU only); with
+    ``heuristic=False`` it is Dijkstra's search from the start (h = 0), stopping when the goal is
+    settled."""
     nd = start.shape[-1]
     lead = start.shape[:-1]
     out = (
@@ -493,6 +495,7 @@ def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len:
         corner_cutting=bool(movement.corner_cutting),
         unit_cost=bool(movement.unit_cost),
         threads=int(threads),
+        heuristic=bool(heuristic),
     )
     return KernelOutput(path, n, visited, expansions, {"cost": cost, "truncated": truncated})
 

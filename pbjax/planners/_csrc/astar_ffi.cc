@@ -9,7 +9,10 @@
 //   without corner cutting a move needs every cell of its sub-box free, with it only the
 //   target; outside the map is blocked. Step cost float32(Euclidean length), or 1.
 // - Heuristic: the float32 expression of astar.heuristic, evaluated in the same order (this
-//   file is compiled with -ffp-contract=off so no multiply-add is fused).
+//   file is compiled with -ffp-contract=off so no multiply-add is fused); with the attribute
+//   heuristic=false it is 0, and the search is Dijkstra's from the start (pbjax.planners.dijkstra),
+//   run on a bucket queue instead of the heap (see SolveOne): the same costs and closed set as
+//   the heap with h = 0 (where two parents give a cell exactly the same cost, either may be kept).
 // - g accumulates in float32; f = g + h in float32; a cell is reopened never (consistent h);
 //   a shorter path to an open cell lowers its key (here: a new heap entry; the old one is
 //   skipped when popped).
@@ -208,6 +211,8 @@ struct Scratch {
   std::vector<int8_t> parent;
   std::vector<int32_t> trace;
   Heap heap;
+  std::vector<int32_t> bucket[3];  // Dijkstra: cells with floor(g) = k, k + 1, k + 2 (a ring)
+  std::vector<std::pair<float, int32_t>> ordered;  // the goal's bucket, sorted by (g, cell)
 };
 
 struct Batch {
@@ -221,6 +226,7 @@ struct Batch {
   float* cost;
   bool* truncated;
   int64_t max_len;
+  bool heuristic;  // false: h = 0 (Dijkstra)
 };
 
 template <int ND>
@@ -283,24 +289,87 @@ void SolveOne(const Geometry<ND>& geo, const Batch& io, int64_t b, Scratch& sc) 
   if (inside(s) && inside(t) && (state[sflat] & kFree) && (state[gflat] & kFree)) {
     float* g = sc.g.data();
     int8_t* parent = sc.parent.data();
-    Heap& heap = sc.heap;
-    heap.clear();
     int32_t ad[ND], cu[ND];
-    for (int a = 0; a < ND; ++a) ad[a] = std::abs(s[a] - t[a]);
-    const float hs = geo.Heuristic(ad);
-    g[sflat] = 0.0f;
-    state[sflat] |= kSeen;
-    heap.push({hs, hs, sflat});
-    while (!heap.empty()) {
-      const int32_t u = heap.pop().idx;
-      if (state[u] & kClosed) continue;  // an entry left behind by a lowered key
+    // settles cell u: marks it closed and visited, counts it; true when u is the goal
+    auto settle = [&](int32_t u) {
       state[u] |= kClosed;
       ++expansions;
       decode(u, cu);
       int64_t vi = 0;
       for (int a = 0; a < ND; ++a) vi = vi * geo.dims[a] + cu[a];
       vis[vi] = true;
-      if (u == gflat) {
+      return u == gflat;
+    };
+    if (!io.heuristic) {
+      // Dijkstra on a bucket queue (Dial / Dinitz): bucket k holds the open cells with
+      // floor(g) = k. Every step costs at least 1, so when bucket k is reached no cell of it
+      // can still be lowered (a lower path would come through a cell with g < k, all settled)
+      // and its cells may be settled in any order; new entries land in buckets k + 1 or
+      // k + 2 (steps cost at most sqrt(3) < 2), so three buckets in a ring suffice. The heap
+      // with h = 0 settles cells by (g, cell index); the closed set depends on that order only in
+      // the goal's bucket (which cells come before the goal), and that one bucket is sorted.
+      // Costs are the same float32 minima over the same settled predecessors; of two parents
+      // that give a cell exactly the same cost the first settled is kept.
+      for (auto& q : sc.bucket) q.clear();
+      g[sflat] = 0.0f;
+      state[sflat] |= kSeen;
+      sc.bucket[0].push_back(sflat);
+      int64_t pending = 1;
+      for (int64_t k = 0; pending > 0 && !found; ++k) {
+        std::vector<int32_t>& cur = sc.bucket[k % 3];
+        const bool goal_here = (state[gflat] & kSeen) && static_cast<int64_t>(g[gflat]) == k;
+        if (goal_here) {  // settle in heap order up to the goal, then stop
+          sc.ordered.clear();
+          for (int32_t u : cur)
+            if (!(state[u] & kClosed)) sc.ordered.push_back({g[u], u});
+          std::sort(sc.ordered.begin(), sc.ordered.end());
+          for (const auto& e : sc.ordered) {
+            if (state[e.second] & kClosed) continue;  // listed twice (lowered within the bucket)
+            if (settle(e.second)) {
+              found = true;
+              break;
+            }
+          }
+          break;
+        }
+        // index loop: settling a cell appends to other buckets only, never to this one
+        for (size_t i = 0; i < cur.size(); ++i) {
+          const int32_t u = cur[i];
+          if (state[u] & kClosed) continue;  // left behind by a lowered key
+          settle(u);
+          uint32_t mask = 0;
+          for (int64_t j = 0; j < nh; ++j) mask |= static_cast<uint32_t>(state[u + geo.nbr[j]] & kFree) << j;
+          const float gu = g[u];
+          for (int64_t kk = 0; kk < K; ++kk) {
+            const uint32_t need = geo.need[kk];
+            if ((mask & need) != need) continue;
+            const int32_t v = u + geo.off[kk];
+            const uint8_t sv = state[v];
+            if (sv & kClosed) continue;
+            const float ng = gu + geo.cost[kk];
+            if ((sv & kSeen) && !(ng < g[v])) continue;
+            g[v] = ng;
+            parent[v] = static_cast<int8_t>(kk);
+            state[v] = sv | kSeen;
+            sc.bucket[static_cast<int64_t>(ng) % 3].push_back(v);
+            ++pending;
+          }
+        }
+        pending -= static_cast<int64_t>(cur.size());
+        cur.clear();
+      }
+    } else {
+    Heap& heap = sc.heap;
+    heap.clear();
+    for (int a = 0; a < ND; ++a) ad[a] = std::abs(s[a] - t[a]);
+    const float hs = io.heuristic ? geo.Heuristic(ad) : 0.0f;
+    g[sflat] = 0.0f;
+    state[sflat] |= kSeen;
+    heap.push({hs, hs, sflat});
+    while (!heap.empty()) {
+      const int32_t u = heap.pop().idx;
+      if (state[u] & kClosed) continue;  // an entry left behind by a lowered key
+      if (settle(u)) {
         found = true;
         break;
       }
@@ -318,10 +387,14 @@ void SolveOne(const Geometry<ND>& geo, const Batch& io, int64_t b, Scratch& sc) 
         g[v] = ng;
         parent[v] = static_cast<int8_t>(k);
         state[v] = sv | kSeen;
-        for (int a = 0; a < ND; ++a) ad[a] = std::abs(cu[a] + geo.mv[k * ND + a] - t[a]);
-        const float h = geo.Heuristic(ad);
+        float h = 0.0f;
+        if (io.heuristic) {
+          for (int a = 0; a < ND; ++a) ad[a] = std::abs(cu[a] + geo.mv[k * ND + a] - t[a]);
+          h = geo.Heuristic(ad);
+        }
         heap.push({ng + h, h, v});
       }
+    }
     }
   }
 
@@ -396,7 +469,7 @@ ffi::Error AstarImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ff
                      ffi::ResultBuffer<ffi::F32> path, ffi::ResultBuffer<ffi::S32> path_len,
                      ffi::ResultBuffer<ffi::PRED> visited, ffi::ResultBuffer<ffi::S32> expansions,
                      ffi::ResultBuffer<ffi::F32> cost, ffi::ResultBuffer<ffi::PRED> truncated, int64_t connectivity,
-                     bool corner_cutting, bool unit_cost, int64_t threads) {
+                     bool corner_cutting, bool unit_cost, int64_t threads, bool heuristic) {
   const auto sd = start.dimensions(), od = occ.dimensions(), pd = path->dimensions();
   if (sd.size() < 1 || (sd.back() != 2 && sd.back() != 3))
     return ffi::Error::InvalidArgument("pbjax_astar: start must be int32[..., nd] with nd 2 or 3, got " + Dims(sd));
@@ -429,7 +502,7 @@ ffi::Error AstarImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ff
                                        std::to_string(nd) + "D");
   Batch io{occ.typed_data(),       start.typed_data(),      goal.typed_data(),       path->typed_data(),
            path_len->typed_data(), visited->typed_data(),   expansions->typed_data(), cost->typed_data(),
-           truncated->typed_data(), pd[pd.size() - 2]};
+           truncated->typed_data(), pd[pd.size() - 2], heuristic};
   if (batch == 0) return ffi::Error::Success();
   if (nd == 2)
     Solve<2>(spatial, batch, io, connectivity, corner_cutting, unit_cost, threads);
@@ -454,7 +527,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(PbjaxAstar, AstarImpl,
                                   .Attr<int64_t>("connectivity")
                                   .Attr<bool>("corner_cutting")
                                   .Attr<bool>("unit_cost")
-                                  .Attr<int64_t>("threads"));
+                                  .Attr<int64_t>("threads")
+                                  .Attr<bool>("heuristic"));
 
 // The Python module: registrations() -> {target name: PyCapsule of the handler}.
 static PyObject* Registrations(PyObject*, PyObject*) {
