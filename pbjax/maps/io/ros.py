@@ -44,6 +44,7 @@ __all__ = [
     "read_pgm",
     "read_map_image",
     "ros_values",
+    "ros_occupancy",
     "load_ros",
     "load_ros_problems",
     "ros_cell_to_world",
@@ -245,6 +246,19 @@ def ros_values(pixels, maxval: float, alpha, *, mode: str, negate: bool, occupie
     return v
 
 
+def ros_occupancy(values, *, unknown: str = "blocked") -> np.ndarray:
+    """Blocked cells of ROS OccupancyGrid values (``int[H, W]``): ``v >= 100`` is blocked,
+    ``v == 0`` free, and every other value (``-1`` unknown, ``1..99``) blocked or free by
+    ``unknown`` (``"blocked"`` or ``"free"``). Returns ``bool[H, W]``, True = blocked."""
+    if unknown not in ("blocked", "free"):
+        raise ValueError(f"unknown: expected 'blocked' or 'free', got {unknown!r}")
+    values = np.asarray(values)
+    blocked = values >= 100
+    if unknown == "blocked":
+        blocked |= values != 0
+    return blocked
+
+
 _REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
 
 
@@ -316,9 +330,7 @@ def load_ros(path, *, unknown: str = "blocked") -> tuple:
     pixels, maxval, alpha = read_map_image(meta["image"])
     values = ros_values(pixels, maxval, alpha, mode=meta["mode"], negate=meta["negate"],
                         occupied_thresh=meta["occupied_thresh"], free_thresh=meta["free_thresh"])
-    blocked = values >= 100
-    if unknown == "blocked":
-        blocked |= values != 0
+    blocked = ros_occupancy(values, unknown=unknown)
     meta.update(values=values, name=Path(path).stem, family="ros", yaml=str(path))
     return blocked, meta
 
