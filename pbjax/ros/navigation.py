@@ -73,8 +73,10 @@ class Navigator:
 
     Args:
       planner: a name of ``pbjax.planners.names()``.
-      planner_options: options for ``pbjax.planners.make`` (OMPL planners get ``workers=1``
-        and ``simplify=True`` unless given: one problem at a time, no zigzags to follow).
+      planner_options: options for ``pbjax.planners.make``. OMPL planners get
+        ``simplify=True`` (no zigzags to follow) and, unless ``executor`` or ``workers`` is
+        given, a worker pool of one process that this navigator owns: solves run outside the
+        calling process, and :meth:`close` stops the worker.
       inflation_radius: metres of clearance the path keeps from blocked cells (>= 0).
       unknown: ``"blocked"``, ``"free"`` or ``"cautious"`` (see the module docstring).
       seed: seed of the planners' keys (each plan folds in its number).
@@ -92,9 +94,14 @@ class Navigator:
             raise ValueError(f"inflation_radius: expected a finite number of metres >= 0, got {inflation_radius!r}")
         options = dict(planner_options or {})
         info = planners.info(planner)  # KeyError listing the registered names
+        self._pool = None
         if info.backend == "ompl":
-            options.setdefault("workers", 1)
             options.setdefault("simplify", True)
+            if "executor" not in options and "workers" not in options:
+                from pbjax.planners._procpool import WorkerPool
+
+                self._pool = WorkerPool(1)  # OMPL's native code runs outside the node's process
+                options["executor"] = self._pool
         self.name = planner
         self.options = options
         self.planner = planners.make(planner, **options)
@@ -200,8 +207,7 @@ class Navigator:
         return not continuous_path_is_legal(occ, cells)
 
     def close(self) -> None:
-        """Stops the OMPL worker processes this planner may have started."""
-        if self.planner.__class__.__module__.endswith("ompl"):
-            from pbjax.planners import ompl
-
-            ompl.shutdown_pools()
+        """Stops the OMPL worker process this navigator started (if any)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None

@@ -293,7 +293,8 @@ def run(args) -> int:
     rospy.init_node(args.node_name, anonymous=False)
     node = _Node(args, ros)
     rospy.on_shutdown(node.close)
-    rospy.loginfo(f"pbjax planner: ready: planner {node.nav.name} {node.nav.options or ''}, unknown cells {node.nav.unknown}, "
+    opts = {k: v for k, v in node.nav.options.items() if k != "executor"}
+    rospy.loginfo(f"pbjax planner: ready: planner {node.nav.name} {opts or ''}, unknown cells {node.nav.unknown}, "
                   f"inflation {node.nav.inflation_radius:g} m; waiting for /map, /odom and /move_base_simple/goal")
     rate = rospy.Rate(args.rate)
     try:

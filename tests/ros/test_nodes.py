@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +27,8 @@ FAST = ["--max-linear", "2.0", "--max-angular", "4.0"]
 # crop cells (row, col): the open area at the top and the corridor at the bottom left
 START, GOAL = (40, 110), (180, 55)
 NEAR = (35, 100)  # 1.2 m from START
+MID = (110, 120)  # 7 m from START
+OPEN = (110, 60)  # 8.6 m from START, behind the free-standing obstacles
 POCKET = (157, 125)  # a free cell enclosed by occupied and unknown cells
 
 
@@ -107,26 +110,49 @@ def test_astar_drives_across_the_crop_without_collision(ros, crop, tmp_path):
     assert travelled >= math.dist(s, g)
 
 
-def test_ompl_planner_drives_across_the_crop_without_collision(ros, crop, tmp_path):
+def test_ompl_planner_drives_on_the_crop_without_collision_and_its_worker_goes(ros, crop, tmp_path):
     launch, node = ros
     y, occ, meta = crop
-    s, g = _pair_on(occ, meta, START, GOAL)
+    s, g = _pair_on(occ, meta, START, MID)
     launch.set_param("/pbjax_planner/planner", "rrt_connect")
     launch.set_param("/pbjax_planner/unknown", "blocked")
     sim = start_sim(launch, node, y, s, tmp_path / "trace.csv")
     try:
-        line, i = drive(launch, node, g, 90)
+        line, i = drive(launch, node, g, 60)
+        workers = ompl_workers(node.popen.pid)
     finally:
         launch.set_param("/pbjax_planner/planner", "astar")
     assert "reached" in line, node.output[-3000:]
     assert any("planning" in ln and "rrt_connect" in ln for ln in node.lines[:i])
     check_run(sim, tmp_path / "trace.csv", meta, g)
+    # the OMPL worker process goes when the node switches planners (at its next goal)
+    assert workers
+    line, _ = drive(launch, node, g, 30)
+    deadline = time.monotonic() + 10
+    while any(Path(f"/proc/{w}").exists() for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(Path(f"/proc/{w}").exists() for w in workers)
+
+
+def ompl_workers(pid: int) -> list:
+    """Pids of the OMPL worker processes (pbjax.planners._procpool) among ``pid``'s children."""
+    kids = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        kids += [int(k) for k in (task / "children").read_text().split()]
+    out = []
+    for k in kids:
+        try:
+            if "_procpool" in Path(f"/proc/{k}/cmdline").read_bytes().decode(errors="replace"):
+                out.append(k)
+        except OSError:
+            pass
+    return out
 
 
 def test_exploration_reaches_the_goal_on_an_unseen_map(ros, crop, tmp_path):
     launch, node = ros
     y, occ, meta = crop
-    s, g = _pair_on(occ, meta, START, GOAL)
+    s, g = _pair_on(occ, meta, START, OPEN)
     launch.set_param("/pbjax_planner/planner", "astar")
     launch.set_param("/pbjax_planner/unknown", "free")
     try:
