@@ -240,12 +240,12 @@ class _Node:
         if self.need_plan:
             self.do_plan("new goal" if self.attempts == 0 and self.outcome is None else "retry")
         elif new_map and self.outcome is not None:
-            if self.nav.path_blocked(self.grid, self.outcome, self._source_index(), self.pose[:2], self.goal):
+            if now - self.last_plan >= self.args.replan_interval:
+                self.do_plan("new map")
+            elif self.nav.path_blocked(self.grid, self.outcome, self._source_index(), self.pose[:2], self.goal):
                 self.stop()
                 self.status("replanning: the new map blocks the path")
                 self.do_plan("path blocked")
-            elif now - self.last_plan >= self.args.replan_interval:
-                self.do_plan("new map")
         if self.goal is None or self.outcome is None:
             return
         cmd = self.follower.command(self.pose, self.track, self.index)
