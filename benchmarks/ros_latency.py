@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     grid = Grid(values=values, resolution=res, origin=origin)
     start_xy, goal_xy = grid.cell_to_world(START), grid.cell_to_world(GOAL)
     print(f"map: Willow Garage window {values.shape[0]} x {values.shape[1]} cells of {res} m; "
-          f"start {tuple(np.round(start_xy, 2))}, goal {tuple(np.round(goal_xy, 2))}; planner {args.planner}")
+          f"start ({start_xy[0]:.2f}, {start_xy[1]:.2f}), goal ({goal_xy[0]:.2f}, {goal_xy[1]:.2f}); planner {args.planner}")
 
     with Launch(tempfile.mkdtemp(prefix="pbjax-ros-bench-")) as launch:
         launch.start_master()

@@ -58,7 +58,8 @@ def run_plan(args) -> int:
     from pbjax import planners
     from pbjax.ros.navigation import UNKNOWN_MODES
 
-    _positive(args, ("max_linear", "max_angular", "lookahead", "goal_tolerance", "rate", "replan_interval", "stuck_timeout"))
+    _positive(args, ("max_linear", "max_angular", "lookahead", "goal_tolerance", "rate", "stuck_timeout"))
+    check_number(args.replan_interval, "--replan-interval", lo=0.0)
     check_number(args.inflation_radius, "--inflation-radius", lo=0.0)
     check_int(args.seed, "--seed", lo=0)
     check_int(args.plan_attempts, "--plan-attempts", lo=0)
