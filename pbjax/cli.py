@@ -181,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     eval_cli.add_parser(sub)
     train_cli.add_parser(sub)
+    from pbjax.ros import cli as ros_cli  # imports no ROS: rospy loads only when `pbjax ros ...` runs
+
+    ros_cli.add_parser(sub)
     return parser
 
 
