@@ -48,6 +48,12 @@ results do not depend on ``lanes``. One compile per (shape, movement model, opti
 size). The planner is a :class:`pbjax.planners.common.GridPlanner` around the kernel
 ``_astar_jit``, which picks the compiled kernel or the JAX one per platform.
 
+Trace (``trace=True``, off by default): ``extras["trace"]: int32[B, *S]``, the expansion step
+(0, 1, ...) at which each cell was taken off the open set, -1 for cells never expanded; so
+``trace >= 0`` is ``visited`` and its maximum is ``expansions - 1``. Both kernels record it (the
+compiled one through a second FFI target, ``pbjax_astar_trace``). Without it the planner runs
+the same compiled function as a planner made before the option existed.
+
 Costs: ``g`` is accumulated in float32 (relative error ~1e-7 per step). The path itself is a
 shortest path up to that rounding; sum its step lengths in float64 (``pbjax.moves.path_cost``)
 for an exact cost. ``extras["cost"]`` is that float32 ``g`` of the goal (the JAX kernel's value
@@ -60,7 +66,7 @@ import functools
 import importlib
 import math
 import warnings
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -72,6 +78,7 @@ from pbjax.grid.legal import outgoing_move_bits
 from pbjax.moves import MOVINGAI, MovementModel
 from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
+from pbjax.planners.trace import trace_option
 
 __all__ = ["astar", "heuristic"]
 
@@ -167,6 +174,9 @@ class _Search(NamedTuple):
       when the block has no open cell).
     bq: ``int32[L, nb]`` h-rank of that cell (meaningless where ``bf`` is inf).
     nxt: next problem of the queue to hand to a lane.
+    order: ``int32[B*size]`` expansion step of every closed cell (-1 elsewhere), or None when
+      no trace is recorded.
+    cnt: ``int32[L]`` expansions so far of each lane's problem, or None (no trace).
     """
 
     g: jax.Array
@@ -176,6 +186,8 @@ class _Search(NamedTuple):
     bf: jax.Array
     bq: jax.Array
     nxt: jax.Array
+    order: Optional[jax.Array] = None
+    cnt: Optional[jax.Array] = None
 
 
 def _start_blocks(lay: _Layout, c, p):
@@ -255,7 +267,11 @@ def _lane_step(lay: _Layout, c, st: _Search) -> _Search:
     g = st.g.at[gi].set(gval, mode="drop")
     key = st.key.at[gi].set(kval, mode="drop")
     parent = st.parent.at[gi[:, 1:-1]].set(jnp.broadcast_to(jnp.arange(K, dtype=jnp.int8), imp.shape), mode="drop")
-    return _Search(g, key, parent, newp, bf, bq, st.nxt + jnp.sum(finish).astype(jnp.int32))
+    order, cnt = st.order, st.cnt
+    if order is not None:  # the trace: the expansion step of u, counted per problem
+        order = order.at[gi[:, 0]].set(cnt, mode="drop")
+        cnt = jnp.where(finish, 0, cnt + expand.astype(jnp.int32))
+    return _Search(g, key, parent, newp, bf, bq, st.nxt + jnp.sum(finish).astype(jnp.int32), order, cnt)
 
 
 def _heuristic_np(d: np.ndarray, movement: MovementModel) -> np.ndarray:
@@ -321,8 +337,9 @@ def _lane_widths(batch: int, lanes: int) -> list:
     return w
 
 
-def _search(lay: _Layout, occupancy, start, goal, lanes: int):
-    """Runs A* on every problem of the batch; returns the final flat g and parent arrays.
+def _search(lay: _Layout, occupancy, start, goal, lanes: int, trace: bool = False):
+    """Runs A* on every problem of the batch; returns the final flat g and parent arrays
+    (and, with ``trace``, the ``int32[B, size]`` expansion step of every cell, -1 if never).
 
     Problems are handed to ``lanes`` lanes from a queue; a lane that finishes takes the next
     problem, so the work is ``sum(expansions) / lanes`` steps instead of ``max(expansions)``.
@@ -354,6 +371,8 @@ def _search(lay: _Layout, occupancy, start, goal, lanes: int):
     key = key.at[jnp.where(ok0, p0 * lay.size + s[p0], B * lay.size)].set(c["hs"][p0], mode="drop")
     bf, bq = _start_blocks(lay, c, p0)
     st = _Search(g, key, parent, p0, bf, bq, jnp.int32(L))
+    if trace:
+        st = st._replace(order=jnp.full((B * lay.size,), -1, jnp.int32), cnt=jnp.zeros((L,), jnp.int32))
     step = functools.partial(_lane_step, lay, c)
     cap = B * (lay.cells + 1)
     for i, w in enumerate(widths):
@@ -368,6 +387,10 @@ def _search(lay: _Layout, occupancy, start, goal, lanes: int):
         if nxt_w:
             keep = jnp.argsort(st.p >= B, stable=True)[:nxt_w]  # active lanes first
             st = st._replace(p=st.p[keep], bf=st.bf[keep], bq=st.bq[keep])
+            if trace:
+                st = st._replace(cnt=st.cnt[keep])
+    if trace:
+        return st.g.reshape(B, lay.size), st.parent.reshape(B, lay.size), st.order.reshape(B, lay.size)
     return st.g.reshape(B, lay.size), st.parent.reshape(B, lay.size)
 
 
@@ -381,14 +404,18 @@ def _trace_step(lay: _Layout, max_len: int, parent, start, carry):
     return cur, n + going.astype(jnp.int32), rev, going & ~at_start & (n + 1 < max_len)
 
 
-def _astar_jax(occupancy, start, goal, *, movement: MovementModel, max_len: int, lanes: int) -> KernelOutput:
+def _astar_jax(occupancy, start, goal, *, movement: MovementModel, max_len: int, lanes: int, trace: bool = False) -> KernelOutput:
     """The JAX kernel (traced inside :func:`_astar_jit`): ``occupancy: bool[B, *S]``,
     ``start, goal: int32[B, nd]``.
 
-    Extras: ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``.
+    Extras: ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``; with
+    ``trace`` also ``trace`` (the expansion step of every cell, module docstring).
     """
     lay = _Layout(occupancy.shape[1:], movement)
-    g, parent = _search(lay, occupancy, start, goal, lanes)
+    if trace:
+        g, parent, order = _search(lay, occupancy, start, goal, lanes, trace=True)
+    else:
+        g, parent = _search(lay, occupancy, start, goal, lanes)
     closed = g < 0
     rows = jnp.arange(occupancy.shape[0])
     found = closed[rows, jax.vmap(lay.flat)(goal)]
@@ -411,13 +438,18 @@ def _astar_jax(occupancy, start, goal, *, movement: MovementModel, max_len: int,
     visited = closed[:, : lay.cells].reshape((-1,) + lay.pshape)
     visited = visited[(slice(None),) + (slice(1, -1),) * lay.nd]
     cost = jnp.where(complete, -1.0 - g[rows, g_flat], jnp.inf)
-    return KernelOutput(path, n, visited, st["n"], {"cost": cost, "truncated": st["found"] & ~complete})
+    extras = {"cost": cost, "truncated": st["found"] & ~complete}
+    if trace:
+        order = order[:, : lay.cells].reshape((-1,) + lay.pshape)
+        extras["trace"] = order[(slice(None),) + (slice(1, -1),) * lay.nd]
+    return KernelOutput(path, n, visited, st["n"], extras)
 
 
 # ---------------------------------------------------------------------------------------------
 # the compiled kernel (CPU)
 
 _FFI_TARGET = "pbjax_astar"
+_FFI_TRACE_TARGET = "pbjax_astar_trace"  # the same search, plus the expansion step of every cell
 IMPLS = ("auto", "compiled", "jax")
 
 
@@ -472,10 +504,11 @@ def _cpu_only() -> bool:
         return False
 
 
-def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len: int, threads: int, heuristic: bool = True) -> KernelOutput:
+def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len: int, threads: int, heuristic: bool = True,
+                    trace: bool = False) -> KernelOutput:
     """The compiled kernel: one FFI custom call for the whole batch (CPU only); with
     ``heuristic=False`` it is Dijkstra's search from the start (h = 0), stopping when the goal is
-    settled."""
+    settled. With ``trace`` it calls the trace target, which adds ``extras["trace"]``."""
     nd = start.shape[-1]
     lead = start.shape[:-1]
     out = (
@@ -486,8 +519,13 @@ def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len:
         jax.ShapeDtypeStruct(lead, jnp.float32),  # cost
         jax.ShapeDtypeStruct(lead, jnp.bool_),  # truncated
     )
-    call = jax.ffi.ffi_call(_FFI_TARGET, out, vmap_method="broadcast_all")
-    path, n, visited, expansions, cost, truncated = call(
+    if trace:
+        if not trace_target_available():
+            raise RuntimeError("astar: trace=True needs the compiled kernel's trace target, which this build lacks; "
+                               "rebuild pbjax (pip install -e .) or pass impl='jax'")
+        out = out + (jax.ShapeDtypeStruct(occupancy.shape, jnp.int32),)  # the expansion step of every cell
+    call = jax.ffi.ffi_call(_FFI_TRACE_TARGET if trace else _FFI_TARGET, out, vmap_method="broadcast_all")
+    res = call(
         occupancy.astype(jnp.bool_),
         start.astype(jnp.int32),
         goal.astype(jnp.int32),
@@ -497,10 +535,24 @@ def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len:
         threads=int(threads),
         heuristic=bool(heuristic),
     )
-    return KernelOutput(path, n, visited, expansions, {"cost": cost, "truncated": truncated})
+    path, n, visited, expansions, cost, truncated = res[:6]
+    extras = {"cost": cost, "truncated": truncated}
+    if trace:
+        extras["trace"] = res[6]
+    return KernelOutput(path, n, visited, expansions, extras)
 
 
-@functools.partial(jax.jit, static_argnames=("movement", "max_len", "lanes", "impl", "threads"))
+@functools.lru_cache(maxsize=None)
+def trace_target_available() -> bool:
+    """Whether the compiled extension registers the trace target (an extension built from an
+    older source does not)."""
+    if not compiled_available():
+        return False
+    ext = importlib.import_module("pbjax.planners._astar_ffi")
+    return _FFI_TRACE_TARGET in ext.registrations()
+
+
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "lanes", "impl", "threads", "trace"))
 def _astar_jit(
     occupancy,
     start,
@@ -511,19 +563,22 @@ def _astar_jit(
     lanes: int = 256,
     impl: str = "auto",
     threads: int = 1,
+    trace: bool = False,
 ) -> KernelOutput:
     """Batched A*: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``; the compiled
     kernel where the computation is lowered for the CPU, the JAX kernel elsewhere (``impl``
     ``"auto"``), or the one ``impl`` names.
 
-    Extras: ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``.
+    Extras: ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``; with
+    ``trace`` also ``trace``.
     """
-    run_jax = functools.partial(_astar_jax, movement=movement, max_len=max_len, lanes=lanes)
+    tr = {"trace": True} if trace else {}
+    run_jax = functools.partial(_astar_jax, movement=movement, max_len=max_len, lanes=lanes, **tr)
     if impl == "jax" or (impl == "auto" and not compiled_available()):
         return run_jax(occupancy, start, goal)
     if impl == "compiled" and not compiled_available():
         raise RuntimeError("astar: impl='compiled' but the compiled kernel is not available (see the warning)")
-    run_compiled = functools.partial(_astar_compiled, movement=movement, max_len=max_len, threads=threads)
+    run_compiled = functools.partial(_astar_compiled, movement=movement, max_len=max_len, threads=threads, **tr)
     if impl == "compiled" or _cpu_only():
         return run_compiled(occupancy, start, goal)
     return lax.platform_dependent(occupancy, start, goal, cpu=run_compiled, default=run_jax)
@@ -536,6 +591,7 @@ def astar(
     lanes: int = 256,
     impl: str = "auto",
     threads: int = 1,
+    trace: bool = False,
 ) -> GridPlanner:
     """A* with the octile heuristic, batched: a compiled kernel on the CPU, JAX elsewhere.
 
@@ -549,6 +605,8 @@ def astar(
         ``"compiled"`` (CPU only) or ``"jax"``.
       threads: CPU threads the compiled kernel splits the batch over (results do not depend
         on it).
+      trace: also return ``extras["trace"]``, the expansion step of every cell (-1 = never
+        expanded). Off (the default), the planner compiles exactly as without the option.
 
     The planner's ``plan`` returns ``visited`` = closed set, ``expansions`` = its size, and
     extras ``cost`` (float32 g of the goal, inf when unreachable) and ``truncated``.
@@ -559,5 +617,5 @@ def astar(
         raise ValueError(f"impl: must be one of {IMPLS}, got {impl!r}")
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or int(threads) < 1:
         raise ValueError(f"threads: must be an integer >= 1, got {threads!r}")
-    options = {"lanes": int(lanes), "impl": impl, "threads": int(threads)}
+    options = {"lanes": int(lanes), "impl": impl, "threads": int(threads), **trace_option(trace)}
     return make_grid_planner("astar", _astar_jit, movement, max_path_len, options=options)

@@ -11,6 +11,10 @@ Search space: the cells the wave labels before it reaches the start (step count 
 start; all reachable cells when the start is unreachable). Expansions: their number.
 Extras: ``truncated: bool[B]`` (path longer than ``L``: ``path_len`` 0) and
 ``steps: float32[B]`` (the start's step count).
+
+Trace (``trace=True``, off by default): ``extras["trace"]: int32[B, *S]``, each labelled cell's
+rank in the wave's settle order, by step count from the goal, then flat cell index (-1 outside
+the search space), so the wave's passes appear one after another (:mod:`pbjax.planners.trace`).
 """
 
 from __future__ import annotations
@@ -26,12 +30,13 @@ from pbjax.grid.field import _descend_jit, _distance_field_jit, default_chunk
 from pbjax.moves import MovementModel
 from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
+from pbjax.planners.trace import rank_order, trace_option
 
 __all__ = ["wavefront", "wavefront_kernel"]
 
 
-@functools.partial(jax.jit, static_argnames=("movement", "max_len"))
-def wavefront_kernel(occupancy, start, goal, *, movement: MovementModel, max_len: int) -> KernelOutput:
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "trace"))
+def wavefront_kernel(occupancy, start, goal, *, movement: MovementModel, max_len: int, trace: bool = False) -> KernelOutput:
     """Batched wavefront: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``; ``movement``
     resolved. Moves are counted whatever ``movement.unit_cost`` says."""
     shape = occupancy.shape[1:]
@@ -50,16 +55,20 @@ def wavefront_kernel(occupancy, start, goal, *, movement: MovementModel, max_len
         prefer_straight=True,
     )
     expansions = jnp.sum(visited.reshape(visited.shape[0], -1), axis=1).astype(jnp.int32)
-    return KernelOutput(path, n, visited, expansions, {"truncated": truncated, "steps": ss})
+    extras = {"truncated": truncated, "steps": ss}
+    if trace:
+        extras["trace"] = rank_order(steps, visited)
+    return KernelOutput(path, n, visited, expansions, extras)
 
 
 @register("wavefront", family="graph", backend="jax", dims=(2, 3))
-def wavefront(movement: MovementModel | None = None, max_path_len: int | None = None) -> GridPlanner:
+def wavefront(movement: MovementModel | None = None, max_path_len: int | None = None, trace: bool = False) -> GridPlanner:
     """Wavefront (PathBench): breadth-first step counts from the goal, descent from the start.
 
     Args:
       movement: the movement model whose moves the wave uses (None = MovingAI); the wave
         counts moves whatever its ``unit_cost`` says, which only changes how paths are judged.
       max_path_len: path buffer length ``L`` (default as for ``dijkstra``).
+      trace: also return ``extras["trace"]`` (module docstring); off, nothing changes.
     """
-    return make_grid_planner("wavefront", wavefront_kernel, movement, max_path_len)
+    return make_grid_planner("wavefront", wavefront_kernel, movement, max_path_len, options=trace_option(trace))

@@ -24,6 +24,11 @@
 // (the closed set), expansions int32[B] (its size), cost float32[B] (g of the goal, inf when
 // there is no path), truncated bool[B] (found, but longer than L).
 //
+// A second target, pbjax_astar_trace, runs the same search and adds one output: order int32[B, *S],
+// the expansion step (0, 1, ...) at which each cell was settled, -1 for cells never settled (so
+// order >= 0 is exactly visited and its maximum is expansions - 1). The plain target's outputs
+// and code path are unchanged by it.
+//
 // Extra leading batch axes (from vmap with vmap_method="broadcast_all") are flattened into B.
 
 #include <Python.h>
@@ -36,6 +41,7 @@
 #include <limits>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "xla/ffi/api/ffi.h"
@@ -227,6 +233,7 @@ struct Batch {
   bool* truncated;
   int64_t max_len;
   bool heuristic;  // false: h = 0 (Dijkstra)
+  int32_t* order = nullptr;  // the trace output, or none
 };
 
 template <int ND>
@@ -239,6 +246,8 @@ void SolveOne(const Geometry<ND>& geo, const Batch& io, int64_t b, Scratch& sc) 
   float* path = io.path + b * L * ND;
   bool* vis = io.visited + b * cells;
   std::memset(vis, 0, static_cast<size_t>(cells));
+  int32_t* order = io.order ? io.order + b * cells : nullptr;
+  if (order) std::fill(order, order + cells, int32_t{-1});
 
   // the padded free map: a blocked ring, so neighbours need no bounds checks
   uint8_t* state = sc.state.data();
@@ -298,6 +307,7 @@ void SolveOne(const Geometry<ND>& geo, const Batch& io, int64_t b, Scratch& sc) 
       int64_t vi = 0;
       for (int a = 0; a < ND; ++a) vi = vi * geo.dims[a] + cu[a];
       vis[vi] = true;
+      if (order) order[vi] = static_cast<int32_t>(expansions - 1);
       return u == gflat;
     };
     if (!io.heuristic) {
@@ -465,11 +475,11 @@ std::string Dims(ffi::Span<const int64_t> d) {
   return out + "]";
 }
 
-ffi::Error AstarImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ffi::Buffer<ffi::S32> goal,
-                     ffi::ResultBuffer<ffi::F32> path, ffi::ResultBuffer<ffi::S32> path_len,
-                     ffi::ResultBuffer<ffi::PRED> visited, ffi::ResultBuffer<ffi::S32> expansions,
-                     ffi::ResultBuffer<ffi::F32> cost, ffi::ResultBuffer<ffi::PRED> truncated, int64_t connectivity,
-                     bool corner_cutting, bool unit_cost, int64_t threads, bool heuristic) {
+ffi::Error Run(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ffi::Buffer<ffi::S32> goal,
+               ffi::ResultBuffer<ffi::F32> path, ffi::ResultBuffer<ffi::S32> path_len,
+               ffi::ResultBuffer<ffi::PRED> visited, ffi::ResultBuffer<ffi::S32> expansions,
+               ffi::ResultBuffer<ffi::F32> cost, ffi::ResultBuffer<ffi::PRED> truncated, int32_t* order,
+               int64_t connectivity, bool corner_cutting, bool unit_cost, int64_t threads, bool heuristic) {
   const auto sd = start.dimensions(), od = occ.dimensions(), pd = path->dimensions();
   if (sd.size() < 1 || (sd.back() != 2 && sd.back() != 3))
     return ffi::Error::InvalidArgument("pbjax_astar: start must be int32[..., nd] with nd 2 or 3, got " + Dims(sd));
@@ -502,13 +512,35 @@ ffi::Error AstarImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ff
                                        std::to_string(nd) + "D");
   Batch io{occ.typed_data(),       start.typed_data(),      goal.typed_data(),       path->typed_data(),
            path_len->typed_data(), visited->typed_data(),   expansions->typed_data(), cost->typed_data(),
-           truncated->typed_data(), pd[pd.size() - 2], heuristic};
+           truncated->typed_data(), pd[pd.size() - 2], heuristic, order};
   if (batch == 0) return ffi::Error::Success();
   if (nd == 2)
     Solve<2>(spatial, batch, io, connectivity, corner_cutting, unit_cost, threads);
   else
     Solve<3>(spatial, batch, io, connectivity, corner_cutting, unit_cost, threads);
   return ffi::Error::Success();
+}
+
+ffi::Error AstarImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ffi::Buffer<ffi::S32> goal,
+                     ffi::ResultBuffer<ffi::F32> path, ffi::ResultBuffer<ffi::S32> path_len,
+                     ffi::ResultBuffer<ffi::PRED> visited, ffi::ResultBuffer<ffi::S32> expansions,
+                     ffi::ResultBuffer<ffi::F32> cost, ffi::ResultBuffer<ffi::PRED> truncated, int64_t connectivity,
+                     bool corner_cutting, bool unit_cost, int64_t threads, bool heuristic) {
+  return Run(occ, start, goal, path, path_len, visited, expansions, cost, truncated, nullptr, connectivity,
+             corner_cutting, unit_cost, threads, heuristic);
+}
+
+ffi::Error AstarTraceImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ffi::Buffer<ffi::S32> goal,
+                          ffi::ResultBuffer<ffi::F32> path, ffi::ResultBuffer<ffi::S32> path_len,
+                          ffi::ResultBuffer<ffi::PRED> visited, ffi::ResultBuffer<ffi::S32> expansions,
+                          ffi::ResultBuffer<ffi::F32> cost, ffi::ResultBuffer<ffi::PRED> truncated,
+                          ffi::ResultBuffer<ffi::S32> order, int64_t connectivity, bool corner_cutting, bool unit_cost,
+                          int64_t threads, bool heuristic) {
+  if (!(order->dimensions() == occ.dimensions()))
+    return ffi::Error::InvalidArgument("pbjax_astar_trace: order " + Dims(order->dimensions()) +
+                                       " must have the occupancy's shape " + Dims(occ.dimensions()));
+  return Run(occ, start, goal, path, path_len, visited, expansions, cost, truncated, order->typed_data(),
+             connectivity, corner_cutting, unit_cost, threads, heuristic);
 }
 
 }  // namespace
@@ -530,17 +562,39 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(PbjaxAstar, AstarImpl,
                                   .Attr<int64_t>("threads")
                                   .Attr<bool>("heuristic"));
 
+XLA_FFI_DEFINE_HANDLER_SYMBOL(PbjaxAstarTrace, AstarTraceImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::PRED>>()   // occupancy
+                                  .Arg<ffi::Buffer<ffi::S32>>()    // start
+                                  .Arg<ffi::Buffer<ffi::S32>>()    // goal
+                                  .Ret<ffi::Buffer<ffi::F32>>()    // path
+                                  .Ret<ffi::Buffer<ffi::S32>>()    // path_len
+                                  .Ret<ffi::Buffer<ffi::PRED>>()   // visited
+                                  .Ret<ffi::Buffer<ffi::S32>>()    // expansions
+                                  .Ret<ffi::Buffer<ffi::F32>>()    // cost
+                                  .Ret<ffi::Buffer<ffi::PRED>>()   // truncated
+                                  .Ret<ffi::Buffer<ffi::S32>>()    // order (the trace)
+                                  .Attr<int64_t>("connectivity")
+                                  .Attr<bool>("corner_cutting")
+                                  .Attr<bool>("unit_cost")
+                                  .Attr<int64_t>("threads")
+                                  .Attr<bool>("heuristic"));
+
 // The Python module: registrations() -> {target name: PyCapsule of the handler}.
 static PyObject* Registrations(PyObject*, PyObject*) {
   PyObject* d = PyDict_New();
   if (!d) return nullptr;
-  PyObject* cap = PyCapsule_New(reinterpret_cast<void*>(&PbjaxAstar), nullptr, nullptr);
-  if (!cap || PyDict_SetItemString(d, "pbjax_astar", cap) < 0) {
-    Py_XDECREF(cap);
-    Py_DECREF(d);
-    return nullptr;
+  const std::pair<const char*, void*> targets[] = {{"pbjax_astar", reinterpret_cast<void*>(&PbjaxAstar)},
+                                                    {"pbjax_astar_trace", reinterpret_cast<void*>(&PbjaxAstarTrace)}};
+  for (const auto& t : targets) {
+    PyObject* cap = PyCapsule_New(t.second, nullptr, nullptr);
+    if (!cap || PyDict_SetItemString(d, t.first, cap) < 0) {
+      Py_XDECREF(cap);
+      Py_DECREF(d);
+      return nullptr;
+    }
+    Py_DECREF(cap);
   }
-  Py_DECREF(cap);
   return d;
 }
 

@@ -1,0 +1,217 @@
+"""Search traces (``trace=True``) of astar, dijkstra and wavefront against oracles written here:
+a plain heapq A* in float32 with the documented tie-break (its expansion order, cell for cell),
+a float64 Dijkstra / breadth-first search for the distance fields the settle order must follow,
+and the off-by-default rule (the same lowered program and jit cache entry as without the option).
+
+Moves are the MovingAI model (8-connected, no corner cutting), written out here.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import jax
+import numpy as np
+import pytest
+
+import pbjax.planners as planners
+from pbjax import maps
+from pbjax.maps.io.movingai import load_movingai
+from pbjax.types import make_problems
+
+MOVES = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]  # lexicographic, as pbjax.moves
+SQ2 = np.float32(math.sqrt(2))
+
+
+def legal(occ, r, c, dr, dc):
+    h, w = occ.shape
+    r2, c2 = r + dr, c + dc
+    if not (0 <= r2 < h and 0 <= c2 < w) or occ[r2, c2]:
+        return False
+    if dr and dc:  # no corner cutting: both orthogonal neighbours free
+        return not occ[r + dr, c] and not occ[r, c + dc]
+    return True
+
+
+def heapq_astar(occ, s, t, heuristic=True):
+    """Expansion order of A* with f/g/h in float32 and ties broken by (f, h, row-major index);
+    ``heuristic=False`` is Dijkstra's order (h = 0)."""
+    h_, w_ = occ.shape
+    f32 = np.float32
+
+    def hh(r, c):
+        if not heuristic:
+            return f32(0)
+        a, b = f32(abs(r - t[0])), f32(abs(c - t[1]))
+        lo, hi = min(a, b), max(a, b)
+        return f32((hi - lo) + SQ2 * lo)
+
+    g = {tuple(s): f32(0)}
+    closed = set()
+    order = {}
+    h0 = hh(*s)
+    heap = [(h0, h0, s[0] * w_ + s[1])]
+    while heap:
+        _, _, u = heapq.heappop(heap)
+        r, c = divmod(u, w_)
+        if (r, c) in closed:
+            continue
+        closed.add((r, c))
+        order[(r, c)] = len(order)
+        if (r, c) == tuple(t):
+            break
+        for dr, dc in MOVES:
+            if not legal(occ, r, c, dr, dc):
+                continue
+            v = (r + dr, c + dc)
+            if v in closed:
+                continue
+            ng = f32(g[(r, c)] + (SQ2 if dr and dc else f32(1)))
+            if v in g and not ng < g[v]:
+                continue
+            g[v] = ng
+            hv = hh(*v)
+            heapq.heappush(heap, (f32(ng + hv), hv, v[0] * w_ + v[1]))
+    out = np.full(occ.shape, -1, np.int64)
+    for (r, c), k in order.items():
+        out[r, c] = k
+    return out
+
+
+def dist64(occ, src, unit=False):
+    """float64 distances from ``src`` (Euclidean step costs, or 1 per move)."""
+    d = np.full(occ.shape, np.inf)
+    d[tuple(src)] = 0.0
+    heap = [(0.0, tuple(src))]
+    while heap:
+        du, (r, c) = heapq.heappop(heap)
+        if du > d[r, c]:
+            continue
+        for dr, dc in MOVES:
+            if legal(occ, r, c, dr, dc):
+                nd = du + (1.0 if unit or not (dr and dc) else math.sqrt(2))
+                if nd < d[r + dr, c + dc]:
+                    d[r + dr, c + dc] = nd
+                    heapq.heappush(heap, (nd, (r + dr, c + dc)))
+    return d
+
+
+def check_settle_order(occ, trace, d, src, unit=False, tol=1e-4, buckets=False):
+    """Along the trace the distance never decreases (``buckets``: its floor, the bucket queue's
+    order), and every settled cell but the source was reached from a neighbour on a shortest path
+    that was settled before it."""
+    cells = np.argwhere(trace >= 0)
+    by_step = cells[np.argsort(trace[trace >= 0])]
+    dd = d[by_step[:, 0], by_step[:, 1]]
+    if buckets:
+        dd = np.floor(dd + tol)
+    assert np.all(np.diff(dd) >= -tol), "a cell was settled before a nearer one"
+    for r, c in cells:
+        if (r, c) == tuple(src):
+            assert trace[r, c] == 0
+            continue
+        ok = False
+        for dr, dc in MOVES:
+            u = (r - dr, c - dc)
+            if 0 <= u[0] < occ.shape[0] and 0 <= u[1] < occ.shape[1] and legal(occ, u[0], u[1], dr, dc):
+                cost = 1.0 if unit else (math.sqrt(2) if dr and dc else 1.0)
+                if 0 <= trace[u] < trace[r, c] and abs(d[u] + cost - d[r, c]) < tol:
+                    ok = True
+                    break
+        assert ok, f"cell {(int(r), int(c))} settled (step {trace[r, c]}) before any neighbour it is reached from"
+
+
+@pytest.fixture(scope="module")
+def problems():
+    return maps.generate("block", jax.random.key(7), 6, shape=(24, 24))
+
+
+def _np(p, i):
+    return np.asarray(p.map_of(i)), np.asarray(p.start[i]), np.asarray(p.goal[i])
+
+
+@pytest.mark.parametrize("impl", ["compiled", "jax"])
+def test_astar_trace_is_the_expansion_order(problems, impl):
+    plain = planners.make("astar", impl=impl).plan(None, problems)
+    r = planners.make("astar", impl=impl, trace=True).plan(None, problems)
+    for f in ("path", "path_len", "visited", "expansions"):  # the trace changes nothing else
+        np.testing.assert_array_equal(np.asarray(getattr(plain, f)), np.asarray(getattr(r, f)))
+    tr = np.asarray(r.extras["trace"])
+    assert tr.shape == (problems.batch_size, 24, 24) and tr.dtype == np.int32
+    for i in range(problems.batch_size):
+        occ, s, t = _np(problems, i)
+        oracle = heapq_astar(occ, s, t)
+        np.testing.assert_array_equal(tr[i], oracle)
+        n = int(r.expansions[i])
+        assert np.sum(tr[i] >= 0) == n  # the expansion count is the number of traced cells
+        assert sorted(tr[i][tr[i] >= 0]) == list(range(n))
+        assert tr[i][tuple(t)] == n - 1  # the goal is the last expansion
+
+
+@pytest.mark.parametrize("impl", ["compiled", "jax"])
+def test_dijkstra_trace_follows_the_distance_field(problems, impl):
+    r = planners.make("dijkstra", impl=impl, trace=True).plan(None, problems)
+    tr = np.asarray(r.extras["trace"])
+    for i in range(problems.batch_size):
+        occ, s, t = _np(problems, i)
+        np.testing.assert_array_equal(tr[i] >= 0, np.asarray(r.visited[i]))
+        assert np.sum(tr[i] >= 0) == int(r.expansions[i])
+        # the compiled kernel settles a bucket of equal floor(distance) in any order
+        check_settle_order(occ, tr[i], dist64(occ, s), s, buckets=impl == "compiled")
+        if impl == "compiled":  # the heap order itself (the bucket queue must reproduce it up to the goal)
+            oracle = heapq_astar(occ, s, t, heuristic=False)
+            np.testing.assert_array_equal(tr[i] >= 0, oracle >= 0)
+
+
+def test_wavefront_trace_follows_the_wave(problems):
+    r = planners.make("wavefront", trace=True).plan(None, problems)
+    tr = np.asarray(r.extras["trace"])
+    for i in range(problems.batch_size):
+        occ, s, t = _np(problems, i)
+        np.testing.assert_array_equal(tr[i] >= 0, np.asarray(r.visited[i]))
+        steps = dist64(occ, t, unit=True)  # the wave runs from the goal, one per move
+        check_settle_order(occ, tr[i], steps, t, unit=True)
+        assert sorted(tr[i][tr[i] >= 0]) == list(range(int(r.expansions[i])))
+
+
+def test_astar_trace_on_a_movingai_map(data):
+    p = load_movingai(data / "movingai" / "mazes_rooms_random" / "rooms" / "8room_000.map", max_problems=4, skip_blocked=True)
+    r = planners.make("astar", trace=True).plan(None, p)
+    tr = np.asarray(r.extras["trace"]).reshape(p.batch_size, -1)
+    np.testing.assert_array_equal(np.sum(tr >= 0, 1), np.asarray(r.expansions))
+    np.testing.assert_array_equal(tr.max(1), np.asarray(r.expansions) - 1)
+
+
+@pytest.mark.parametrize("name", ["astar", "dijkstra", "wavefront"])
+def test_trace_off_compiles_the_same_function(problems, name):
+    default, off, on = planners.make(name), planners.make(name, trace=False), planners.make(name, trace=True)
+    assert "trace" not in default.options and off.options == default.options
+    kw = default.kernel_options(problems)
+    args = (problems.occupancy, problems.start, problems.goal)
+    text = default.kernel.lower(*args, **kw).as_text()
+    assert off.kernel.lower(*args, **off.kernel_options(problems)).as_text() == text
+    assert on.kernel.lower(*args, **on.kernel_options(problems)).as_text() != text  # the check can fail
+    r = default.plan(None, problems)
+    assert "trace" not in r.extras
+    n = default.kernel._cache_size()
+    off.plan(None, problems)
+    assert default.kernel._cache_size() == n  # no new compile: the same cache entry
+
+
+def test_trace_option_is_checked():
+    with pytest.raises(ValueError, match="trace"):
+        planners.make("astar", trace="yes")
+    with pytest.raises(ValueError, match="trace"):
+        planners.make("wavefront", trace=1)
+
+
+def test_trace_on_a_hand_made_map():
+    """A 1x5 corridor: A* expands the cells in order from the start (hand-computed)."""
+    occ = np.zeros((1, 5), bool)
+    p = make_problems(occ, np.array([0, 0]), np.array([0, 4]))
+    for name in ("astar", "dijkstra"):
+        tr = np.asarray(planners.make(name, trace=True).plan(None, p).extras["trace"])[0, 0]
+        np.testing.assert_array_equal(tr, [0, 1, 2, 3, 4])
+    tr = np.asarray(planners.make("wavefront", trace=True).plan(None, p).extras["trace"])[0, 0]
+    np.testing.assert_array_equal(tr, [4, 3, 2, 1, 0])  # the wave starts at the goal
