@@ -187,3 +187,8 @@ def save_png(fig, path, *, dpi: int = 120) -> Path:
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+from pbjax.viz.animate import animate  # noqa: E402  (uses the helpers above)
+
+__all__ += ["animate"]
