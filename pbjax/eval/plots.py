@@ -118,8 +118,9 @@ def violin_plot(df: pd.DataFrame, metric: str, *, subset: str = "success", label
     return fig
 
 
-def plot_metrics(df: pd.DataFrame, out, *, metrics: Optional[Sequence[str]] = None, by: str = "planner", hue: Optional[str] = "family", formats: Sequence[str] = ("png", "pdf")) -> list:
-    """A bar plot and a violin plot per metric under ``out`` (``bar_<metric>.png/pdf``, ...).
+def plot_metrics(df: pd.DataFrame, out, *, metrics: Optional[Sequence[str]] = None, by: str = "planner", hue: Optional[str] = "family", formats: Sequence[str] = ("png", "pdf"), dpi: int = 150) -> list:
+    """A bar plot and a violin plot per metric under ``out`` (``bar_<metric>.png/pdf``, ...),
+    raster formats at ``dpi``.
 
     Metrics whose values are all missing (e.g. search space for planners without one) are
     skipped. Returns the written paths.
@@ -132,9 +133,9 @@ def plot_metrics(df: pd.DataFrame, out, *, metrics: Optional[Sequence[str]] = No
         if metric not in df.columns or not np.isfinite(df[metric].astype(np.float64)).any():
             continue
         label = measured_label(df, metric, label)
-        paths += save_figure(bar_plot(df, metric, subset=subset, label=label, by=by, hue=hue), out / f"bar_{metric}", formats)
+        paths += save_figure(bar_plot(df, metric, subset=subset, label=label, by=by, hue=hue), out / f"bar_{metric}", formats, dpi=dpi)
         if metric != "success":
-            paths += save_figure(violin_plot(df, metric, subset=subset, label=label, by=by), out / f"violin_{metric}", formats)
+            paths += save_figure(violin_plot(df, metric, subset=subset, label=label, by=by), out / f"violin_{metric}", formats, dpi=dpi)
     return paths
 
 

@@ -122,6 +122,14 @@ def test_plots_written(tmp_path):
     assert imread(png).shape[0] > 100
 
 
+def test_plot_metrics_dpi_sets_the_png_size(tmp_path):
+    from matplotlib.image import imread
+
+    for dpi in (50, 100):
+        (png,) = ev.plot_metrics(_df(), tmp_path / str(dpi), metrics=["success"], formats=("png",), dpi=dpi)
+        assert imread(png).shape[0] == round(3.4 * dpi)  # the bar plot is 3.4 inches high
+
+
 def test_ompl_log_reads_with_ompl_script(tmp_path):
     from ompl.tools import readBenchmarkLog
 
