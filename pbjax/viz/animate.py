@@ -127,7 +127,7 @@ def animate(
       out: the file to write (folders created).
       planner: the name shown in the title.
       search_frames, path_frames: the most frames for the search and for drawing the path.
-      hold_frames: frames the final picture is held.
+      hold_frames: how many frames' time the final picture is held.
       fps: frames per second.
       size: about how many pixels across the picture is (2D: rounded to whole pixels per cell,
         at least one; 3D: the figure's size).
@@ -171,7 +171,6 @@ def animate(
     pk = np.ceil(np.arange(1, min(n_path, path_frames) + 1) * n_path / max(min(n_path, path_frames), 1)).astype(int)
     # frame plan: ("search", k) for each threshold, ("path", m) waypoints shown, then holds
     plan = [("search", k) for k in range(len(thr))] + [("path", int(m)) for m in pk]
-    plan += [plan[-1] if plan else ("path", 0)] * int(hold_frames)
     if not plan:
         plan = [("path", 0)]
 
@@ -179,20 +178,24 @@ def animate(
         frames = _frames_2d(occ, start, goal, path, trace, thr, name, n_steps, plan, int(size))
     else:
         frames = _frames_3d(occ, start, goal, path, trace, thr, name, n_steps, plan, int(size))
-    _write(frames, out, int(fps), _palette_2d() if occ.ndim == 2 else None)
+    _write(frames, out, int(fps), _palette_2d() if occ.ndim == 2 else None, int(hold_frames))
     return out
 
 
-def _write(frames, out: Path, fps: int, palette=None) -> None:
+def _write(frames, out: Path, fps: int, palette=None, hold: int = 0) -> None:
     """Writes RGB Pillow images as a GIF (with ``palette``, a "P" image, mapped to it without
-    dithering; else an adaptive palette per frame) or an MP4 (ffmpeg)."""
+    dithering; else an adaptive palette per frame) or an MP4 (ffmpeg); the last frame is shown
+    ``hold`` frames longer (in a GIF: one frame with a longer duration)."""
     from PIL import Image
 
     if out.suffix.lower() == ".gif":
         if palette is not None:
             frames = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
-        frames[0].save(out, save_all=True, append_images=frames[1:], duration=max(1, round(1000 / fps)), loop=0)
+        base = max(1, round(1000 / fps))
+        durations = [base] * (len(frames) - 1) + [base * (1 + hold)]
+        frames[0].save(out, save_all=True, append_images=frames[1:], duration=durations, loop=0)
         return
+    frames = list(frames) + [frames[-1]] * hold
     w, h = frames[0].size
     w2, h2 = w + (w % 2), h + (h % 2)  # yuv420p needs even sizes
     cmd = ["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w2}x{h2}", "-r", str(fps),
@@ -241,7 +244,7 @@ def _frames_2d(occ, start, goal, path, trace, thr, name, n_steps, plan, size):
     def xy(p):  # cell coordinates (row, col) -> pixel centre
         return ((float(p[1]) + 0.5) * s, (float(p[0]) + 0.5) * s + bar)
 
-    r = max(2, s)
+    r = max(2, int(round(0.6 * s)))  # marker radius: the neighbouring cells stay visible
     frames, cache = [], {}
     for item in plan:
         kind, k = item
