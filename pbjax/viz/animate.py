@@ -244,7 +244,7 @@ def _frames_2d(occ, start, goal, path, trace, thr, name, n_steps, plan, size):
     def xy(p):  # cell coordinates (row, col) -> pixel centre
         return ((float(p[1]) + 0.5) * s, (float(p[0]) + 0.5) * s + bar)
 
-    r = max(2, int(round(0.6 * s)))  # marker radius: the neighbouring cells stay visible
+    r = max(3, int(round(0.6 * s)))  # marker radius: the neighbouring cells stay visible
     frames, cache = [], {}
     for item in plan:
         kind, k = item
