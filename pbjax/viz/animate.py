@@ -245,20 +245,41 @@ def _frames_2d(occ, start, goal, path, trace, thr, name, n_steps, plan, size):
         return ((float(p[1]) + 0.5) * s, (float(p[0]) + 0.5) * s + bar)
 
     r = max(3, int(round(0.6 * s)))  # marker radius: the neighbouring cells stay visible
-    frames, cache = [], {}
+    # the cell image is updated in place: each frame paints only the cells settled since the
+    # frame before (highlighted) and gives the previous frame's highlight its step colour, so a
+    # frame costs its new cells, not the map (the result equals frame_image's)
+    step = cells if cells is not None else np.full(occ.shape, -1)
+    flat = step.reshape(-1)
+    order = np.argsort(np.where(flat >= 0, flat, np.iinfo(np.int64).max), kind="stable")
+    order = order[: int(np.sum(flat >= 0))]
+    order = order[~occ.reshape(-1)[order]]
+    ranks = flat[order]
+    cell_img = (frame_image(occ, step, -1) * 255).round().astype(np.uint8).reshape(-1, 3)
+    last = max(n_steps - 1, 1)
+
+    def span(lo, hi):  # the cells settled at steps lo < step <= hi
+        return order[np.searchsorted(ranks, lo, side="right") : np.searchsorted(ranks, hi, side="right")]
+
+    frames, shown, front = [], -1, -1
+    big = None
     for item in plan:
         kind, k = item
         upto = int(thr[k]) if kind == "search" else (int(thr[-1]) if len(thr) else -1)
         prev = (int(thr[k - 1]) if k > 0 else -1) if kind == "search" else upto
-        key = (upto, prev)
-        if key not in cache:
-            step = cells if cells is not None else np.full(occ.shape, -1)
-            img = (frame_image(occ, step, upto if cells is not None else -1, prev, n_steps) * 255).round().astype(np.uint8)
-            if s > 1:
-                img = np.repeat(np.repeat(img, s, 0), s, 1)
-            cache = {key: img}
+        if big is None or upto != shown or prev != front:
+            if cells is not None:
+                old = span(front, shown)  # last frame's highlight -> step colours
+                t = (flat[old] / last)[:, None]
+                cell_img[old] = np.round(255 * (_EARLY * (1 - t) + _LATE * t)).astype(np.uint8)
+                new = span(shown, upto)
+                t = (flat[new] / last)[:, None]
+                cell_img[new] = np.round(255 * (_EARLY * (1 - t) + _LATE * t)).astype(np.uint8)
+                cell_img[span(prev, upto)] = np.round(255 * _FRONT).astype(np.uint8)
+            shown, front = upto, prev
+            img = cell_img.reshape(h, w, 3)
+            big = np.repeat(np.repeat(img, s, 0), s, 1) if s > 1 else img.copy()
         im = Image.new("RGB", (W, H), (255, 255, 255))
-        im.paste(Image.fromarray(cache[key]), (0, bar))
+        im.paste(Image.fromarray(big), (0, bar))
         d = ImageDraw.Draw(im)
         if trace[0] == "points" and upto >= 0:
             pts, par = trace[1], trace[2]
