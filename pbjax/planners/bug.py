@@ -38,6 +38,11 @@ A failure is ``path_len = 0`` (no exception, no retry); the walked trajectory st
 with its length in ``extras["trajectory_len"]``. ``visited`` = the 3x3 sensor footprint of
 every cell the robot stood on; ``expansions`` = moves made.
 
+Trace (``trace=True``, off by default; :mod:`pbjax.planners.trace`): ``trace_points`` (the
+walked trajectory, as ``path`` holds it), ``trace_len`` (``trajectory_len``) and ``trace_mode:
+int32[B, L]``, the mode each move to waypoint ``k`` was made in: 0 motion to the goal, 1
+boundary following, 2 (Bug1) walking the boundary to the leave point.
+
 3D maps are not supported (there is no unique boundary to follow around a 3D obstacle): they
 raise a ``ValueError`` naming the planner.
 """
@@ -54,6 +59,7 @@ from jax import lax
 from pbjax.moves import MOVINGAI, MovementModel
 from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
+from pbjax.planners.trace import trace_option
 
 __all__ = ["bug1", "bug2"]
 
@@ -212,8 +218,8 @@ def _tick(variant: int, max_steps: int, fp, start, goal, st):
     return out
 
 
-@functools.partial(jax.jit, static_argnames=("movement", "max_len", "variant"))
-def _bug_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, variant: int) -> KernelOutput:
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "variant", "trace"))
+def _bug_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, variant: int, trace: bool = False) -> KernelOutput:
     """Batched Bug1 / Bug2 (``variant``) on ``occupancy: bool[B, H, W]``; at most ``max_len - 1``
     moves. ``movement`` must be the one model the robot's moves follow (8-connected, no corner
     cutting)."""
@@ -255,7 +261,17 @@ def _bug_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, v
         it, s = c
         return (it < cap) & jnp.any(s["mode"] < _SUCCESS)
 
-    _, st = lax.while_loop(cond, lambda c: (c[0] + 1, tick(fp, start, goal, c[1])), (jnp.int32(0), st))
+    if trace:  # the mode of every move, written where the move landed
+
+        def body(c):
+            it, s, modes = c
+            s2 = tick(fp, start, goal, s)
+            moved = s2["n"] > s["n"]
+            return it + 1, s2, modes.at[rows, jnp.where(moved, s2["n"], L)].set(s["mode"], mode="drop")
+
+        _, st, modes = lax.while_loop(lambda c: cond(c[:2]), body, (jnp.int32(0), st, jnp.zeros((B, L), jnp.int32)))
+    else:
+        _, st = lax.while_loop(cond, lambda c: (c[0] + 1, tick(fp, start, goal, c[1])), (jnp.int32(0), st))
     success = st["mode"] == _SUCCESS
     n = st["n"]
     idx = jnp.minimum(jnp.arange(L)[None, :], n[:, None])
@@ -265,6 +281,8 @@ def _bug_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, v
         "capped": st["capped"] | (st["mode"] < _SUCCESS),
         "trajectory_len": jnp.where(ok, n + 1, 0).astype(jnp.int32),
     }
+    if trace:
+        extras.update(trace_points=path, trace_len=extras["trajectory_len"], trace_mode=modes)
     return KernelOutput(path, jnp.where(success, n + 1, 0).astype(jnp.int32), visited, n, extras)
 
 
@@ -273,23 +291,23 @@ def _default_len(shape) -> int:
     return 2 * int(np.prod(shape)) + 1
 
 
-def _make_bug(variant: int, max_steps: int | None) -> GridPlanner:
+def _make_bug(variant: int, max_steps: int | None, trace: bool = False) -> GridPlanner:
     """Bug``variant`` with a step cap ``max_steps`` (default ``2 * prod(S)``); the path buffer
     holds ``max_steps + 1`` cells (the planner's ``max_path_len``)."""
     name = f"bug{variant}"
     if max_steps is not None and int(max_steps) < 1:
         raise ValueError(f"{name}: max_steps must be >= 1, got {max_steps}")
     max_len = None if max_steps is None else int(max_steps) + 1
-    return make_grid_planner(name, _bug_jit, MOVINGAI, max_len, options={"variant": variant}, default_len=_default_len, dims=(2,))
+    return make_grid_planner(name, _bug_jit, MOVINGAI, max_len, options={"variant": variant, **trace_option(trace)}, default_len=_default_len, dims=(2,))
 
 
 @register("bug1", family="sensor", backend="jax", dims=(2,))
-def bug1(max_steps: int | None = None) -> GridPlanner:
+def bug1(max_steps: int | None = None, trace: bool = False) -> GridPlanner:
     """Bug1: circumnavigate each obstacle, leave at its point closest to the goal (2D)."""
-    return _make_bug(1, max_steps)
+    return _make_bug(1, max_steps, trace)
 
 
 @register("bug2", family="sensor", backend="jax", dims=(2,))
-def bug2(max_steps: int | None = None) -> GridPlanner:
+def bug2(max_steps: int | None = None, trace: bool = False) -> GridPlanner:
     """Bug2: follow the boundary until the start-goal line is met closer to the goal (2D)."""
-    return _make_bug(2, max_steps)
+    return _make_bug(2, max_steps, trace)

@@ -8,6 +8,10 @@ no move is legal, or at a step cap of ``max_steps_factor * (H + W)`` steps, a fu
 map size only, never of the optimal path.
 
 ``extras["stop"]``: 1 goal, 2 loop, 3 cap, 4 no legal move.
+
+Trace (``trace=True``, off by default; :mod:`pbjax.planners.trace`): ``trace_points`` and
+``trace_len``, the rollout's steps in order (every cell the policy moved to, the failed
+rollouts' too; the rollout is the search, so these are ``path`` and ``path_len``).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import jax.numpy as jnp
 from pbjax.grid.legal import legal_moves
 from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.planners.registry import register
+from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems
 
 __all__ = ["LearnedPlanner", "rollout", "shipped_weights", "STOP_GOAL", "STOP_LOOP", "STOP_CAP", "STOP_STUCK"]
@@ -110,7 +115,7 @@ class LearnedPlanner:
     ``movement`` is ``config.movement``: the planner's paths follow it and are judged under it.
     """
 
-    def __init__(self, name, model, config, *, max_steps: int | None = None, batch_size: int = 64):
+    def __init__(self, name, model, config, *, max_steps: int | None = None, batch_size: int = 64, trace: bool = False):
         from flax import nnx
 
         from pbjax.nets import NetworkConfig
@@ -127,6 +132,7 @@ class LearnedPlanner:
         self.movement = config.movement
         self.max_steps = None if max_steps is None else int(max_steps)
         self.batch_size = int(batch_size)
+        self.trace = bool(trace_option(trace))
         graphdef, state = nnx.split(model)
         self._graphdef, self._params = graphdef, state
 
@@ -185,7 +191,8 @@ class LearnedPlanner:
             path_len=n.astype(jnp.int32),
             visited=vis,
             expansions=steps.astype(jnp.int32),
-            extras={"stop": stop.astype(jnp.int32)},
+            extras={"stop": stop.astype(jnp.int32)}
+            | ({"trace_points": path.astype(jnp.float32), "trace_len": n.astype(jnp.int32)} if self.trace else {}),
         )
 
 
@@ -207,7 +214,7 @@ def _network_config(name: str, config, movement):
 
 
 def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None, max_steps: int | None = None, batch_size: int = 64,
-          movement: MovementModel | None = None):
+          movement: MovementModel | None = None, trace: bool = False):
     from pbjax.nets import build, load_network, model_dir
 
     if checkpoint is None and config is None and init_seed is None:
@@ -230,16 +237,16 @@ def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None,
     if movement is not None and as_movement(movement).resolve(2) != net.movement:
         raise ValueError(f"movement: planner {name!r} was trained under {net.movement} and plans under that model only, "
                          f"not {as_movement(movement).resolve(2)}")
-    return LearnedPlanner(name, model, net, max_steps=max_steps, batch_size=batch_size)
+    return LearnedPlanner(name, model, net, max_steps=max_steps, batch_size=batch_size, trace=trace)
 
 
 @register("vin", family="learned", backend="jax", dims=(2,))
-def make_vin(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64, movement=None):
+def make_vin(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64, movement=None, trace=False):
     """Value Iteration Network (Tamar et al. 2016), greedy rollout of its dense policy."""
-    return _make("vin", checkpoint, config, init_seed, max_steps, batch_size, movement)
+    return _make("vin", checkpoint, config, init_seed, max_steps, batch_size, movement, trace)
 
 
 @register("gppn", family="learned", backend="jax", dims=(2,))
-def make_gppn(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64, movement=None):
+def make_gppn(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=64, movement=None, trace=False):
     """Gated Path Planning Network (Lee et al. 2018), greedy rollout of its dense policy."""
-    return _make("gppn", checkpoint, config, init_seed, max_steps, batch_size, movement)
+    return _make("gppn", checkpoint, config, init_seed, max_steps, batch_size, movement, trace)

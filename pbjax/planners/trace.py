@@ -17,7 +17,13 @@ option. A trace is batched like the rest of the result (leading axis ``B``) and 
   planners' moves, ...): the positions in the order they were reached, padded by repeating the
   last one; ``trace_parent: int32[B, T]`` (optional) gives for each point the index of the
   point it was connected from (-1 for none), so tree planners draw their edges in insertion
-  order.
+  order. The learned planners' trace is their rollout; the bug planners' is the walked
+  trajectory, with ``trace_mode: int32[B, T]`` (the mode each move was made in: 0 motion to the
+  goal, 1 boundary following, 2 Bug1's walk to the leave point).
+
+Not traced yet: the OMPL planners, ``sprm`` / ``rt`` (``sprm`` returns its roadmap's vertices
+in ``extras["vertices"]``) and ``potential_field``; the viewer and :func:`pbjax.viz.animate`
+show their ``visited`` cells, where they have them, at once.
 
 :func:`pbjax.viz.animate` and the browser viewer (``pbjax view``) play any of them.
 """

@@ -183,7 +183,7 @@ def test_astar_trace_on_a_movingai_map(data):
     np.testing.assert_array_equal(tr.max(1), np.asarray(r.expansions) - 1)
 
 
-@pytest.mark.parametrize("name", ["astar", "dijkstra", "wavefront"])
+@pytest.mark.parametrize("name", ["astar", "dijkstra", "wavefront", "bug2"])
 def test_trace_off_compiles_the_same_function(problems, name):
     default, off, on = planners.make(name), planners.make(name, trace=False), planners.make(name, trace=True)
     assert "trace" not in default.options and off.options == default.options
@@ -215,3 +215,51 @@ def test_trace_on_a_hand_made_map():
         np.testing.assert_array_equal(tr, [0, 1, 2, 3, 4])
     tr = np.asarray(planners.make("wavefront", trace=True).plan(None, p).extras["trace"])[0, 0]
     np.testing.assert_array_equal(tr, [4, 3, 2, 1, 0])  # the wave starts at the goal
+
+
+@pytest.mark.parametrize("name", ["bug1", "bug2"])
+def test_bug_trace_is_the_walked_trajectory(name):
+    """A wall across the straight line: the trace's moves are legal, it starts at the start,
+    its 3x3 footprint is ``visited``, and the moves around the wall are boundary following."""
+    occ = np.zeros((4, 11, 11), bool)
+    occ[:, 2:9, 5] = True  # a wall between start and goal
+    occ[1, 5, 2:9] = True  # map 1: a cross
+    occ[2, 0:11, 7] = True  # map 2: the goal walled off (a failure, trajectory kept)
+    s, g = np.array([[5, 1]] * 4), np.array([[5, 9]] * 4)
+    p = make_problems(occ, s, g)
+    r = planners.make(name, trace=True).plan(None, p)
+    plain = planners.make(name).plan(None, p)
+    np.testing.assert_array_equal(np.asarray(plain.path), np.asarray(r.path))
+    pts, n, mode = (np.asarray(r.extras[k]) for k in ("trace_points", "trace_len", "trace_mode"))
+    np.testing.assert_array_equal(n, np.asarray(r.extras["trajectory_len"]))
+    for i in range(4):
+        t = pts[i, : n[i]].astype(int)
+        assert tuple(t[0]) == (5, 1)
+        for a, b in zip(t[:-1], t[1:]):
+            d = b - a
+            assert np.abs(d).max() == 1 and legal(occ[i], a[0], a[1], d[0], d[1])
+        foot = np.zeros((11, 11), bool)
+        for r0, c0 in t:
+            foot[max(r0 - 1, 0) : r0 + 2, max(c0 - 1, 0) : c0 + 2] = True
+        np.testing.assert_array_equal(foot, np.asarray(r.visited[i]))
+        m = mode[i, 1 : n[i]]
+        assert set(np.unique(m)) <= ({0, 1, 2} if name == "bug1" else {0, 1})
+        assert 1 in m  # followed a wall
+        assert (0 in m) == (i != 1)  # moved to the goal, except on the cross: its arm is the first step's
+    assert int(r.path_len[2]) == 0 and n[2] > 1  # the walled-off goal: a failure with its trajectory
+
+
+def test_learned_trace_is_the_rollout():
+    occ = np.zeros((1, 12, 12), bool)
+    occ[0, 3:9, 6] = True
+    p = make_problems(occ, np.array([[6, 1]]), np.array([[6, 10]]))
+    pl = planners.make("vin", init_seed=0, trace=True)  # an untrained net: any rollout will do
+    r = pl.plan(None, p)
+    n = int(r.extras["trace_len"][0])
+    assert n == int(r.path_len[0]) >= 1
+    t = np.asarray(r.extras["trace_points"][0, :n]).astype(int)
+    assert tuple(t[0]) == (6, 1)
+    mv = set(map(tuple, pl.movement.moves(2)))
+    for a, b in zip(t[:-1], t[1:]):
+        assert tuple(b - a) in mv and not occ[0][tuple(b)]
+    assert "trace_points" not in planners.make("vin", init_seed=0).plan(None, p).extras
