@@ -3,7 +3,7 @@
     python experiments/paper_tables.py --table II            # classical 2D: 64x64, city, video game
     python experiments/paper_tables.py --table III           # every trained learned planner, same maps
     python experiments/paper_tables.py --table IV            # classical 3D: 28x28x28
-    python experiments/paper_tables.py --table all --quick   # a small subset of each (seconds)
+    python experiments/paper_tables.py --table all --quick   # a small subset of each (for tests)
 
 Each map set is benchmarked by :func:`pbjax.eval.benchmark` in batched calls (all of a table's
 planners, chunked, resumable), summarised by :func:`pbjax.eval.summary_table` (means with 95 %
@@ -130,6 +130,7 @@ class MapSet:
     name: str
     label: str  # as the tables print it
     shape: tuple = ()  # generated maps
+    families: tuple = ("uniform", "block", "house")  # of generated maps
     files: tuple = ()  # map files under the data folder
     n: int = 0
     pairs: int = 0
@@ -143,21 +144,25 @@ FULL_SETS = {
                    n=len(GAME_MAPS), pairs=10, chunk_size=65),
     "28x28x28": MapSet("28x28x28", "PathBench 28x28x28 (uniform, block, house)", shape=(28, 28, 28), n=1000, chunk_size=1000),
 }
-# --quick: the same pipeline on a few problems; its city and video-game sets have one 512x512 map
-# each, so they share their compiled kernels
+# --quick: the same pipeline on a few problems (generated sets of one family: each generator
+# compiles once per shape)
 QUICK_SETS = {
-    "64x64": dataclasses.replace(FULL_SETS["64x64"], n=2, chunk_size=3),
+    "64x64": dataclasses.replace(FULL_SETS["64x64"], label="PathBench 64x64 (quick: block)", families=("block",), n=4,
+                                 chunk_size=2),
     "city": dataclasses.replace(FULL_SETS["city"], files=("movingai/street/Boston_0_512.map",), n=1, pairs=2, chunk_size=None),
     "game": dataclasses.replace(FULL_SETS["game"], label="Video game (quick: bg512/AR0011SR, 512x512)",
                                 files=("movingai/games/bg512/AR0011SR.map",), n=1, pairs=2, chunk_size=None),
-    "28x28x28": dataclasses.replace(FULL_SETS["28x28x28"], shape=(12, 12, 12), n=2, chunk_size=None,
-                                    label="PathBench 3D (quick: 12x12x12)"),
+    "28x28x28": dataclasses.replace(FULL_SETS["28x28x28"], shape=(12, 12, 12), families=("block",), n=4, chunk_size=None,
+                                    label="PathBench 3D (quick: block, 12x12x12)"),
 }
 SETS_OF = {"II": ("64x64", "city", "game"), "III": ("64x64", "city", "game"), "IV": ("28x28x28",)}
 # --quick runs Table III on its 64x64 set only: a learned planner's forward pass over a 512x512
 # map takes seconds to tens of seconds on a CPU (GPPN: 160 recurrent steps over every cell)
-QUICK_SETS_OF = {**SETS_OF, "III": ("64x64",)}
-FAMILIES = ("uniform", "block", "house")
+QUICK_SETS_OF = {"II": ("64x64", "city"), "III": ("64x64",), "IV": ("28x28x28",)}
+# --quick runs one planner of each kind (compiled grid search, exact distance field, batched JAX
+# sampling, OMPL) and plots two metrics: most of a small run's time is compiling
+QUICK_PLANNERS = {"II": ("astar", "dijkstra", "sprm", "rrt_connect"), "IV": ("astar", "dijkstra", "rrt_connect")}
+QUICK_PLOTS = ("success", "path_deviation")
 OMPL_TIME_LIMIT_NOTE = "the adapter's default (mode first, per-planner collision-check budget, time_limit 10 s)"
 
 # per-problem columns kept in the committed table_<T>_<set>.csv.gz
@@ -167,10 +172,13 @@ _ROW_COLUMNS = ("planner", "problem", "family", "map_name", "seed", "success", "
 _TIME_COLUMNS = ("time", "batch_time_s", "compile_s", "load_s", "amortised_time_s", "max_memory", "memory_batch_mb")
 
 
-def table_planners(table: str) -> tuple:
-    """``(planner ids, {skipped id: why})`` of a table; Table III asks the registry."""
+def table_planners(table: str, quick: bool = False) -> tuple:
+    """``(planner ids, {skipped id: why})`` of a table (``quick``: its --quick subset); Table III
+    asks the registry."""
     from pbjax import planners as registry
 
+    if quick and table in QUICK_PLANNERS:
+        return QUICK_PLANNERS[table], {}
     if table == "II":
         return CLASSICAL_2D, {}
     if table == "IV":
@@ -201,7 +209,7 @@ def load_set(ms: MapSet, seed: int, data: Path):
 
     if ms.shape:
         key = jax.random.fold_in(jax.random.key(seed), len(ms.shape))
-        problems, settings, _ = ev.generate_families(FAMILIES, key, ms.n, shape=ms.shape)
+        problems, settings, _ = ev.generate_families(ms.families, key, ms.n, shape=ms.shape)
         return problems, {**settings, "seed": seed}
     files = select.map_files([data / f for f in ms.files], argname="data")
     with warnings.catch_warnings():
@@ -224,14 +232,19 @@ def _loadavg() -> list:
         return []
 
 
-def run_set(table: str, ms: MapSet, planners: dict, seed: int, out: Path, data: Path, quiet: bool) -> tuple:
-    """Benchmarks one map set: ``(results DataFrame, record)``; resumes from ``out/runs``."""
+def run_set(table: str, ms: MapSet, planners: dict, seed: int, out: Path, data: Path, quiet: bool, options: Optional[dict] = None) -> tuple:
+    """Benchmarks one map set: ``(results DataFrame, record)``; resumes from ``out/runs``.
+
+    Planner ``options`` (given ones only) go into the run's settings, so a folder computed with
+    other options is refused rather than mixed."""
     import jax
 
     from pbjax import eval as ev
 
     t0 = time.perf_counter()
     problems, settings = load_set(ms, seed, data)
+    if options:
+        settings["planner_options"] = options
     jax.block_until_ready(problems.maps)
     load_s = time.perf_counter() - t0
     run_dir = out / "runs" / f"table_{table}_{ms.name}"
@@ -389,7 +402,8 @@ def write_table(table: str, frames: dict, records: list, skipped: dict, options:
             f.write(df[[c for c in _ROW_COLUMNS if c in df.columns]].to_csv(index=False, float_format="%.6g").encode())
         written.append(rows)
         if plots:
-            written += ev.plot_metrics(df, out / "figures" / f"table_{table}_{set_name}", formats=("png",))
+            written += ev.plot_metrics(df, out / "figures" / f"table_{table}_{set_name}", formats=("png",), dpi=90,
+                                       metrics=QUICK_PLOTS if quick else None)
     prov = ev.provenance(seeds={"seed": records[0]["benchmark_provenance"]["seeds"]["seed"]} if records else None,
                          extra={"table": table, "quick": quick, "command": " ".join(argv or sys.argv), "map_sets": records,
                                 "planner_options": options, "skipped_planners": skipped})
@@ -404,7 +418,8 @@ def _parse(argv):
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--table", required=True, choices=("II", "III", "IV", "all"), help="which table (all: II, III and IV)")
-    p.add_argument("--quick", action="store_true", help="a small subset of every map set (for tests; seconds)")
+    p.add_argument("--quick", action="store_true",
+                   help="a small subset (for tests): a few problems of the 64x64 / 3D and city sets, one planner of each kind")
     p.add_argument("--out", default=None, help="output folder (default experiments/results/, with --quick experiments/runs/quick/)")
     p.add_argument("--data", default=None, help="the shared data folder (default $PBJAX_DATA or ../shared/data)")
     p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of maps, scenario pairs and planners (default 0)")
@@ -438,7 +453,7 @@ def main(argv=None) -> int:
         parser.error(f"--data: {str(data)!r} is not a folder")
     plans = []
     for t in tables:
-        ids, skipped = table_planners(t)
+        ids, skipped = table_planners(t, args.quick)
         if not ids:
             parser.error(f"--table {t}: no planner to run ({skipped})")
         default = (QUICK_SETS_OF if args.quick else SETS_OF)[t]
@@ -463,7 +478,12 @@ def main(argv=None) -> int:
     for t, wanted, planners, skipped, options in plans:
         frames, records = {}, []
         for s in wanted:
-            df, rec = run_set(t, sets_def[s], planners, args.seed, out, data, args.quiet)
+            try:
+                df, rec = run_set(t, sets_def[s], planners, args.seed, out, data, args.quiet, options)
+            except ValueError as e:  # the run folder holds another run's results
+                if "different run" not in str(e):
+                    raise
+                parser.error(f"--out: {e}")
             frames[s] = df
             records.append(rec)
         written = write_table(t, frames, records, skipped, options, out, quick=args.quick, plots=not args.no_plots,
