@@ -56,7 +56,7 @@ def browser():
     opts.binary_location = CHROMIUM
     for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--disable-dev-shm-usage", "--window-size=1380,640", f"--user-data-dir={profile}"):
+                 "--disable-dev-shm-usage", "--window-size=1380,800", f"--user-data-dir={profile}"):
         opts.add_argument(flag)
     drv = webdriver.Chrome(service=Service(executable_path=DRIVER), options=opts)
     drv.set_page_load_timeout(60)
