@@ -1,9 +1,10 @@
-"""Builds the compiled A* kernel (pbjax.planners._astar_ffi, an XLA FFI handler for the CPU).
+"""Builds the compiled CPU kernels (pbjax.planners._astar_ffi: A* and Dijkstra; _sprm_ffi: sPRM's
+roadmap and query), XLA FFI handlers.
 
-Everything else about the package is in pyproject.toml. The kernel is plain C++17 against the
+Everything else about the package is in pyproject.toml. The kernels are plain C++17 against the
 XLA FFI headers that jaxlib ships (jaxlib is a build requirement, so they are there in an
-isolated build). It is optional: where it cannot be built the install goes on and A* runs its
-JAX kernel instead (pbjax.planners.astar warns once).
+isolated build). They are optional: where one cannot be built the install goes on and its
+planners run their JAX kernels instead (with a warning, once).
 """
 
 import os
@@ -38,7 +39,14 @@ setup(
             # those of the JAX kernel bit for bit
             extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=off", "-fvisibility=hidden"],
             optional=True,
-        )
+        ),
+        Extension(  # sPRM's roadmap and query (pbjax.planners.sprm_jax), same flags and headers
+            "pbjax.planners._sprm_ffi",
+            sources=["pbjax/planners/_csrc/sprm_ffi.cc"],
+            language="c++",
+            extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=off", "-fvisibility=hidden"],
+            optional=True,
+        ),
     ],
     cmdclass={"build_ext": BuildExt},
 )

@@ -57,6 +57,7 @@ from jax import lax
 
 from pbjax.grid.supercover import crossing_cap, point_blocked, segment_blocked, segment_tables, segment_visit_cells
 from pbjax.moves import MOVINGAI, MovementModel
+from pbjax.planners import _ffi
 from pbjax.planners.common import reverse_paths
 from pbjax.planners.registry import register
 from pbjax.planners.sampling import prm_star_radius
@@ -290,14 +291,34 @@ def _finish(w, verts):
     return rev, plen, dist[1], (jnp.sum(jnp.isfinite(w)) // 2).astype(jnp.int32)
 
 
+def _roadmap_compiled(occ, verts, valid, r):
+    """Roadmap and query of a group of problems in the compiled CPU kernel
+    (``_csrc/sprm_ffi.cc``: the same pairs, segment rule, float32 lengths and Dijkstra as
+    :func:`_roadmap` + :func:`_finish`): ``(reversed waypoints, path_len, cost, candidates, edges)``."""
+    c, v, nd = verts.shape
+    out = (
+        jax.ShapeDtypeStruct((c, v, nd), jnp.float32),
+        jax.ShapeDtypeStruct((c,), jnp.int32),
+        jax.ShapeDtypeStruct((c,), jnp.float32),
+        jax.ShapeDtypeStruct((c,), jnp.int32),
+        jax.ShapeDtypeStruct((c,), jnp.int32),
+    )
+    call = jax.ffi.ffi_call("pbjax_sprm", out, vmap_method="sequential")
+    return call(occ.astype(jnp.bool_), verts.astype(jnp.float32), valid.astype(jnp.bool_), r.astype(jnp.float32), threads=1)
+
+
 def _sprm_group(occ, start, goal, extent, keys, radius, *, n: int, rounds: int, r_cap: float, cap: int,
-                window: int, edge_chunk: int, search_space: bool):
+                window: int, edge_chunk: int, search_space: bool, impl: str = "jax"):
     """sPRM (module docstring) on a group of problems planned side by side; ``radius`` <= 0
-    means the PRM* default."""
+    means the PRM* default; ``impl`` ``"compiled"`` builds the roadmap and answers the query
+    in the compiled CPU kernel (``search_space`` False only)."""
     prep = functools.partial(_prepare, n=n, rounds=rounds, r_cap=r_cap, search_space=search_space)
     tables, verts, valid, r, vis, found, draws = jax.vmap(prep, in_axes=(0, 0, 0, 0, 0, None))(occ, start, goal, extent, keys, radius)
-    w, vis, total = _roadmap(tables, verts, valid, r, vis, window=window, edge_chunk=edge_chunk, cap=cap, search_space=search_space)
-    rev, plen, cost, edges = jax.vmap(_finish)(w, verts)
+    if impl == "compiled":
+        rev, plen, cost, total, edges = _roadmap_compiled(occ, verts, valid, r)
+    else:
+        w, vis, total = _roadmap(tables, verts, valid, r, vis, window=window, edge_chunk=edge_chunk, cap=cap, search_space=search_space)
+        rev, plen, cost, edges = jax.vmap(_finish)(w, verts)
     extras = dict(vertices=verts, n_found=found, draws=draws, hit_max_draws=found < n, radius=r, candidates=total,
                   edges=edges, cost=cost)
     return rev, plen, vis, found + 2, extras
@@ -312,14 +333,15 @@ def _mark(vis, cells, ok):
     return vis.reshape(-1).at[flat].set(True, mode="drop").reshape(vis.shape)
 
 
-@functools.partial(jax.jit, static_argnames=("n", "rounds", "r_cap", "cap", "window", "edge_chunk", "search_space", "lanes"))
-def _sprm_kernel(maps, rows, start, goal, extent, keys, radius, *, n, rounds, r_cap, cap, window, edge_chunk, search_space, lanes):
+@functools.partial(jax.jit, static_argnames=("n", "rounds", "r_cap", "cap", "window", "edge_chunk", "search_space", "lanes", "impl"))
+def _sprm_kernel(maps, rows, start, goal, extent, keys, radius, *, n, rounds, r_cap, cap, window, edge_chunk, search_space, lanes,
+                 impl="jax"):
     b = start.shape[0]
     c = min(lanes, b)
     m = -(-b // c)
     idx = jnp.minimum(jnp.arange(m * c), b - 1)
     group = functools.partial(_sprm_group, n=n, rounds=rounds, r_cap=r_cap, cap=cap, window=window, edge_chunk=edge_chunk,
-                              search_space=search_space)
+                              search_space=search_space, impl=impl)
 
     def chunk(x):
         r, s, g, e, k = x
@@ -352,6 +374,9 @@ class SPRMPlanner:
       edge_chunk: candidate pairs checked per step; None = about the expected number of pairs.
       search_space: compute ``visited`` (about 5x slower); False: ``visited`` is None and the
         search-space metric NaN.
+      impl: ``"auto"`` (the compiled roadmap kernel on the CPU, unless ``search_space``; the
+        JAX kernel elsewhere), ``"compiled"`` (CPU only, not with ``search_space``) or
+        ``"jax"``; both give the same roadmaps and paths.
       threads: the batch is cut into this many parts planned from as many threads (None = the
         number of cores; at most one part per ``lanes`` problems).
     """
@@ -364,6 +389,7 @@ class SPRMPlanner:
     edge_chunk: Optional[int] = None
     search_space: bool = False
     threads: Optional[int] = None
+    impl: str = "auto"
 
     @property
     def movement(self) -> MovementModel:
@@ -388,7 +414,17 @@ class SPRMPlanner:
             chunk = int(min(v * (v - 1) // 2, 512 * math.ceil(0.9 * v * per / 2 / 512)))
         rounds = math.ceil((self.max_draws if self.max_draws is not None else 100 * n) / n)
         return dict(n=n, rounds=max(1, rounds), r_cap=r_cap, cap=crossing_cap(r_max), window=window, edge_chunk=chunk,
-                    search_space=self.search_space, lanes=self.lanes)
+                    search_space=self.search_space, lanes=self.lanes, impl=self.kernel())
+
+    def kernel(self) -> str:
+        """The kernel ``plan`` runs: ``"compiled"`` or ``"jax"`` (``impl`` resolved)."""
+        if self.impl == "jax" or self.search_space:
+            return "jax"
+        if _ffi.load("pbjax.planners._sprm_ffi", "sprm", "sprm runs its JAX kernel on the CPU (slower)"):
+            return "compiled" if self.impl == "compiled" or _ffi.cpu_only() else "jax"
+        if self.impl == "compiled":
+            raise RuntimeError("sprm: impl='compiled' but the compiled kernel is not available (see the warning)")
+        return "jax"
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
         """Plans every problem of the batch; problem ``i`` draws from ``fold_in(key, i)``."""
@@ -414,7 +450,8 @@ class SPRMPlanner:
 
 @register("sprm", family="sampling", backend="jax", dims=(2, 3))
 def make_sprm(n_samples: int = 500, radius: Optional[float] = None, max_draws: Optional[int] = None, lanes: int = 16,
-              edge_chunk: Optional[int] = None, search_space: bool = False, threads: Optional[int] = None) -> SPRMPlanner:
+              edge_chunk: Optional[int] = None, search_space: bool = False, threads: Optional[int] = None,
+              impl: str = "auto") -> SPRMPlanner:
     """simplified PRM: n uniform samples, fixed connection radius, Dijkstra (batched JAX kernel)"""
     n_samples = _check_int("n_samples", n_samples, 1)
     if radius is not None:
@@ -432,5 +469,9 @@ def make_sprm(n_samples: int = 500, radius: Optional[float] = None, max_draws: O
         raise TypeError(f"planner 'sprm': search_space must be a bool, got {search_space!r}")
     if threads is not None:
         threads = _check_int("threads", threads, 1)
+    if impl not in ("auto", "compiled", "jax"):
+        raise ValueError(f"planner 'sprm': impl must be 'auto', 'compiled' or 'jax', got {impl!r}")
+    if impl == "compiled" and search_space:
+        raise ValueError("planner 'sprm': impl='compiled' does not compute the search space; use search_space=False or impl='jax'")
     return SPRMPlanner(n_samples=n_samples, radius=radius, max_draws=max_draws, lanes=lanes, edge_chunk=edge_chunk,
-                       search_space=bool(search_space), threads=threads)
+                       search_space=bool(search_space), threads=threads, impl=impl)

@@ -125,11 +125,14 @@ def _segment_free(occ, a, b):
     return True
 
 
-def test_sprm_roadmap_equals_numpy_reference():
+@pytest.mark.parametrize("search_space", [True, False])  # the JAX kernel; the compiled one on the CPU
+def test_sprm_roadmap_equals_numpy_reference(search_space):
     """Same samples -> the same edges (pairs within the radius whose supercover is free) and
-    the same shortest-path cost, built here with numpy and scipy's Dijkstra."""
+    the same shortest-path cost, built here with numpy and scipy's Dijkstra: for the JAX
+    kernel (which alone computes the search space) and the kernel the CPU runs by default
+    (the compiled one, where it is built)."""
     p = _block_problems()
-    res = _sprm_result(0, search_space=True)
+    res = _sprm_result(0, search_space=search_space)
     occ = np.asarray(p.occupancy)
     for i in range(8):
         nf = int(res.extras["n_found"][i])
@@ -155,7 +158,7 @@ def test_sprm_roadmap_equals_numpy_reference():
         else:
             assert plen == 0 and np.isinf(float(res.extras["cost"][i]))
         # visited: the vertices' and the roadmap edges' cells, as the OMPL-RNG version marks them
-        if near_r == 0:
+        if near_r == 0 and search_space:
             expect = visited_cells(pts, pts[e_a], pts[e_b], occ[i].shape)
             np.testing.assert_array_equal(np.asarray(res.visited[i]), expect)
 
@@ -186,9 +189,32 @@ def test_success_rate_comparable_to_ompl_version(name, kw):
     assert abs(_two_proportion_z(jax_ok, ompl_ok)) < 3, (jax_ok.mean(), ompl_ok.mean())
 
 
+def test_compiled_and_jax_kernels_agree():
+    """The compiled CPU roadmap kernel and the JAX kernel give the same roadmap and paths on
+    2D and 3D maps of every family (edge lengths can differ in the last float32 bit: XLA
+    may sum the squares in another order, so the costs are compared to 1e-6)."""
+    from pbjax.planners import _ffi
+
+    if not _ffi.load("pbjax.planners._sprm_ffi", "sprm", "test"):
+        pytest.skip("the compiled sPRM kernel is not built (pip install -e . with a C++17 compiler)")
+    from pbjax.maps.io.common import stack_problems
+
+    for fams, shape, n in [(("uniform", "block", "house"), (N, N), 8), (("uniform", "block"), (8, 8, 8), 4)]:
+        p = stack_problems([generate(f, jax.random.key(5), n, shape=shape) for f in fams])
+        a = make("sprm", impl="jax", **SPRM).plan(jax.random.key(2), p)
+        b = make("sprm", impl="compiled", **SPRM).plan(jax.random.key(2), p)
+        np.testing.assert_array_equal(np.asarray(a.path_len), np.asarray(b.path_len))
+        np.testing.assert_array_equal(np.asarray(a.path), np.asarray(b.path))
+        for k in ("candidates", "edges", "n_found", "draws"):
+            np.testing.assert_array_equal(np.asarray(a.extras[k]), np.asarray(b.extras[k]), err_msg=k)
+        np.testing.assert_allclose(np.asarray(a.extras["cost"]), np.asarray(b.extras["cost"]), rtol=1e-6)
+    with pytest.raises(ValueError, match="search_space"):
+        make("sprm", impl="compiled", search_space=True)
+
+
 def test_bad_options_name_the_argument():
     for name, kw, word in [("sprm", dict(n_samples=0), "n_samples"), ("sprm", dict(radius=-1.0), "radius"),
-                           ("sprm", dict(lanes=0), "lanes"), ("rt", dict(goal_bias=1.5), "goal_bias"),
+                           ("sprm", dict(lanes=0), "lanes"), ("sprm", dict(impl="c"), "impl"), ("rt", dict(goal_bias=1.5), "goal_bias"),
                            ("rt", dict(range=0.0), "range"), ("rt", dict(max_iterations=0), "max_iterations"),
                            ("rt", dict(goal_threshold=0.7), "goal_threshold")]:
         with pytest.raises(ValueError, match=word):
