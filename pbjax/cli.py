@@ -184,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
     from pbjax.ros import cli as ros_cli  # imports no ROS: rospy loads only when `pbjax ros ...` runs
 
     ros_cli.add_parser(sub)
+    from pbjax.viz import cli as viz_cli  # pbjax show, pbjax view
+
+    viz_cli.add_parser(sub)
     return parser
 
 
