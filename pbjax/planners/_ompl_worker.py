@@ -3,7 +3,7 @@
 :func:`solve_chunk` is the function the executors run; it and its argument :class:`Spec` are
 plain picklable values, so any ``concurrent.futures`` executor (a local process pool, Dask,
 Ray) can run them. This module imports numpy, the exact grid geometry and (when solving)
-OMPL, never JAX (the default pool's workers, :mod:`pbjax.planners._procpool`, load only
+OMPL and, for PRM's roadmap query, scipy's csgraph, never JAX (the default pool's workers, :mod:`pbjax.planners._procpool`, load only
 this); the parent side, :mod:`pbjax.planners.ompl`, builds the specs, seeds and pools and
 assembles the ``PlanResult``. Behaviour is documented there.
 

@@ -483,8 +483,10 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
       key: generation key; default ``fold_in(key(schedule.seed), 1)``.
 
     Returns:
-      dict with ``config``, ``train_seconds`` (of the whole run: a resumed run counts the
-      epochs trained before it stopped, from their recorded seconds), ``history``, ``test`` (per-cell loss/accuracy of
+      dict with ``config``, ``train_seconds`` (the recorded seconds of the run's epochs,
+      whichever call trained them, so a resumed run counts the epochs trained before it
+      stopped and not the time the resume took; the fit call's wall time when no epoch
+      finished), ``history``, ``test`` (per-cell loss/accuracy of
       the best model), ``rollout`` (per family: success, optimal, deviation, n) and
       ``best_epoch``.
     """
@@ -532,7 +534,7 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     out = {
         "config": cfg.to_dict(),
         "data_seconds": t_data,
-        "train_seconds": max(t_train, sum(h["seconds"] for h in r.history)),
+        "train_seconds": sum(h["seconds"] for h in r.history) if r.history else t_train,
         "steps": r.step,
         "finished": r.finished,
         "history": r.history,

@@ -72,7 +72,8 @@ def test_ompl_planners_follow_the_movingai_model():
 
 
 def test_worker_module_imports_only_what_a_worker_solves_with():
-    """The pool runs pbjax.planners._ompl_worker.solve_chunk; that module imports no JAX itself."""
+    """The pool runs pbjax.planners._ompl_worker.solve_chunk; that module imports no JAX itself
+    (numpy, OMPL, the grid geometry, and scipy's csgraph for the PRM roadmap query)."""
     import ast
     import inspect
 
@@ -84,7 +85,7 @@ def test_worker_module_imports_only_what_a_worker_solves_with():
     mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert {m.split(".")[0] for m in mods} <= {"__future__", "ctypes", "dataclasses", "functools", "itertools", "math", "re",
-                                               "time", "typing", "numpy", "ompl", "pbjax"}, mods
+                                               "time", "typing", "numpy", "ompl", "pbjax", "scipy"}, mods
     assert {m for m in mods if m.startswith("pbjax")} == {"pbjax.planners._grid"}, mods
 
 
