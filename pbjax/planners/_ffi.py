@@ -19,13 +19,13 @@ def _version(v: str) -> tuple:
 
 
 @functools.lru_cache(maxsize=None)
-def load(module: str, who: str, fallback: str) -> bool:
+def load(module: str, who: str, fallback: str, what: str = "kernel") -> bool:
     """Imports extension ``module`` and registers its FFI targets for the CPU, once; whether
     that worked.
 
     Where it does not (the extension failed to build or import, or this JAX has no
-    ``jax.ffi``), warns once, naming ``who`` and what runs instead (``fallback``), and returns
-    False. Warns too when the extension was built against a newer jaxlib than the running one.
+    ``jax.ffi``), warns once, naming ``who``, the ``what`` that is missing and what runs
+    instead (``fallback``), and returns False. Warns too when the extension was built against a newer jaxlib than the running one.
     """
     try:
         ext = importlib.import_module(module)
@@ -33,7 +33,7 @@ def load(module: str, who: str, fallback: str) -> bool:
             jax.ffi.register_ffi_target(name, capsule, platform="cpu")
     except (ImportError, AttributeError) as e:
         warnings.warn(
-            f"{who}: the compiled kernel is not available ({e}); {fallback}. Reinstall pbjax with a "
+            f"{who}: the compiled {what} is not available ({e}); {fallback}. Reinstall pbjax with a "
             "C++17 compiler (pip install -e .) to build it.",
             RuntimeWarning,
             stacklevel=3,
@@ -42,7 +42,7 @@ def load(module: str, who: str, fallback: str) -> bool:
     built, running = getattr(ext, "jaxlib_version", "unknown"), getattr(jaxlib, "__version__", "unknown")
     if _version(built) > _version(running):
         warnings.warn(
-            f"{who}: the compiled kernel was built against jaxlib {built} but jaxlib {running} is "
+            f"{who}: the compiled {what} was built against jaxlib {built} but jaxlib {running} is "
             "running; if it fails, reinstall pbjax (pip install -e .) to rebuild it.",
             RuntimeWarning,
             stacklevel=3,

@@ -65,17 +65,16 @@ from __future__ import annotations
 import functools
 import importlib
 import math
-import warnings
 from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
-import jaxlib
 import numpy as np
 from jax import lax
 
 from pbjax.grid.legal import outgoing_move_bits
 from pbjax.moves import MOVINGAI, MovementModel
+from pbjax.planners import _ffi
 from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
@@ -460,48 +459,13 @@ def compiled_available() -> bool:
     When it is not (the extension ``pbjax.planners._astar_ffi`` failed to build or import, or
     this JAX has no ``jax.ffi``), warns once and returns False: A* then runs the JAX kernel.
     """
-    try:
-        ext = importlib.import_module("pbjax.planners._astar_ffi")
-        for name, capsule in ext.registrations().items():
-            jax.ffi.register_ffi_target(name, capsule, platform="cpu")
-    except (ImportError, AttributeError) as e:
-        warnings.warn(
-            f"pbjax.planners.astar: the compiled A* kernel is not available ({e}); A* runs its "
-            "JAX kernel on the CPU (slower). Reinstall pbjax with a C++17 compiler "
-            "(pip install -e .) to build it.",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return False
-    built, running = getattr(ext, "jaxlib_version", "unknown"), getattr(jaxlib, "__version__", "unknown")
-    if _version(built) > _version(running):
-        warnings.warn(
-            f"pbjax.planners.astar: the compiled A* kernel was built against jaxlib {built} but jaxlib "
-            f"{running} is running; if A* fails, reinstall pbjax (pip install -e .) to rebuild it.",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-    return True
+    return _ffi.load.__wrapped__("pbjax.planners._astar_ffi", "pbjax.planners.astar", "A* runs its JAX kernel on the CPU (slower)",
+                                 what="A* kernel")
 
 
-def _version(v: str) -> tuple:
-    """``"0.10.2"`` -> ``(0, 10, 2)``; anything unparsable -> ``()`` (compares as oldest)."""
-    try:
-        return tuple(int(x) for x in v.split(".")[:3])
-    except ValueError:
-        return ()
-
-
-@functools.lru_cache(maxsize=None)
-def _cpu_only() -> bool:
-    """Whether the CPU is JAX's only backend in this process (then nothing can be lowered for
-    another platform and the JAX kernel need not be traced at all)."""
-    try:
-        from jax.extend import backend
-
-        return set(backend.backends()) == {"cpu"}
-    except Exception:  # an older JAX without jax.extend.backend: decide per platform
-        return False
+# Whether the CPU is JAX's only backend (then nothing can be lowered for another platform and
+# the JAX kernel need not be traced at all); a module name so tests can pretend otherwise.
+_cpu_only = _ffi.cpu_only
 
 
 def _astar_compiled(occupancy, start, goal, *, movement: MovementModel, max_len: int, threads: int, heuristic: bool = True,

@@ -420,7 +420,7 @@ class SPRMPlanner:
         """The kernel ``plan`` runs: ``"compiled"`` or ``"jax"`` (``impl`` resolved)."""
         if self.impl == "jax" or self.search_space:
             return "jax"
-        if _ffi.load("pbjax.planners._sprm_ffi", "sprm", "sprm runs its JAX kernel on the CPU (slower)"):
+        if _ffi.load("pbjax.planners._sprm_ffi", "sprm", "sprm runs its JAX kernel on the CPU (slower)", what="sPRM kernel"):
             return "compiled" if self.impl == "compiled" or _ffi.cpu_only() else "jax"
         if self.impl == "compiled":
             raise RuntimeError("sprm: impl='compiled' but the compiled kernel is not available (see the warning)")

@@ -195,7 +195,7 @@ def test_compiled_and_jax_kernels_agree():
     may sum the squares in another order, so the costs are compared to 1e-6)."""
     from pbjax.planners import _ffi
 
-    if not _ffi.load("pbjax.planners._sprm_ffi", "sprm", "test"):
+    if not _ffi.load("pbjax.planners._sprm_ffi", "sprm", "sprm runs its JAX kernel on the CPU (slower)", what="sPRM kernel"):
         pytest.skip("the compiled sPRM kernel is not built (pip install -e . with a C++17 compiler)")
     from pbjax.maps.io.common import stack_problems
 

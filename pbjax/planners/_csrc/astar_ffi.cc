@@ -310,6 +310,25 @@ void SolveOne(const Geometry<ND>& geo, const Batch& io, int64_t b, Scratch& sc) 
       if (order) order[vi] = static_cast<int32_t>(expansions - 1);
       return u == gflat;
     };
+    // relaxes the moves out of settled cell u; push(v, k, g) for each cell whose g it lowered
+    auto expand = [&](int32_t u, auto&& push) {
+      uint32_t mask = 0;
+      for (int64_t i = 0; i < nh; ++i) mask |= static_cast<uint32_t>(state[u + geo.nbr[i]] & kFree) << i;
+      const float gu = g[u];
+      for (int64_t k = 0; k < K; ++k) {
+        const uint32_t need = geo.need[k];
+        if ((mask & need) != need) continue;
+        const int32_t v = u + geo.off[k];
+        const uint8_t sv = state[v];
+        if (sv & kClosed) continue;
+        const float ng = gu + geo.cost[k];
+        if ((sv & kSeen) && !(ng < g[v])) continue;
+        g[v] = ng;
+        parent[v] = static_cast<int8_t>(k);
+        state[v] = sv | kSeen;
+        push(v, k, ng);
+      }
+    };
     if (!io.heuristic) {
       // Dijkstra on a bucket queue (Dial / Dinitz): bucket k holds the open cells with
       // floor(g) = k. Every step costs at least 1, so when bucket k is reached no cell of it
@@ -347,23 +366,10 @@ void SolveOne(const Geometry<ND>& geo, const Batch& io, int64_t b, Scratch& sc) 
           const int32_t u = cur[i];
           if (state[u] & kClosed) continue;  // left behind by a lowered key
           settle(u);
-          uint32_t mask = 0;
-          for (int64_t j = 0; j < nh; ++j) mask |= static_cast<uint32_t>(state[u + geo.nbr[j]] & kFree) << j;
-          const float gu = g[u];
-          for (int64_t kk = 0; kk < K; ++kk) {
-            const uint32_t need = geo.need[kk];
-            if ((mask & need) != need) continue;
-            const int32_t v = u + geo.off[kk];
-            const uint8_t sv = state[v];
-            if (sv & kClosed) continue;
-            const float ng = gu + geo.cost[kk];
-            if ((sv & kSeen) && !(ng < g[v])) continue;
-            g[v] = ng;
-            parent[v] = static_cast<int8_t>(kk);
-            state[v] = sv | kSeen;
+          expand(u, [&](int32_t v, int64_t, float ng) {
             sc.bucket[static_cast<int64_t>(ng) % 3].push_back(v);
             ++pending;
-          }
+          });
         }
         pending -= static_cast<int64_t>(cur.size());
         cur.clear();
@@ -372,7 +378,7 @@ void SolveOne(const Geometry<ND>& geo, const Batch& io, int64_t b, Scratch& sc) 
     Heap& heap = sc.heap;
     heap.clear();
     for (int a = 0; a < ND; ++a) ad[a] = std::abs(s[a] - t[a]);
-    const float hs = io.heuristic ? geo.Heuristic(ad) : 0.0f;
+    const float hs = geo.Heuristic(ad);
     g[sflat] = 0.0f;
     state[sflat] |= kSeen;
     heap.push({hs, hs, sflat});
@@ -383,27 +389,11 @@ void SolveOne(const Geometry<ND>& geo, const Batch& io, int64_t b, Scratch& sc) 
         found = true;
         break;
       }
-      uint32_t mask = 0;
-      for (int64_t i = 0; i < nh; ++i) mask |= static_cast<uint32_t>(state[u + geo.nbr[i]] & kFree) << i;
-      const float gu = g[u];
-      for (int64_t k = 0; k < K; ++k) {
-        const uint32_t need = geo.need[k];
-        if ((mask & need) != need) continue;
-        const int32_t v = u + geo.off[k];
-        const uint8_t sv = state[v];
-        if (sv & kClosed) continue;
-        const float ng = gu + geo.cost[k];
-        if ((sv & kSeen) && !(ng < g[v])) continue;
-        g[v] = ng;
-        parent[v] = static_cast<int8_t>(k);
-        state[v] = sv | kSeen;
-        float h = 0.0f;
-        if (io.heuristic) {
-          for (int a = 0; a < ND; ++a) ad[a] = std::abs(cu[a] + geo.mv[k * ND + a] - t[a]);
-          h = geo.Heuristic(ad);
-        }
+      expand(u, [&](int32_t v, int64_t k, float ng) {
+        for (int a = 0; a < ND; ++a) ad[a] = std::abs(cu[a] + geo.mv[k * ND + a] - t[a]);
+        const float h = geo.Heuristic(ad);
         heap.push({ng + h, h, v});
-      }
+      });
     }
     }
   }
