@@ -8,9 +8,13 @@ process CPU seconds), and the first ``--n-ompl`` maps of every family by the OMP
 (2 workers). Success is judged by the reference checker
 (``pbjax.moves.continuous_path_is_legal``), never taken from the planner.
 
+``--planners`` takes ``sprm_jax`` too: ``sprm`` forced onto its JAX kernel (``impl="jax"``;
+``sprm`` itself runs the compiled roadmap kernel on the CPU), the same-run baseline.
+
 Usage::
 
     python benchmarks/sampling.py                         # the issue's sizes
+    python benchmarks/sampling.py --planners sprm,sprm_jax --n-ompl 0
     python benchmarks/sampling.py --n 100 --n-ompl 10     # quick look
 """
 
@@ -80,10 +84,10 @@ def main(argv=None):
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
     p = _problems(args.n, tuple(args.shape), jax.random.key(0))
     for name in args.planners.split(","):
-        planner = make(name)
+        planner = make(name[: -len("_jax")], impl="jax") if name.endswith("_jax") else make(name)
         res, first, wall, cpu = _timed(lambda i: planner.plan(jax.random.key(i), p), args.repeats)
         _report(name, p, res, wall, cpu, first)
-        if args.n_ompl:
+        if args.n_ompl and not name.endswith("_jax"):
             sub = p[np.concatenate([np.arange(args.n_ompl) + k * args.n for k in range(3)])]
             ompl = make(f"{name}_ompl", workers=2)
             ompl.plan(jax.random.key(0), sub[:2])  # start the worker pool outside the timing
