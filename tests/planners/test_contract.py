@@ -43,9 +43,9 @@ JAX_CASES = [c for c in CASES if info(c.values[0]).backend == "jax"]
 # whole budget, a short clock
 OMPL_SOLVE = dict(time_limit=30.0, max_iterations=5000, workers=1)
 OMPL_FAIL = dict(time_limit=0.05, workers=1)
-# OMPL planners whose roadmap grows in a second thread raced against the clock: not
-# reproducible for a fixed seed (pbjax.planners.ompl's module docstring)
-NOT_REPRODUCIBLE = {"prm", "prm_star"}
+# planners that are not reproducible for a fixed key (none: PRM and PRM* grow their roadmaps
+# in one thread since the adapter drives them itself, pbjax.planners.ompl's module docstring)
+NOT_REPRODUCIBLE: set = set()
 
 # the events JAX records for each new trace and each XLA compile
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration")
