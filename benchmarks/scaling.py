@@ -154,12 +154,14 @@ def plot(panels, path):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4))
+    names = list(dict.fromkeys(n for _, _, res, _ in panels for n in res))
+    colour = {n: f"C{i % 10}" for i, n in enumerate(names)}  # one colour per planner in every panel
     for ax, (title, xlabel, res, xval) in zip(np.atleast_1d(axes), panels):
         for name, r in res.items():
             if not r:
                 continue
             xs = sorted(r, key=xval)
-            ax.loglog([xval(x) for x in xs], [r[x] * 1e3 for x in xs], "o-", label=name,
+            ax.loglog([xval(x) for x in xs], [r[x] * 1e3 for x in xs], marker="o", label=name, color=colour[name],
                       linestyle="--" if name in BASELINES else "-")
         ax.set_title(title)
         ax.set_xlabel(xlabel)
