@@ -22,9 +22,10 @@ Randomness: problem ``i`` draws from ``fold_in(key, i)``, so a problem's result 
 the key and its index only, not on the batch it is planned in or on ``lanes``.
 
 Batching: problems run ``lanes`` at a time, the groups one after the other inside one
-compiled call (``lax.map``), the batch cut into ``threads`` parts planned from as many
-threads; every problem does about the same work (one sampling round, about ``V * 2**nd * (1 +
-1/nd) * log(n_samples) / 2`` edge checks with the default radius, ``V`` Dijkstra steps).
+compiled call (``lax.map``); the compiled kernel splits each group over ``threads`` CPU
+threads (so ``plan`` stays one traceable call), the JAX kernel cuts the batch into ``threads``
+parts planned from as many host threads. Every problem does about the same work (one
+sampling round, about ``V * 2**nd * (1 + 1/nd) * log(n_samples) / 2`` edge checks with the default radius, ``V`` Dijkstra steps).
 Candidate pairs are found in the vertices sorted along the first axis (a window of offsets
 per round, rounds until every vertex's partners are behind it) and checked ``edge_chunk`` at a
 time until all are checked, so no pair is ever dropped.
@@ -291,7 +292,7 @@ def _finish(w, verts):
     return rev, plen, dist[1], (jnp.sum(jnp.isfinite(w)) // 2).astype(jnp.int32)
 
 
-def _roadmap_compiled(occ, verts, valid, r):
+def _roadmap_compiled(occ, verts, valid, r, threads: int = 1):
     """Roadmap and query of a group of problems in the compiled CPU kernel
     (``_csrc/sprm_ffi.cc``: the same pairs, segment rule, float32 lengths and Dijkstra as
     :func:`_roadmap` + :func:`_finish`): ``(reversed waypoints, path_len, cost, candidates, edges)``."""
@@ -304,18 +305,18 @@ def _roadmap_compiled(occ, verts, valid, r):
         jax.ShapeDtypeStruct((c,), jnp.int32),
     )
     call = jax.ffi.ffi_call("pbjax_sprm", out, vmap_method="sequential")
-    return call(occ.astype(jnp.bool_), verts.astype(jnp.float32), valid.astype(jnp.bool_), r.astype(jnp.float32), threads=1)
+    return call(occ.astype(jnp.bool_), verts.astype(jnp.float32), valid.astype(jnp.bool_), r.astype(jnp.float32), threads=int(threads))
 
 
 def _sprm_group(occ, start, goal, extent, keys, radius, *, n: int, rounds: int, r_cap: float, cap: int,
-                window: int, edge_chunk: int, search_space: bool, impl: str = "jax"):
+                window: int, edge_chunk: int, search_space: bool, impl: str = "jax", threads: int = 1):
     """sPRM (module docstring) on a group of problems planned side by side; ``radius`` <= 0
     means the PRM* default; ``impl`` ``"compiled"`` builds the roadmap and answers the query
-    in the compiled CPU kernel (``search_space`` False only)."""
+    in the compiled CPU kernel (``search_space`` False only), over ``threads`` CPU threads."""
     prep = functools.partial(_prepare, n=n, rounds=rounds, r_cap=r_cap, search_space=search_space)
     tables, verts, valid, r, vis, found, draws = jax.vmap(prep, in_axes=(0, 0, 0, 0, 0, None))(occ, start, goal, extent, keys, radius)
     if impl == "compiled":
-        rev, plen, cost, total, edges = _roadmap_compiled(occ, verts, valid, r)
+        rev, plen, cost, total, edges = _roadmap_compiled(occ, verts, valid, r, threads)
     else:
         w, vis, total = _roadmap(tables, verts, valid, r, vis, window=window, edge_chunk=edge_chunk, cap=cap, search_space=search_space)
         rev, plen, cost, edges = jax.vmap(_finish)(w, verts)
@@ -333,15 +334,16 @@ def _mark(vis, cells, ok):
     return vis.reshape(-1).at[flat].set(True, mode="drop").reshape(vis.shape)
 
 
-@functools.partial(jax.jit, static_argnames=("n", "rounds", "r_cap", "cap", "window", "edge_chunk", "search_space", "lanes", "impl"))
+@functools.partial(jax.jit, static_argnames=("n", "rounds", "r_cap", "cap", "window", "edge_chunk", "search_space", "lanes", "impl",
+                                             "threads"))
 def _sprm_kernel(maps, rows, start, goal, extent, keys, radius, *, n, rounds, r_cap, cap, window, edge_chunk, search_space, lanes,
-                 impl="jax"):
+                 impl="jax", threads=1):
     b = start.shape[0]
     c = min(lanes, b)
     m = -(-b // c)
     idx = jnp.minimum(jnp.arange(m * c), b - 1)
     group = functools.partial(_sprm_group, n=n, rounds=rounds, r_cap=r_cap, cap=cap, window=window, edge_chunk=edge_chunk,
-                              search_space=search_space, impl=impl)
+                              search_space=search_space, impl=impl, threads=threads)
 
     def chunk(x):
         r, s, g, e, k = x
@@ -377,8 +379,9 @@ class SPRMPlanner:
       impl: ``"auto"`` (the compiled roadmap kernel on the CPU, unless ``search_space``; the
         JAX kernel elsewhere), ``"compiled"`` (CPU only, not with ``search_space``) or
         ``"jax"``; both give the same roadmaps and paths.
-      threads: the batch is cut into this many parts planned from as many threads (None = the
-        number of cores; at most one part per ``lanes`` problems).
+      threads: CPU threads (None = the number of cores): the compiled kernel splits each group
+        of ``lanes`` problems over them; the JAX kernel cuts the batch into this many parts
+        planned from as many host threads (at most one part per ``lanes`` problems).
     """
 
     name: str = "sprm"
@@ -437,13 +440,14 @@ class SPRMPlanner:
         radius = jnp.float32(-1.0 if self.radius is None else self.radius)
         opts = self.static_options(problems)
         threads = self.threads if self.threads is not None else (os.cpu_count() or 1)
-        threads = max(1, min(threads, b // self.lanes))
-
-        def run(rows, start, goal, extent, keys):
-            return _sprm_kernel(maps, rows, start, goal, extent, keys, radius, **opts)
-
         args = (rows, problems.start, problems.goal, problems.extent, problem_keys(key, b))
-        path, plen, vis, nverts, extras = run_split(run, b, threads, args)
+        if opts["impl"] == "compiled":  # the kernel threads each group itself: one traceable call
+            path, plen, vis, nverts, extras = _sprm_kernel(maps, *args, radius, threads=max(1, min(threads, self.lanes)), **opts)
+        else:
+            def run(rows, start, goal, extent, keys):
+                return _sprm_kernel(maps, rows, start, goal, extent, keys, radius, **opts)
+
+            path, plen, vis, nverts, extras = run_split(run, b, max(1, min(threads, b // self.lanes)), args)
         return PlanResult(path=path, path_len=plen.astype(jnp.int32), visited=vis if self.search_space else None,
                           expansions=nverts.astype(jnp.int32), extras=extras)
 
