@@ -34,6 +34,7 @@ setup(
         Extension(
             "pbjax.planners._astar_ffi",
             sources=["pbjax/planners/_csrc/astar_ffi.cc"],
+            depends=["pbjax/planners/_csrc/ffi_module.h"],
             language="c++",
             # -ffp-contract=off: no fused multiply-add, so the heuristic's float32 values are
             # those of the JAX kernel bit for bit
@@ -43,6 +44,7 @@ setup(
         Extension(  # sPRM's roadmap and query (pbjax.planners.sprm_jax), same flags and headers
             "pbjax.planners._sprm_ffi",
             sources=["pbjax/planners/_csrc/sprm_ffi.cc"],
+            depends=["pbjax/planners/_csrc/ffi_module.h"],
             language="c++",
             extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=off", "-fvisibility=hidden"],
             optional=True,

@@ -44,6 +44,7 @@
 #include <utility>
 #include <vector>
 
+#include "ffi_module.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -572,20 +573,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(PbjaxAstarTrace, AstarTraceImpl,
 
 // The Python module: registrations() -> {target name: PyCapsule of the handler}.
 static PyObject* Registrations(PyObject*, PyObject*) {
-  PyObject* d = PyDict_New();
-  if (!d) return nullptr;
-  const std::pair<const char*, void*> targets[] = {{"pbjax_astar", reinterpret_cast<void*>(&PbjaxAstar)},
-                                                    {"pbjax_astar_trace", reinterpret_cast<void*>(&PbjaxAstarTrace)}};
-  for (const auto& t : targets) {
-    PyObject* cap = PyCapsule_New(t.second, nullptr, nullptr);
-    if (!cap || PyDict_SetItemString(d, t.first, cap) < 0) {
-      Py_XDECREF(cap);
-      Py_DECREF(d);
-      return nullptr;
-    }
-    Py_DECREF(cap);
-  }
-  return d;
+  return PbjaxRegistrations({{"pbjax_astar", reinterpret_cast<void*>(&PbjaxAstar)},
+                             {"pbjax_astar_trace", reinterpret_cast<void*>(&PbjaxAstarTrace)}});
 }
 
 static PyMethodDef kMethods[] = {
@@ -595,15 +584,4 @@ static PyMethodDef kMethods[] = {
 static PyModuleDef kModule = {PyModuleDef_HEAD_INIT, "_astar_ffi",
                               "Compiled A* for pbjax.planners.astar (an XLA FFI handler for the CPU).", -1, kMethods};
 
-#ifndef PBJAX_JAXLIB_VERSION
-#define PBJAX_JAXLIB_VERSION "unknown"
-#endif
-
-PyMODINIT_FUNC PyInit__astar_ffi(void) {
-  PyObject* m = PyModule_Create(&kModule);
-  if (m && PyModule_AddStringConstant(m, "jaxlib_version", PBJAX_JAXLIB_VERSION) < 0) {
-    Py_DECREF(m);
-    return nullptr;
-  }
-  return m;
-}
+PyMODINIT_FUNC PyInit__astar_ffi(void) { return PbjaxCreateModule(&kModule); }

@@ -30,6 +30,7 @@
 #include <utility>
 #include <vector>
 
+#include "ffi_module.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -277,16 +278,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(PbjaxSprm, SprmImpl,
 
 // The Python module: registrations() -> {target name: PyCapsule of the handler}.
 static PyObject* Registrations(PyObject*, PyObject*) {
-  PyObject* d = PyDict_New();
-  if (!d) return nullptr;
-  PyObject* cap = PyCapsule_New(reinterpret_cast<void*>(PbjaxSprm), nullptr, nullptr);
-  if (!cap || PyDict_SetItemString(d, "pbjax_sprm", cap) < 0) {
-    Py_XDECREF(cap);
-    Py_DECREF(d);
-    return nullptr;
-  }
-  Py_DECREF(cap);
-  return d;
+  return PbjaxRegistrations({{"pbjax_sprm", reinterpret_cast<void*>(&PbjaxSprm)}});
 }
 
 static PyMethodDef kMethods[] = {
@@ -297,15 +289,4 @@ static PyModuleDef kModule = {PyModuleDef_HEAD_INIT, "_sprm_ffi",
                               "sPRM roadmap and query for pbjax.planners.sprm_jax (an XLA FFI handler for the CPU).", -1,
                               kMethods};
 
-#ifndef PBJAX_JAXLIB_VERSION
-#define PBJAX_JAXLIB_VERSION "unknown"
-#endif
-
-PyMODINIT_FUNC PyInit__sprm_ffi(void) {
-  PyObject* m = PyModule_Create(&kModule);
-  if (m && PyModule_AddStringConstant(m, "jaxlib_version", PBJAX_JAXLIB_VERSION) < 0) {
-    Py_DECREF(m);
-    return nullptr;
-  }
-  return m;
-}
+PyMODINIT_FUNC PyInit__sprm_ffi(void) { return PbjaxCreateModule(&kModule); }
