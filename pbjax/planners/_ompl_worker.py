@@ -486,10 +486,11 @@ def _grow_roadmap(ob, og, spec: Spec, ss, planner, mv, ptc, start, goal, nd: int
         planner.growRoadmapPtc(ptc)
     mv.on_edge = None
     verts, ia, ib = _planner_data(ob, ss.getSpaceInformation(), ss, nd)
-    hit = [i for i, v in enumerate(map(tuple, verts)) if v == s_key], [i for i, v in enumerate(map(tuple, verts)) if v == g_key]
+    s_at = np.flatnonzero(np.all(verts == np.asarray(s_key), axis=1))
+    g_at = np.flatnonzero(np.all(verts == np.asarray(g_key), axis=1))
     geo = None
-    if hit[0] and hit[1]:
-        si_, gi = hit[0][0], hit[1][0]
+    if len(s_at) and len(g_at):
+        si_, gi = int(s_at[0]), int(g_at[0])
         w = np.linalg.norm(verts[ia] - verts[ib], axis=1)
         g = coo_matrix((w, (ia, ib)), shape=(len(verts), len(verts))).tocsr()
         dist, pred = dijkstra(g, directed=False, indices=si_, return_predecessors=True)
