@@ -22,6 +22,10 @@ retries. The walked trajectory stays in ``path`` (its length in ``extras["trajec
 that a "distance left" can be measured. ``visited`` = every cell whose potential the robot read
 (its positions and their legal neighbours), ``expansions`` = moves made. Step costs do not
 enter the descent: the movement model's ``unit_cost`` only changes how its paths are judged.
+
+Trace (``trace=True``, off by default; :mod:`pbjax.planners.trace`): ``trace_points`` and
+``trace_len``, the descent's positions in order (the walked trajectory, the failed ones' too,
+as ``path`` holds it; ``trace_len`` is ``trajectory_len``).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from pbjax.grid.legal import outgoing_move_bits
 from pbjax.moves import MovementModel
 from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
+from pbjax.planners.trace import trace_option
 
 __all__ = ["potential_field", "potential"]
 
@@ -81,8 +86,9 @@ def _step_one(off, pshape, max_steps, U, bits, goal, st):
     return nu, n + move.astype(jnp.int32), path, visited, going, stuck
 
 
-@functools.partial(jax.jit, static_argnames=("movement", "max_len", "attractive", "repulsive", "influence"))
-def _pf_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, attractive, repulsive, influence) -> KernelOutput:
+@functools.partial(jax.jit, static_argnames=("movement", "max_len", "attractive", "repulsive", "influence", "trace"))
+def _pf_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, attractive, repulsive, influence,
+            trace: bool = False) -> KernelOutput:
     """Batched descent: ``occupancy: bool[B, *S]``, ``start, goal: int32[B, nd]``; at most
     ``max_len - 1`` moves (the path buffer holds ``max_len`` cells)."""
     max_steps = max_len - 1
@@ -119,6 +125,8 @@ def _pf_jit(occupancy, start, goal, *, movement: MovementModel, max_len: int, at
     visited = visited.reshape((B,) + pshape)[(slice(None),) + (slice(1, -1),) * nd]
     path_len = jnp.where(success, n + 1, 0).astype(jnp.int32)
     extras = {"stuck": stuck, "capped": capped, "trajectory_len": jnp.where(ok, n + 1, 0).astype(jnp.int32)}
+    if trace:
+        extras.update(trace_points=path, trace_len=extras["trajectory_len"])
     return KernelOutput(path, path_len, visited, n, extras)
 
 
@@ -134,6 +142,7 @@ def potential_field(
     influence: float = 3.0,
     max_steps: int | None = None,
     movement: MovementModel | None = None,
+    trace: bool = False,
 ) -> GridPlanner:
     """Attractive + repulsive (exact EDT) potential, greedy descent; a local minimum is a failure.
 
@@ -144,6 +153,7 @@ def potential_field(
       max_steps: step cap (default ``4 * sum(S)``); the path buffer holds ``max_steps + 1``
         cells (the planner's ``max_path_len``).
       movement: the movement model (None = MovingAI); ``make`` also takes its fields one by one.
+      trace: also return the descent's positions in order (module docstring).
     """
     for name, val in (("attractive", attractive), ("repulsive", repulsive)):
         if not float(val) >= 0:
@@ -157,6 +167,7 @@ def potential_field(
         _pf_jit,
         movement,
         None if max_steps is None else int(max_steps) + 1,
-        options={"attractive": float(attractive), "repulsive": float(repulsive), "influence": float(influence)},
+        options={"attractive": float(attractive), "repulsive": float(repulsive), "influence": float(influence),
+                 **trace_option(trace)},
         default_len=_default_len,
     )

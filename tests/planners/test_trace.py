@@ -183,7 +183,7 @@ def test_astar_trace_on_a_movingai_map(data):
     np.testing.assert_array_equal(tr.max(1), np.asarray(r.expansions) - 1)
 
 
-@pytest.mark.parametrize("name", ["astar", "dijkstra", "wavefront", "bug2"])
+@pytest.mark.parametrize("name", ["astar", "dijkstra", "wavefront", "bug2", "potential_field"])
 def test_trace_off_compiles_the_same_function(problems, name):
     default, off, on = planners.make(name), planners.make(name, trace=False), planners.make(name, trace=True)
     assert "trace" not in default.options and off.options == default.options
@@ -247,6 +247,42 @@ def test_bug_trace_is_the_walked_trajectory(name):
         assert 1 in m  # followed a wall
         assert (0 in m) == (i != 1)  # moved to the goal, except on the cross: its arm is the first step's
     assert int(r.path_len[2]) == 0 and n[2] > 1  # the walled-off goal: a failure with its trajectory
+
+
+def _potential64(occ, goal, influence=3.0):
+    """The potential field's ``U`` in float64, the obstacle distance by brute force over the
+    blocked cells and the cells just outside the map (outside is blocked)."""
+    h, w = occ.shape
+    pad = np.ones((h + 2, w + 2), bool)
+    pad[1:-1, 1:-1] = occ
+    obs = np.argwhere(pad) - 1
+    rr, cc = np.mgrid[0:h, 0:w]
+    d = np.sqrt(((rr[..., None] - obs[:, 0]) ** 2 + (cc[..., None] - obs[:, 1]) ** 2).min(-1))
+    att = np.hypot(rr - goal[0], cc - goal[1])
+    with np.errstate(divide="ignore"):
+        rep = np.where(d <= influence, 0.5 * (1.0 / d - 1.0 / influence) ** 2, 0.0)
+    return np.where(occ, np.inf, att + rep)
+
+
+def test_potential_field_trace_is_the_descent(problems):
+    """Every traced move is legal and goes to the legal neighbour of lowest potential (a float64
+    potential written here), which is lower than the current cell's; the trace is the walk."""
+    r = planners.make("potential_field", trace=True).plan(None, problems)
+    pts, n = np.asarray(r.extras["trace_points"]), np.asarray(r.extras["trace_len"])
+    np.testing.assert_array_equal(n, np.asarray(r.extras["trajectory_len"]))
+    for i in range(problems.batch_size):
+        occ, s, g = _np(problems, i)
+        U = _potential64(occ, g)
+        t = pts[i, : n[i]].astype(int)
+        assert tuple(t[0]) == tuple(s)
+        for a, b in zip(t[:-1], t[1:]):
+            d = b - a
+            assert legal(occ, a[0], a[1], d[0], d[1]) and U[tuple(b)] < U[tuple(a)]
+            best = min(U[a[0] + dr, a[1] + dc] for dr, dc in MOVES if legal(occ, a[0], a[1], dr, dc))
+            assert U[tuple(b)] <= best + 1e-4
+        if int(r.path_len[i]):
+            assert tuple(t[-1]) == tuple(g)
+    assert "trace_points" not in planners.make("potential_field").plan(None, problems).extras
 
 
 def test_learned_trace_is_the_rollout():
