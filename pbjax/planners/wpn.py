@@ -1,0 +1,736 @@
+"""WPN, the waypoint planning network of PathBench (``wpn``, ``wpn_view``): a global kernel
+proposes waypoints along its rollout and the batched A* (the local kernel) connects them.
+
+**WPN-map** (``wpn``, the whole map known). The global kernel is any registered planner whose
+``path`` is a rollout from the start (``make("wpn", global_kernel="vin")``; the default is
+:func:`default_global_kernel`). Its rollout, the prefix of a failed one included, is cut into
+waypoints: the cells at every ``every``-th step (``every``, ``2 every``, ...) and the rollout's
+last cell, then always the goal. Fixed spacing rather than the rollout's turns: a greedy
+policy's rollout zig-zags, and a waypoint at every turn would make many short segments that
+bring A* nothing but call overhead, while a fixed spacing bounds each segment's search to a
+neighbourhood of about ``every`` cells of the rollout and lets A* straighten the rollout's
+local detours inside it. Blocked and out-of-map proposals (a bad kernel's) are dropped at once.
+
+The chain start -> w1 -> w2 -> ... -> goal is then connected in rounds; each round is one
+batched A* over every still-needed segment of every problem (one :class:`~pbjax.types.Problems`
+batch sharing the problems' map table, in chunks of a size fixed by the map shape, so a
+benchmark compiles once per shape). A segment from an accepted waypoint that fails shows its
+target unreachable from the start (move legality is symmetric), so the target is dropped, and
+with it every later waypoint joined to it by successful segments (the same component); the
+chain then goes on from the last accepted waypoint. After ``max_rounds`` rounds the last
+accepted waypoint is joined to the goal directly. Every accepted waypoint is reachable from the
+start, so a solvable problem is always solved, whatever the proposals were; an unsolvable one
+is a failure with the legal partial path to the last accepted waypoint. The path is the
+concatenation of optimal segments, so its detour comes only from the waypoints' route.
+
+**WPN-view** (``wpn_view``, the map revealed as the agent moves). The agent sees along its 8
+rays (:func:`pbjax.train.label.ray_directions`) up to and including the first blocked cell or
+the map's edge; everything it has not seen counts as free. In rounds: the WPN-map planner above
+plans from the agent's cell on the seen map (the global kernel and A* see nothing else), then
+the agent follows the plan one move per step, looking along its rays at every cell; when a
+cell the rest of its plan passes (a cell entered, or a corner cell of a diagonal move) is seen
+blocked it stops there and the next round replans. The true map is read only by the simulated
+rays, at the agent's cells. Every move is checked before it is made: its cells are the agent's
+neighbours, which its rays have just seen, so the walked path is always legal. A problem whose
+seen map already has no path to the goal is unsolvable on the true map too (seen blocked cells
+are blocked) and fails; one still replanning after ``max_replans`` rounds fails. The follow
+loop is one ``while_loop`` over all still-moving problems, padded to a few fixed batch sizes.
+
+Search space (``visited``): the union of the cells the local A* expanded for every segment it
+searched (the failed and the unused ones too) and the global kernel's ``visited`` cells (for the
+learned planners its rollout: the kernel's own search). ``expansions``: the A* expansions plus
+the global kernel's. WPN-view adds these over all its rounds.
+
+Extras, ``wpn``: ``waypoints: float32[B, W, 2]`` (the accepted chain, start to goal, padded by
+repeating the last) and ``num_waypoints``, ``segments`` (A* segments searched), ``rounds`` (A*
+rounds used), ``global_stop`` (the kernel's ``extras["stop"]`` where it has one). ``wpn_view``:
+``replans``, ``stop`` (1 goal, 2 no path on the seen map, 3 out of rounds or path buffer),
+``rounds``, ``segments``. Trace (``trace=True``): ``wpn`` adds ``trace: int32[B, *S]``, the step
+at which each cell was searched: the global kernel's rollout first (its steps), then A*'s
+expansions segment after segment, -1 for cells never searched (so ``trace >= 0`` is
+``visited``); ``wpn_view`` adds ``trace_points`` / ``trace_len`` (the walked trajectory) and
+``seen: bool[B, *S]``.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pbjax.grid.field import default_max_len
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
+from pbjax.planners.registry import make, names, register
+from pbjax.planners.trace import trace_option
+from pbjax.types import PlanResult, Problems
+
+__all__ = ["WPNPlanner", "WPNViewPlanner", "default_global_kernel", "rollout_waypoints"]
+
+_SEGMENT_BYTES = 48 << 20  # memory of one chunk of segments' A* results (paths, visited, trace)
+
+
+def default_global_kernel() -> str:
+    """The global kernel ``make("wpn")`` uses: ``online_lstm`` when it is registered and its
+    shipped weights exist, else ``vin`` (shipped)."""
+    if "online_lstm" in names():
+        from pbjax.planners.learned import shipped_weights
+
+        if (shipped_weights("online_lstm") / "config.json").is_file():
+            return "online_lstm"
+    return "vin"
+
+
+def rollout_waypoints(path, path_len, occupancy, start, goal, every: int, width: int, toward_goal: bool = False):
+    """Waypoint candidates from global rollouts, on the host.
+
+    Args:
+      path: ``[B, T, 2]`` rollouts (rounded to cells), ``path_len: int[B]``.
+      occupancy: ``bool[B, H, W]``; proposals on blocked or out-of-map cells are dropped.
+      start, goal: ``int[B, 2]``.
+      every: spacing in rollout steps.
+      width: the candidate buffer ``W`` (static).
+      toward_goal: keep only proposals closer to the goal (octile distance) than the one
+        before them (WPN-view: bad proposals cannot send the agent round the map).
+
+    Returns:
+      ``(cand int32[B, W, 2], count int32[B])``: per problem the start (index 0), the
+      rollout's cells at steps ``every, 2 every, ...`` and its last cell (the valid ones, with
+      the loops between two visits of one cell cut out), then the goal (always last).
+    """
+    path = np.rint(np.asarray(path, np.float64)).astype(np.int64)
+    plen = np.asarray(path_len, np.int64)
+    occ = np.asarray(occupancy, bool)
+    start = np.asarray(start, np.int64)
+    goal = np.asarray(goal, np.int64)
+    b, t = path.shape[:2]
+    h, w = occ.shape[1:]
+    steps = np.arange(t)
+    last = np.maximum(plen - 1, 0)[:, None]
+    pick = ((steps[None] % every == 0) & (steps[None] > 0) & (steps[None] < last)) | (steps[None] == last)
+    pick &= (steps[None] > 0) & (plen[:, None] > 0)
+    r, c = path[..., 0], path[..., 1]
+    inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+    free = np.zeros_like(inside)
+    free[inside] = ~occ[np.nonzero(inside)[0], r[inside], c[inside]]
+    pick &= free
+    cand = np.zeros((b, width, 2), np.int32)
+    count = np.zeros(b, np.int32)
+    for i in range(b):
+        chain = [tuple(start[i])]
+        for q in map(tuple, path[i, pick[i]]):
+            if q in chain:  # a loop back to an earlier waypoint: cut it out
+                del chain[chain.index(q) + 1 :]
+            else:
+                chain.append(q)
+        gl = tuple(goal[i])
+        if toward_goal:
+            kept = [chain[0]]
+            for q in chain[1:]:
+                if _octile(q, gl) < _octile(kept[-1], gl):
+                    kept.append(q)
+            chain = kept
+        if gl in chain:  # the rollout passed the goal (or the goal is the start): stop there
+            del chain[chain.index(gl) + 1 :]
+        else:
+            chain.append(gl)  # always end with the goal
+        pts = np.asarray(chain, np.int64)
+        if len(pts) > width:  # keep the start, the goal and the latest proposals that fit
+            pts = np.concatenate([pts[:1], pts[len(pts) - width + 1 :]])
+        cand[i, : len(pts)] = pts
+        cand[i, len(pts) :] = pts[-1]
+        count[i] = len(pts)
+    return cand, count
+
+
+def _octile(a, b) -> float:
+    dr, dc = abs(a[0] - b[0]), abs(a[1] - b[1])
+    return max(dr, dc) + (math.sqrt(2) - 1) * min(dr, dc)
+
+
+def _bucket(n: int, b: int) -> int:
+    """The batch size a round of ``n`` of ``b`` problems is padded to: ``b`` up to 64, else the
+    smallest of ``64, 128, ..., b`` that holds ``n`` (a few compiles per shape, never one per round)."""
+    if b <= 64:
+        return b
+    s = 64
+    while s < n:
+        s *= 2
+    return min(s, b)
+
+
+class WPNPlanner:
+    """WPN-map: global-kernel waypoints connected by the batched A* (see the module docstring).
+
+    Args:
+      name: the planner's name.
+      global_kernel: a registered planner's name or a planner object (its ``path`` is the rollout).
+      global_options: options for ``make(global_kernel, **global_options)``.
+      every: waypoint spacing in rollout steps (>= 1).
+      max_rounds: A* rounds of the waypoint chain before the last accepted waypoint is joined
+        to the goal directly (>= 1).
+      movement: the local A*'s movement model (the model the paths follow and are judged under).
+      max_path_len: path buffer length ``L`` (default :func:`pbjax.grid.field.default_max_len`);
+        a path that does not fit is returned empty with ``extras["truncated"]``.
+      trace: also return ``extras["trace"]``.
+    """
+
+    def __init__(self, name="wpn", global_kernel=None, global_options=None, every=8, max_rounds=3,
+                 movement=None, max_path_len=None, trace=False):
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ValueError(f"every: must be an integer >= 1 (rollout steps between waypoints), got {every!r}")
+        if isinstance(max_rounds, bool) or not isinstance(max_rounds, (int, np.integer)) or max_rounds < 1:
+            raise ValueError(f"max_rounds: must be an integer >= 1, got {max_rounds!r}")
+        if max_path_len is not None and (isinstance(max_path_len, bool) or int(max_path_len) < 1):
+            raise ValueError(f"max_path_len: must be a positive number of waypoints, got {max_path_len!r}")
+        if global_options is not None and not isinstance(global_options, dict):
+            raise TypeError(f"global_options: expected a dict of options for the global kernel, got {global_options!r}")
+        self.name = name
+        self.movement = as_movement(movement, where=f"planner {name!r}: movement").resolve(2)
+        if global_kernel is None:
+            global_kernel = default_global_kernel()
+        if isinstance(global_kernel, str):
+            if global_kernel in ("wpn", "wpn_view"):
+                raise ValueError(f"global_kernel: {global_kernel!r} cannot be its own global kernel")
+            self.global_name = global_kernel
+            self.global_kernel = make(global_kernel, **(global_options or {}))
+        elif hasattr(global_kernel, "plan"):
+            if global_options:
+                raise ValueError("global_options: only for a global_kernel given by name")
+            self.global_name = getattr(global_kernel, "name", type(global_kernel).__name__)
+            self.global_kernel = global_kernel
+        else:
+            raise TypeError(f"global_kernel: expected a planner name or a planner object, got {global_kernel!r}")
+        self.every = int(every)
+        self.max_rounds = int(max_rounds)
+        self.max_path_len = None if max_path_len is None else int(max_path_len)
+        self.trace = bool(trace_option(trace))
+        self.local = make("astar", movement=self.movement, **trace_option(trace))
+
+    def __repr__(self):
+        return (f"{type(self).__name__}({self.name!r}, global_kernel={self.global_name!r}, every={self.every}, "
+                f"max_rounds={self.max_rounds}, movement={self.movement!r})")
+
+    # -- sizes (static: functions of the map shape and the options only)
+
+    def path_buffer(self, shape) -> int:
+        return self.max_path_len if self.max_path_len is not None else int(default_max_len(tuple(shape)))
+
+    def _chunk(self, shape) -> int:
+        cells = int(np.prod(shape))
+        per = cells * (1 + (4 if self.trace else 0)) + 8 * int(default_max_len(tuple(shape)))
+        c = 512
+        while c > 8 and c * per > _SEGMENT_BYTES:
+            c //= 2
+        return c
+
+    # -- the plan
+
+    def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
+        """Plans every problem: the global rollout, its waypoints, the A* chain (see the module)."""
+        if problems.ndim != 2:
+            raise ValueError(f"problems: planner {self.name!r} handles 2D maps only, got {problems.ndim}D")
+        out = self._plan_arrays(key, problems)
+        return self._result(out, problems.batch_size)
+
+    def _result(self, out, b):
+        extras = {
+            "waypoints": jnp.asarray(out["waypoints"], jnp.float32),
+            "num_waypoints": jnp.asarray(out["num_waypoints"], jnp.int32),
+            "segments": jnp.asarray(out["segments"], jnp.int32),
+            "rounds": jnp.asarray(np.full(b, out["rounds"]), jnp.int32),
+            "truncated": jnp.asarray(out["truncated"]),
+        }
+        if out["global_stop"] is not None:
+            extras["global_stop"] = jnp.asarray(out["global_stop"], jnp.int32)
+        if self.trace:
+            extras["trace"] = out["trace"]
+        return PlanResult(
+            path=jnp.asarray(out["path"], jnp.float32),
+            path_len=jnp.asarray(out["path_len"], jnp.int32),
+            visited=out["visited"],
+            expansions=jnp.asarray(out["expansions"], jnp.int32),
+            extras=extras,
+        )
+
+    def _plan_arrays(self, key, problems: Problems, proposals=None, toward_goal: bool = False) -> dict:
+        """The plan of a batch as host arrays (``visited`` / ``trace`` on the device).
+
+        ``proposals``: ``(cand int32[B, W, 2], count int32[B])`` waypoint candidates (start
+        first, goal last) to connect instead of asking the global kernel.
+        """
+        b = problems.batch_size
+        shape = tuple(problems.shape)
+        if proposals is None:
+            g = self.global_kernel.plan(key, problems)
+            gpath = np.asarray(g.path)
+            glen = np.asarray(g.path_len)
+            width = 3 + (gpath.shape[1] - 1) // self.every
+            occ = np.asarray(problems.occupancy)
+            cand, count = rollout_waypoints(gpath, glen, occ, np.asarray(problems.start), np.asarray(problems.goal),
+                                            self.every, width, toward_goal)
+            gvis = None if g.visited is None else jnp.asarray(g.visited, bool)
+            gexp = np.asarray(g.expansions, np.int64)
+            gstop = g.extras.get("stop") if isinstance(g.extras, dict) else None
+        else:
+            cand, count = proposals
+            width = cand.shape[1]
+            gpath, glen = cand[:, :1], np.zeros(b, np.int64)
+            gvis, gexp, gstop = None, np.zeros(b, np.int64), None
+        # the global part of the trace: each rollout cell's first step along the rollout
+        base = np.zeros(b, np.int64)
+        trace0 = None
+        if self.trace:  # the global kernel's visited cells, at their first step along its rollout (else 0)
+            trace0 = np.full((b,) + shape, -1, np.int64)
+            if gvis is not None:
+                gv = np.asarray(gvis)
+                rp = np.rint(gpath).astype(np.int64)
+                for i in range(b):
+                    n = int(glen[i])
+                    for s in range(n - 1, -1, -1):  # reversed: the first visit wins
+                        r, c = rp[i, s]
+                        if 0 <= r < shape[0] and 0 <= c < shape[1] and gv[i, r, c]:
+                            trace0[i, r, c] = s
+                    trace0[i][gv[i] & (trace0[i] < 0)] = 0
+                    base[i] = int(trace0[i].max()) + 1
+        chains = _Chains(self, problems, cand, count, base)
+        chains.run()
+        L = self.path_buffer(shape)
+        path, plen, trunc, wp, nwp = chains.assemble(L, width)
+        visited = chains.visited if gvis is None else chains.visited | gvis
+        trace = None
+        if self.trace:
+            t0 = jnp.asarray(trace0, jnp.int32)
+            ta = chains.trace
+            big = jnp.iinfo(jnp.int32).max
+            m = jnp.minimum(jnp.where(t0 >= 0, t0, big), ta)
+            trace = jnp.where(m == big, -1, m).astype(jnp.int32)
+        return dict(path=path, path_len=plen, truncated=trunc, waypoints=wp, num_waypoints=nwp,
+                    visited=visited, expansions=gexp + chains.expansions, segments=chains.segments,
+                    rounds=chains.rounds, global_stop=None if gstop is None else np.asarray(gstop), trace=trace,
+                    solved=chains.solved, failed=chains.failed, wp_index=chains.wp_index)
+
+
+@partial(jax.jit, donate_argnums=(0,))
+def _or_into(acc, rows, vis):
+    return acc.at[rows].max(vis, mode="drop")
+
+
+@partial(jax.jit, donate_argnums=(0,))
+def _min_into(acc, rows, trace, offset):
+    big = jnp.iinfo(jnp.int32).max
+    t = jnp.where(trace >= 0, trace + offset[:, None, None], big)
+    return acc.at[rows].min(t, mode="drop")
+
+
+class _Chains:
+    """The waypoint chains of one batch, connected in rounds of batched A* (host-side book-keeping)."""
+
+    def __init__(self, planner: WPNPlanner, problems: Problems, cand, count, base):
+        self.p = planner
+        self.problems = problems
+        self.cand, self.count = cand, count
+        b = problems.batch_size
+        self.b = b
+        self.shape = tuple(problems.shape)
+        self.accepted = [[0] for _ in range(b)]
+        self.dropped = [set() for _ in range(b)]
+        self.solved = np.zeros(b, bool)
+        self.failed = np.zeros(b, bool)
+        self.cache = {}  # (problem, i, j) -> (ok, path int32[n, 2])
+        self.visited = jnp.zeros((b,) + self.shape, bool)
+        self.trace = jnp.full((b,) + self.shape, jnp.iinfo(jnp.int32).max, jnp.int32) if planner.trace else None
+        self.expansions = np.zeros(b, np.int64)
+        self.offset = np.asarray(base, np.int64).copy()  # next trace step of each problem
+        self.segments = np.zeros(b, np.int64)
+        self.rounds = 0
+        for i in range(b):
+            self._resolve(i)
+
+    def _remaining(self, i):
+        a = self.accepted[i][-1]
+        return [j for j in range(a + 1, int(self.count[i])) if j not in self.dropped[i]]
+
+    def _resolve(self, i):
+        """Accepts and drops waypoints of problem ``i`` as far as the cached segments tell."""
+        last = int(self.count[i]) - 1
+        while not (self.solved[i] or self.failed[i]):
+            a = self.accepted[i][-1]
+            if a == last:
+                self.solved[i] = True
+                return
+            rem = self._remaining(i)
+            if not rem:
+                self.failed[i] = True
+                return
+            j = rem[0]
+            seg = self.cache.get((i, a, j))
+            if seg is None:
+                return
+            if seg[0]:
+                self.accepted[i].append(j)
+                continue
+            # j is not reachable from a (so not from the start): drop it and its component
+            self.dropped[i].add(j)
+            k = j
+            for nxt in rem[1:]:
+                s2 = self.cache.get((i, k, nxt))
+                if s2 is None or not s2[0]:
+                    break
+                self.dropped[i].add(nxt)
+                k = nxt
+            if last in self.dropped[i]:
+                self.failed[i] = True
+
+    def _needed(self, final: bool):
+        need = []
+        for i in range(self.b):
+            if self.solved[i] or self.failed[i]:
+                continue
+            a = self.accepted[i][-1]
+            if final:
+                pairs = [(a, int(self.count[i]) - 1)]
+            else:
+                chain = [a] + self._remaining(i)
+                pairs = list(zip(chain[:-1], chain[1:]))
+            need += [(i, x, y) for x, y in pairs if (i, x, y) not in self.cache]
+        return need
+
+    def run(self):
+        for r in range(self.p.max_rounds + 1):
+            need = self._needed(final=r == self.p.max_rounds)
+            if not need:
+                break
+            self._search(need)
+            self.rounds += 1
+            for i in range(self.b):
+                self._resolve(i)
+        if r == self.p.max_rounds:  # the direct segments to the goal decide the rest
+            for i in range(self.b):
+                if not (self.solved[i] or self.failed[i]):
+                    a = self.accepted[i][-1]
+                    last = int(self.count[i]) - 1
+                    ok = self.cache.get((i, a, last), (False,))[0]
+                    if ok:
+                        self.accepted[i].append(last)
+                        self.solved[i] = True
+                    else:
+                        self.failed[i] = True
+
+    def _search(self, need):
+        """One round: the batched A* over the segments ``need`` (``(problem, i, j)``), in chunks."""
+        pr = self.problems
+        c = self.p._chunk(self.shape)
+        rows_all = np.arange(self.b) if pr.map_index is None else np.asarray(pr.map_index)
+        key = jax.random.key(0)
+        for lo in range(0, len(need), c):
+            part = need[lo : lo + c]
+            n = len(part)
+            pid = np.asarray([q[0] for q in part], np.int64)
+            s = self.cand[pid, [q[1] for q in part]]
+            g = self.cand[pid, [q[2] for q in part]]
+            pad = c - n
+            rows = np.concatenate([rows_all[pid], np.full(pad, rows_all[pid[0]])]).astype(np.int32)
+            s = np.concatenate([s, np.repeat(s[:1], pad, 0)]).astype(np.int32)
+            g = np.concatenate([g, np.repeat(s[:1], pad, 0)]).astype(np.int32)  # padding: start == goal
+            seg = Problems(
+                maps=pr.maps, start=jnp.asarray(s), goal=jnp.asarray(g),
+                extent=jnp.broadcast_to(jnp.asarray(self.shape, jnp.int32), (c, 2)),
+                optimal=jnp.full((c,), jnp.nan, jnp.float32), resolution=jnp.ones((c,), jnp.float32),
+                map_id=jnp.zeros((c,), jnp.int32), family_id=jnp.zeros((c,), jnp.int32),
+                map_index=jnp.asarray(rows),
+            )
+            res = self.p.local.plan(key, seg)
+            plen = np.asarray(res.path_len)[:n]
+            exp = np.asarray(res.expansions)[:n].astype(np.int64)
+            paths = np.asarray(res.path)[:n, : max(int(plen.max()), 1)].astype(np.int32)
+            dest = np.concatenate([pid, np.full(pad, self.b)]).astype(np.int32)  # padding rows are dropped
+            self.visited = _or_into(self.visited, jnp.asarray(dest), res.visited)
+            if self.trace is not None:
+                off = np.zeros(c, np.int64)
+                for k in range(n):  # the segments' expansions follow each other per problem
+                    off[k] = self.offset[pid[k]]
+                    self.offset[pid[k]] += exp[k]
+                self.trace = _min_into(self.trace, jnp.asarray(dest), res.extras["trace"], jnp.asarray(off, jnp.int32))
+            np.add.at(self.expansions, pid, exp)
+            np.add.at(self.segments, pid, 1)
+            for k, q in enumerate(part):
+                self.cache[q] = (bool(plen[k] > 0), paths[k, : plen[k]])
+
+    def assemble(self, L, width):
+        """``(path int32[B, L, 2], path_len, truncated, waypoints [B, width, 2], num_waypoints)``."""
+        b = self.b
+        path = np.zeros((b, L, 2), np.int32)
+        plen = np.zeros(b, np.int32)
+        trunc = np.zeros(b, bool)
+        wp = np.zeros((b, width, 2), np.int32)
+        nwp = np.zeros(b, np.int32)
+        self.wp_index = np.zeros((b, width), np.int64)  # where along the path each waypoint is
+        for i in range(b):
+            acc = self.accepted[i]
+            pts = self.cand[i, acc]
+            wp[i, : len(acc)] = pts
+            wp[i, len(acc) :] = pts[-1]
+            nwp[i] = len(acc)
+            parts = [self.cand[i, :1]]
+            for k, (x, y) in enumerate(zip(acc[:-1], acc[1:])):
+                parts.append(self.cache[(i, x, y)][1][1:])
+                self.wp_index[i, k + 1] = self.wp_index[i, k] + len(parts[-1])
+            self.wp_index[i, len(acc):] = self.wp_index[i, len(acc) - 1]
+            cells = np.concatenate(parts)
+            if len(cells) > L:
+                trunc[i] = True
+                continue
+            path[i, : len(cells)] = cells
+            path[i, len(cells) :] = cells[-1]
+            plen[i] = len(cells)
+        return path, plen, trunc, wp, nwp
+
+
+@register("wpn", family="learned", backend="jax", dims=(2,))
+def make_wpn(global_kernel=None, global_options=None, every=8, max_rounds=3, movement=None, max_path_len=None,
+             trace=False):
+    """Waypoint planning network (WPN-map): global-kernel waypoints joined by the batched A*."""
+    return WPNPlanner("wpn", global_kernel, global_options, every, max_rounds, movement, max_path_len, trace)
+
+
+# ---------------------------------------------------------------------------------------------
+# WPN-view
+
+
+def _rays(shape):
+    """``(dirs int32[8, 2], steps int32[T])``: the ray directions and the steps along them."""
+    from pbjax.train.label import ray_directions
+
+    return jnp.asarray(ray_directions(2), jnp.int32), jnp.arange(1, max(shape) + 1, dtype=jnp.int32)
+
+
+def _sense(true, known, seen, pos, *, record_seen: bool):
+    """What the rays from ``pos`` see: ``(known, seen, ends, ends_in)``.
+
+    Only the cells along the 8 rays up to the first blocked one (or the edge) are read from
+    ``true``; the first blocked cells (``ends: int32[n, 8, 2]``, ``ends_in`` where inside the
+    map) are marked in ``known``, and with ``record_seen`` every ray cell in ``seen``.
+    """
+    n = true.shape[0]
+    shape = true.shape[1:]
+    dirs, steps = _rays(shape)
+    rows = jnp.arange(n)
+    cells = pos[:, None, None, :] + steps[None, None, :, None] * dirs[None, :, None, :]  # [n, 8, T, 2]
+    hw = jnp.asarray(shape, jnp.int32)
+    inb = jnp.all((cells >= 0) & (cells < hw), -1)
+    cl = jnp.clip(cells, 0, hw - 1)
+    blk = ~inb | true[rows[:, None, None], cl[..., 0], cl[..., 1]]
+    first = jnp.argmax(blk, -1)  # every ray ends at a blocked cell or the edge within T steps
+    ends = pos[:, None, :] + (first[..., None] + 1) * dirs[None]
+    ends_in = jnp.all((ends >= 0) & (ends < hw), -1)
+    r = jnp.where(ends_in, rows[:, None], n)  # out-of-map ends are dropped
+    known = known.at[r, ends[..., 0], ends[..., 1]].set(True, mode="drop")
+    if record_seen:
+        ok = inb & (steps[None, None, :] <= first[..., None] + 1)
+        rr = jnp.where(ok, rows[:, None, None], n)
+        seen = seen.at[rr, cells[..., 0], cells[..., 1]].set(True, mode="drop")
+        seen = seen.at[rows, pos[:, 0], pos[:, 1]].set(True)
+    return known, seen, ends, ends_in
+
+
+@partial(jax.jit, static_argnames=("record_seen",))
+def _sense_jit(true, known, seen, pos, *, record_seen: bool):
+    known, seen, _, _ = _sense(true, known, seen, pos, record_seen=record_seen)
+    return known, seen
+
+
+@partial(jax.jit, static_argnames=("record_seen",))
+def _follow(true, known, seen, plan, plan_len, walked, wlen, *, record_seen: bool):
+    """Walks every plan one move per step, looking along the rays at every cell, until the goal,
+    a newly seen blocked cell on the rest of the plan (status 2: replan) or a full ``walked``
+    buffer (status 3). ``true`` is read only through :func:`_sense`.
+
+    Returns ``(known, seen, walked, wlen, status, i)``; status 1 = at the goal; ``i`` the plan
+    index each walk stopped at.
+    """
+    n, L = plan.shape[:2]
+    h, w = true.shape[1:]
+    rows = jnp.arange(n)
+    # the cells the plan passes: the cells entered and the corner cells of its diagonal moves
+    valid = jnp.arange(L)[None] < plan_len[:, None]
+    nxt = jnp.concatenate([plan[:, 1:], plan[:, -1:]], 1)
+    rr = jnp.where(valid, rows[:, None], n)
+    mask = jnp.zeros((n, h, w), bool)
+    for a, b in ((plan, plan), (plan, nxt), (nxt, plan)):  # (r, c), (r, c') and (r', c): corners of a diagonal
+        mask = mask.at[rr, a[..., 0], b[..., 1]].set(True, mode="drop")
+
+    def cond(c):
+        return jnp.any(c[-1] == 0)
+
+    def body(c):
+        i, known, seen, walked, wlen, status = c
+        pos = plan[rows, i]
+        known, seen, ends, ends_in = _sense(true, known, seen, pos, record_seen=record_seen)
+        hit = jnp.any(ends_in & mask[rows[:, None], jnp.clip(ends[..., 0], 0, h - 1), jnp.clip(ends[..., 1], 0, w - 1)], -1)
+        now = jnp.where(i >= plan_len - 1, 1, jnp.where(hit, 2, jnp.where(wlen >= walked.shape[1], 3, 0)))
+        status = jnp.where(status == 0, now, status)
+        move = status == 0
+        i2 = i + move.astype(i.dtype)
+        dst = jnp.where(move, wlen, walked.shape[1])
+        walked = walked.at[rows, dst].set(plan[rows, i2], mode="drop")
+        return i2, known, seen, walked, wlen + move.astype(wlen.dtype), status
+
+    status0 = jnp.where(plan_len > 0, 0, 2).astype(jnp.int32)
+    c0 = (jnp.zeros(n, jnp.int32), known, seen, walked, wlen, status0)
+    i, known, seen, walked, wlen, status = jax.lax.while_loop(cond, body, c0)
+    return known, seen, walked, wlen, status, i
+
+
+class WPNViewPlanner:
+    """WPN-view: WPN on the map seen so far, replanned as the rays reveal it (module docstring).
+
+    Args: those of :class:`WPNPlanner`, and
+      max_replans: rounds of planning before a problem still on its way counts as failed
+        (default ``H + W``).
+      global_every: the global kernel proposes new waypoints (from the agent's cell, on the seen
+        map) on rounds ``0, global_every, 2 global_every, ...``; on the other rounds A* joins the
+        agent's cell to the previous proposals it has not reached yet (those not seen blocked).
+        None: the global kernel proposes once, from the start.
+    """
+
+    def __init__(self, name="wpn_view", global_kernel=None, global_options=None, every=8, max_rounds=3,
+                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=1):
+        if global_every is not None and (isinstance(global_every, bool) or not isinstance(global_every, (int, np.integer))
+                                         or global_every < 1):
+            raise ValueError(f"global_every: must be an integer >= 1 or None, got {global_every!r}")
+        self.global_every = None if global_every is None else int(global_every)
+        if max_replans is not None and (isinstance(max_replans, bool) or not isinstance(max_replans, (int, np.integer))
+                                        or max_replans < 1):
+            raise ValueError(f"max_replans: must be an integer >= 1, got {max_replans!r}")
+        self.name = name
+        self.inner = WPNPlanner(name, global_kernel, global_options, every, max_rounds, movement, max_path_len, False)
+        self.movement = self.inner.movement
+        self.global_name = self.inner.global_name
+        self.max_replans = None if max_replans is None else int(max_replans)
+        self.trace = bool(trace_option(trace))
+
+    def __repr__(self):
+        return (f"{type(self).__name__}({self.name!r}, global_kernel={self.global_name!r}, every={self.inner.every}, "
+                f"max_replans={self.max_replans}, movement={self.movement!r})")
+
+    @staticmethod
+    def _reuse(idx, pos, known, prev_wp, prev_n, prev_idx, stopped_at):
+        """Candidates for a round without the global kernel: the agent's cell, then the previous
+        round's waypoints beyond where the walk stopped that are not seen blocked (the goal last)."""
+        width = prev_wp.shape[1]
+        cand = np.zeros((len(idx), width, 2), np.int32)
+        count = np.zeros(len(idx), np.int32)
+        for k, i in enumerate(idx):
+            n = int(prev_n[i])
+            wps = prev_wp[i, :n]
+            ahead = prev_idx[i, :n] > stopped_at[i]
+            ahead &= ~known[i, wps[:, 0], wps[:, 1]]
+            ahead[n - 1] = True  # the goal
+            pts = np.concatenate([pos[k : k + 1], wps[ahead]])
+            if np.array_equal(pts[0], pts[-1]):
+                pts = pts[:1]
+            cand[k, : len(pts)] = pts
+            cand[k, len(pts) :] = pts[-1]
+            count[k] = len(pts)
+        return cand, count
+
+    def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
+        """Plans every problem seeing the map only along the rays from the cells walked."""
+        if problems.ndim != 2:
+            raise ValueError(f"problems: planner {self.name!r} handles 2D maps only, got {problems.ndim}D")
+        b = problems.batch_size
+        shape = tuple(problems.shape)
+        L = self.inner.path_buffer(shape)
+        rounds_cap = self.max_replans if self.max_replans is not None else sum(shape)
+        if key is None:
+            key = jax.random.key(0)
+        true = problems.occupancy  # read by the simulated rays only (_sense)
+        start = np.asarray(problems.start, np.int32)
+        goal = np.asarray(problems.goal, np.int32)
+        known = np.zeros((b,) + shape, bool)
+        seen = np.zeros((b,) + shape, bool)
+        k, s = _sense_jit(true, jnp.asarray(known), jnp.asarray(seen), jnp.asarray(start), record_seen=self.trace)
+        known, seen = np.array(k), np.array(s)
+        walked = np.repeat(start[:, None], L, 1)
+        wlen = np.ones(b, np.int32)
+        stop = np.where(np.all(start == goal, 1), 1, 0).astype(np.int32)
+        replans = np.zeros(b, np.int32)
+        segments = np.zeros(b, np.int64)
+        expansions = np.zeros(b, np.int64)
+        visited = jnp.zeros((b,) + shape, bool)
+        rounds = 0
+        stopped_at = np.zeros(b, np.int64)
+        prev_wp = prev_n = prev_idx = None
+        for r in range(rounds_cap + 1):
+            act = np.nonzero(stop == 0)[0]
+            if not len(act):
+                break
+            if r == rounds_cap:
+                stop[act] = 3
+                break
+            rounds += 1
+            m = len(act)
+            n = _bucket(m, b)
+            idx = np.concatenate([act, np.full(n - len(act), act[0])])
+            pos = walked[idx, wlen[idx] - 1]
+            sub = Problems(
+                maps=jnp.asarray(known[idx]), start=jnp.asarray(pos), goal=jnp.asarray(goal[idx]),
+                extent=jnp.broadcast_to(jnp.asarray(shape, jnp.int32), (n, 2)),
+                optimal=jnp.full((n,), jnp.nan, jnp.float32), resolution=jnp.ones((n,), jnp.float32),
+                map_id=jnp.zeros((n,), jnp.int32), family_id=jnp.zeros((n,), jnp.int32),
+            )
+            fresh = r == 0 or (self.global_every is not None and r % self.global_every == 0)
+            props = None if fresh else self._reuse(idx, pos, known, prev_wp, prev_n, prev_idx, stopped_at)
+            out = self.inner._plan_arrays(jax.random.fold_in(key, r), sub, props, toward_goal=True)
+            if r == 0:
+                width = out["waypoints"].shape[1]
+                prev_wp = np.zeros((b, width, 2), np.int32)
+                prev_n = np.zeros(b, np.int32)
+                prev_idx = np.zeros((b, width), np.int64)
+            prev_wp[act] = out["waypoints"][:m]
+            prev_n[act] = out["num_waypoints"][:m]
+            prev_idx[act] = out["wp_index"][:m]
+            dest = np.concatenate([act, np.full(n - m, b)]).astype(np.int32)
+            visited = _or_into(visited, jnp.asarray(dest), out["visited"])
+            expansions[act] += out["expansions"][:m]
+            segments[act] += out["segments"][:m]
+            plan, plen = out["path"], out["path_len"].copy()
+            nopath = out["failed"][:m] | out["truncated"][:m]
+            plen[:m][nopath] = 0
+            kk, ss, wk, wl, st, at = _follow(true[jnp.asarray(idx)], jnp.asarray(known[idx]), jnp.asarray(seen[idx]),
+                                         jnp.asarray(plan), jnp.asarray(plen), jnp.asarray(walked[idx]),
+                                         jnp.asarray(wlen[idx]), record_seen=self.trace)
+            known[act] = np.asarray(kk)[:m]
+            seen[act] = np.asarray(ss)[:m]
+            walked[act] = np.asarray(wk)[:m]
+            wlen[act] = np.asarray(wl)[:m]
+            st = np.asarray(st)[:m]
+            stopped_at[act] = np.asarray(at)[:m]
+            st = np.where(nopath, 2, st)
+            stop[act] = np.where(nopath, 2, np.where(st == 1, 1, np.where(st == 3, 3, 0)))
+            replans[act] += (st == 2) & ~nopath
+        ar = np.arange(L)[None]
+        path = np.where((ar < wlen[:, None])[..., None], walked, walked[np.arange(b), wlen - 1][:, None])
+        extras = {
+            "replans": jnp.asarray(replans, jnp.int32),
+            "stop": jnp.asarray(stop, jnp.int32),
+            "rounds": jnp.asarray(np.full(b, rounds), jnp.int32),
+            "segments": jnp.asarray(segments, jnp.int32),
+        }
+        if self.trace:
+            extras |= {"trace_points": jnp.asarray(path, jnp.float32), "trace_len": jnp.asarray(wlen, jnp.int32),
+                       "seen": jnp.asarray(seen)}
+        return PlanResult(path=jnp.asarray(path, jnp.float32), path_len=jnp.asarray(wlen, jnp.int32), visited=visited,
+                          expansions=jnp.asarray(expansions, jnp.int32), extras=extras)
+
+
+@register("wpn_view", family="learned", backend="jax", dims=(2,))
+def make_wpn_view(global_kernel=None, global_options=None, every=8, max_rounds=3, max_replans=None, movement=None,
+                  max_path_len=None, trace=False, global_every=1):
+    """WPN-view: WPN on the map its 8 rays have revealed, replanning when its path is seen blocked."""
+    return WPNViewPlanner("wpn_view", global_kernel, global_options, every, max_rounds, max_replans, movement,
+                          max_path_len, trace, global_every)
