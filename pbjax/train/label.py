@@ -9,7 +9,10 @@ Everything here is batched JAX on fixed shapes (one compile per map shape):
   optimal moves are never counted as errors;
 - :func:`optimal_trajectories` — start-to-goal optimal paths as padded sequences with masks;
 - :func:`step_features` — the per-step features of PathBench's generator (positions,
-  direction/distance/angle to the goal, obstacle rays, valid moves, a k x k local view).
+  direction/distance/angle to the goal, obstacle rays, valid moves, a k x k local view);
+- :func:`sequence_features` — the same quantities normalised into one vector per step, the
+  input of the LSTM planners (:mod:`pbjax.nets.lstm`), and :func:`sequence_labels` /
+  :func:`trajectory_labels`, the multi-hot optimal moves along a trajectory, padded with masks.
 
 A move ``m`` is optimal at cell ``c`` when it is legal and ``cost(m) + d(c + m) == d(c)``
 within ``tol`` (``d`` = cost-to-go). Cells that are blocked, unreachable or the goal itself
@@ -39,6 +42,10 @@ __all__ = [
     "ray_distances",
     "step_features",
     "FEATURE_NAMES",
+    "sequence_features",
+    "sequence_feature_vector",
+    "trajectory_labels",
+    "sequence_labels",
 ]
 
 DEFAULT_TOL = 1e-3
@@ -287,3 +294,125 @@ def step_features(
     if view < 1 or view % 2 == 0:
         raise ValueError(f"view: must be a positive odd window side, got {view}")
     return _features(occ, positions, goal, int(view), as_movement(movement).resolve(nd))
+
+
+def sequence_feature_vector(rays, legal, pos, goal, shape, *, ray_clip: float = 16.0) -> jax.Array:
+    """The LSTM planners' normalised feature vector from values already gathered at ``pos``.
+
+    Args:
+      rays: ``float[..., R]`` obstacle ray distances at the agent's cell (:func:`ray_distances`).
+      legal: ``bool[..., K]`` legal moves there.
+      pos, goal: ``int[..., nd]`` agent and goal cells (broadcast against each other).
+      shape: the map's spatial shape (static).
+      ray_clip: rays and the near-goal distance are clipped at this many cells and divided by it.
+
+    Returns:
+      ``float32[..., F]``, in order: ``min(ray, clip) / clip`` (R); the goal's unit direction
+      (nd; 0 at the goal); ``dist / sum(shape)`` and ``min(dist, clip) / clip`` (Euclidean
+      distance to the goal); the goal angle over pi (2D ``atan2(d_row, d_col) / pi``; 3D
+      azimuth and elevation); the legal-move flags (K). ``F`` =
+      :func:`pbjax.nets.lstm.n_step_features`.
+    """
+    nd = len(shape)
+    clip = float(ray_clip)
+    diff = (jnp.asarray(goal) - jnp.asarray(pos)).astype(jnp.float32)
+    dist = jnp.sqrt(jnp.sum(diff**2, -1, keepdims=True))
+    unit = jnp.where(dist > 0, diff / jnp.maximum(dist, 1e-12), 0.0)
+    if nd == 2:
+        angle = jnp.arctan2(diff[..., 0], diff[..., 1])[..., None]
+    else:
+        angle = jnp.stack([jnp.arctan2(diff[..., 1], diff[..., 2]),
+                           jnp.arctan2(diff[..., 0], jnp.sqrt(diff[..., 1] ** 2 + diff[..., 2] ** 2))], -1)
+    r = jnp.minimum(jnp.asarray(rays, jnp.float32), clip) / clip
+    unit, dist, angle = (jnp.broadcast_to(a, r.shape[:-1] + a.shape[-1:]) for a in (unit, dist, angle))
+    return jnp.concatenate([r, unit, dist / float(sum(shape)), jnp.minimum(dist, clip) / clip, angle / jnp.pi,
+                            jnp.asarray(legal, jnp.float32)], -1)
+
+
+def _gather_cells(table, cells):
+    """``table[b, *cells[b, t]]`` for ``table: [B, *S, C]``, ``cells: int[B, T, nd]`` -> ``[B, T, C]``."""
+    nd = cells.shape[-1]
+    b = jnp.arange(table.shape[0])[:, None]
+    idx = tuple(jnp.clip(cells[..., i], 0, table.shape[1 + i] - 1) for i in range(nd))
+    return table[(b,) + idx]
+
+
+@partial(jax.jit, static_argnames=("movement", "ray_clip"))
+def _sequence_features(occ, positions, goal, movement, ray_clip):
+    legal = legal_moves(occ, movement=movement)
+    rays = ray_distances(occ)
+    return sequence_feature_vector(_gather_cells(rays, positions), _gather_cells(legal, positions), positions,
+                                   goal[:, None, :], occ.shape[1:], ray_clip=ray_clip)
+
+
+def sequence_features(occupancy, positions, goal, *, movement: MovementModel = MOVINGAI, ray_clip: float = 16.0) -> jax.Array:
+    """The LSTM planners' per-step input at given agent cells (:func:`sequence_feature_vector`).
+
+    Args:
+      occupancy: ``bool[B, *S]``; True = blocked.
+      positions: ``int[B, T, nd]`` agent cells (a trajectory's ``cells``).
+      goal: ``int[B, nd]``.
+      movement: the movement model of the legal-move flags.
+      ray_clip: see :func:`sequence_feature_vector`.
+
+    Returns:
+      ``float32[B, T, F]``.
+    """
+    occ = check_occupancy(occupancy)
+    nd = occ.ndim - 1
+    positions = jnp.asarray(positions, jnp.int32)
+    goal = jnp.asarray(goal, jnp.int32)
+    if positions.ndim != 3 or positions.shape[0] != occ.shape[0] or positions.shape[2] != nd:
+        raise ValueError(f"positions: expected int[B={occ.shape[0]}, T, nd={nd}], got {tuple(positions.shape)}")
+    if goal.shape != (occ.shape[0], nd):
+        raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
+    if not ray_clip > 0:
+        raise ValueError(f"ray_clip: must be > 0, got {ray_clip}")
+    return _sequence_features(occ, positions, goal, as_movement(movement).resolve(nd), float(ray_clip))
+
+
+def trajectory_labels(labels, cells, mask) -> jax.Array:
+    """The multi-hot optimal moves at each step of trajectories.
+
+    Args:
+      labels: ``bool[B, *S, K]`` dense labels (:func:`dense_labels`).
+      cells: ``int[B, T, nd]`` the cell of each step (a trajectory's ``cells[:, :-1]``).
+      mask: ``bool[B, T]`` real steps.
+
+    Returns:
+      ``bool[B, T, K]``: ``labels`` at each step's cell, all False on padding.
+    """
+    labels = jnp.asarray(labels, bool)
+    cells = jnp.asarray(cells, jnp.int32)
+    mask = jnp.asarray(mask, bool)
+    nd = cells.shape[-1] if cells.ndim == 3 else -1
+    if cells.ndim != 3 or labels.ndim != nd + 2 or labels.shape[0] != cells.shape[0]:
+        raise ValueError(f"cells: expected int[B={labels.shape[0]}, T, nd={labels.ndim - 2}], got {tuple(cells.shape)}")
+    if mask.shape != cells.shape[:2]:
+        raise ValueError(f"mask: expected bool{list(cells.shape[:2])}, got {tuple(mask.shape)}")
+    return _gather_cells(labels, cells) & mask[..., None]
+
+
+def sequence_labels(occupancy, start, goal, *, max_len: int, movement: MovementModel = MOVINGAI, tol: float = DEFAULT_TOL) -> dict:
+    """Optimal trajectories with the tied-optimal move set at every step, padded with masks.
+
+    Args:
+      occupancy: ``bool[B, *S]``; start, goal: ``int[B, nd]``.
+      max_len: static number of steps (longer trajectories are cut, ``reached`` False).
+      movement, tol: as :func:`dense_labels`.
+
+    Returns:
+      :func:`optimal_trajectories`' dict plus ``step_labels: bool[B, max_len, K]`` (the
+      optimal moves at each step's cell, all False on padding), ``legal: bool[B, max_len,
+      K]`` and ``cost_to_go: float32[B, *S]``.
+    """
+    occ = check_occupancy(occupancy)
+    movement = as_movement(movement).resolve(occ.ndim - 1)
+    d = cost_to_go(occ, goal, movement=movement)
+    lab = dense_labels(occ, d, movement=movement, tol=tol)
+    t = optimal_trajectories(lab, start, goal, max_len=max_len, movement=movement)
+    cells = t["cells"][:, :-1]
+    t["step_labels"] = trajectory_labels(lab, cells, t["mask"])
+    t["legal"] = _gather_cells(legal_moves(occ, movement=movement), cells) & t["mask"][..., None]
+    t["cost_to_go"] = d
+    return t

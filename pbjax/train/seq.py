@@ -1,0 +1,75 @@
+"""Datasets for the sequence models (Online LSTM, CAE-LSTM): optimal trajectories with the
+tied-optimal move set at each step, padded with masks.
+
+A sequence dataset is a :class:`pbjax.train.data.Dataset` holding the problem arrays and
+
+- ``traj_cells: int32[N, L+1, nd]`` the optimal trajectory's cells (padded by repeating the
+  last), ``traj_mask: bool[N, L]`` real steps, ``traj_length: int32[N]``,
+  ``traj_reached: bool[N]`` (False when the path is longer than ``L`` and was cut);
+- ``step_labels: bool[N, L, K]`` every optimal move at each step's cell (ties included).
+
+The per-step features are not stored: the training step computes them from the map and the
+cells with :func:`pbjax.train.label.sequence_features`, the function the planners' rollout
+uses, so training and planning read the same numbers. :func:`pbjax.train.fit` trains on
+such a dataset through the ``"sequence"`` task (:mod:`pbjax.train.tasks`).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import jax
+import numpy as np
+
+from pbjax.moves import MOVINGAI, MovementModel, as_movement
+from pbjax.train import label as L
+from pbjax.train.data import PROBLEM_KEYS, Dataset
+from pbjax.types import Problems
+
+__all__ = ["SEQUENCE_KEYS", "sequence_dataset", "generate_sequence_dataset"]
+
+SEQUENCE_KEYS = ("traj_cells", "traj_mask", "traj_length", "traj_reached", "step_labels")
+
+
+def sequence_dataset(problems: Problems, *, max_len: int | None = None, movement: MovementModel = MOVINGAI,
+                     tol: float = L.DEFAULT_TOL, chunk: int = 256) -> Dataset:
+    """Labels problems for the sequence task.
+
+    Args:
+      problems: maps with start and goal (2D or 3D).
+      max_len: trajectory pad length; default ``2 * sum(S)``.
+      movement: the movement model of the labels and the legal moves.
+      tol: optimality tolerance (:func:`pbjax.train.label.dense_labels`).
+      chunk: maps labelled per compiled call (bounds memory: the dense labels of a chunk are
+        built and dropped).
+    """
+    movement = as_movement(movement).resolve(problems.ndim)
+    max_len = int(max_len if max_len is not None else 2 * sum(problems.shape))
+    if max_len < 1:
+        raise ValueError(f"max_len: must be >= 1, got {max_len}")
+    arrays = {k: np.asarray(getattr(problems, k)) for k in PROBLEM_KEYS}
+    n = len(arrays["occupancy"])
+    parts = []
+    for lo in range(0, n, chunk):
+        t = L.sequence_labels(arrays["occupancy"][lo : lo + chunk], arrays["start"][lo : lo + chunk],
+                              arrays["goal"][lo : lo + chunk], max_len=max_len, movement=movement, tol=tol)
+        parts.append(jax.device_get({"traj_" + k if k in ("cells", "mask", "length", "reached") else k: v
+                                     for k, v in t.items() if k in ("cells", "mask", "length", "reached", "step_labels")}))
+    for k in SEQUENCE_KEYS:
+        arrays[k] = np.concatenate([p[k] for p in parts], 0)
+    meta = {"tol": float(tol), "max_len": max_len, "view": 5, "families": list(problems.families),
+            "map_names": list(problems.map_names)}
+    return Dataset(arrays, meta, movement)
+
+
+def generate_sequence_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, shape=(64, 64),
+                              movement: MovementModel = MOVINGAI, max_len: int | None = None, **family_options) -> Dataset:
+    """``n_maps`` generated maps per family (family ``i`` from ``fold_in(key, i)``), labelled
+    by :func:`sequence_dataset`."""
+    from pbjax import maps
+
+    movement = as_movement(movement).resolve(len(shape))
+    batches = [maps.generate(f, jax.random.fold_in(key, i), int(n_maps), shape=tuple(shape), movement=movement, **family_options)
+               for i, f in enumerate(families)]
+    problems = batches[0] if len(batches) == 1 else maps.stack_problems(batches)
+    return sequence_dataset(problems, max_len=max_len, movement=movement)
