@@ -9,7 +9,10 @@ last cell, then always the goal. Fixed spacing rather than the rollout's turns: 
 policy's rollout zig-zags, and a waypoint at every turn would make many short segments that
 bring A* nothing but call overhead, while a fixed spacing bounds each segment's search to a
 neighbourhood of about ``every`` cells of the rollout and lets A* straighten the rollout's
-local detours inside it. Blocked and out-of-map proposals (a bad kernel's) are dropped at once.
+local detours inside it. Blocked and out-of-map proposals (a bad kernel's) are dropped at once,
+and a loop (the rollout back at an earlier waypoint) is cut out. With ``toward_goal`` only
+proposals closer to the goal (octile distance) than the waypoint before them are kept: no
+effect on a good kernel's deviation, a bounded detour for a bad one's (off by default).
 
 The chain start -> w1 -> w2 -> ... -> goal is then connected in rounds; each round is one
 batched A* over every still-needed segment of every problem (one :class:`~pbjax.types.Problems`
@@ -33,7 +36,11 @@ blocked it stops there and the next round replans. The true map is read only by 
 rays, at the agent's cells. Every move is checked before it is made: its cells are the agent's
 neighbours, which its rays have just seen, so the walked path is always legal. A problem whose
 seen map already has no path to the goal is unsolvable on the true map too (seen blocked cells
-are blocked) and fails; one still replanning after ``max_replans`` rounds fails. The follow
+are blocked) and fails; one still replanning after ``max_replans`` rounds fails. The global
+kernel proposes anew on every ``global_every``-th round (default 4); the rounds between join
+the agent's cell to the earlier proposals still ahead of it and not seen blocked. WPN-view
+keeps only proposals that approach the goal (``toward_goal``), so bad proposals cannot send the
+agent round the map. The follow
 loop is one ``while_loop`` over all still-moving problems, padded to a few fixed batch sizes.
 
 Search space (``visited``): the union of the cells the local A* expanded for every segment it
@@ -176,10 +183,11 @@ class WPNPlanner:
       max_path_len: path buffer length ``L`` (default :func:`pbjax.grid.field.default_max_len`);
         a path that does not fit is returned empty with ``extras["truncated"]``.
       trace: also return ``extras["trace"]``.
+      toward_goal: keep only proposals closer to the goal than the waypoint before them.
     """
 
     def __init__(self, name="wpn", global_kernel=None, global_options=None, every=8, max_rounds=3,
-                 movement=None, max_path_len=None, trace=False):
+                 movement=None, max_path_len=None, trace=False, toward_goal=False):
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
             raise ValueError(f"every: must be an integer >= 1 (rollout steps between waypoints), got {every!r}")
         if isinstance(max_rounds, bool) or not isinstance(max_rounds, (int, np.integer)) or max_rounds < 1:
@@ -204,6 +212,9 @@ class WPNPlanner:
             self.global_kernel = global_kernel
         else:
             raise TypeError(f"global_kernel: expected a planner name or a planner object, got {global_kernel!r}")
+        if not isinstance(toward_goal, bool):
+            raise ValueError(f"toward_goal: must be True or False, got {toward_goal!r}")
+        self.toward_goal = toward_goal
         self.every = int(every)
         self.max_rounds = int(max_rounds)
         self.max_path_len = None if max_path_len is None else int(max_path_len)
@@ -256,7 +267,7 @@ class WPNPlanner:
             extras=extras,
         )
 
-    def _plan_arrays(self, key, problems: Problems, proposals=None, toward_goal: bool = False) -> dict:
+    def _plan_arrays(self, key, problems: Problems, proposals=None, toward_goal: bool | None = None) -> dict:
         """The plan of a batch as host arrays (``visited`` / ``trace`` on the device).
 
         ``proposals``: ``(cand int32[B, W, 2], count int32[B])`` waypoint candidates (start
@@ -271,7 +282,7 @@ class WPNPlanner:
             width = 3 + (gpath.shape[1] - 1) // self.every
             occ = np.asarray(problems.occupancy)
             cand, count = rollout_waypoints(gpath, glen, occ, np.asarray(problems.start), np.asarray(problems.goal),
-                                            self.every, width, toward_goal)
+                                            self.every, width, self.toward_goal if toward_goal is None else toward_goal)
             gvis = None if g.visited is None else jnp.asarray(g.visited, bool)
             gexp = np.asarray(g.expansions, np.int64)
             gstop = g.extras.get("stop") if isinstance(g.extras, dict) else None
@@ -492,9 +503,10 @@ class _Chains:
 
 @register("wpn", family="learned", backend="jax", dims=(2,))
 def make_wpn(global_kernel=None, global_options=None, every=8, max_rounds=3, movement=None, max_path_len=None,
-             trace=False):
+             trace=False, toward_goal=False):
     """Waypoint planning network (WPN-map): global-kernel waypoints joined by the batched A*."""
-    return WPNPlanner("wpn", global_kernel, global_options, every, max_rounds, movement, max_path_len, trace)
+    return WPNPlanner("wpn", global_kernel, global_options, every, max_rounds, movement, max_path_len, trace,
+                      toward_goal)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -598,7 +610,7 @@ class WPNViewPlanner:
     """
 
     def __init__(self, name="wpn_view", global_kernel=None, global_options=None, every=8, max_rounds=3,
-                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=1):
+                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=4):
         if global_every is not None and (isinstance(global_every, bool) or not isinstance(global_every, (int, np.integer))
                                          or global_every < 1):
             raise ValueError(f"global_every: must be an integer >= 1 or None, got {global_every!r}")
@@ -730,7 +742,7 @@ class WPNViewPlanner:
 
 @register("wpn_view", family="learned", backend="jax", dims=(2,))
 def make_wpn_view(global_kernel=None, global_options=None, every=8, max_rounds=3, max_replans=None, movement=None,
-                  max_path_len=None, trace=False, global_every=1):
+                  max_path_len=None, trace=False, global_every=4):
     """WPN-view: WPN on the map its 8 rays have revealed, replanning when its path is seen blocked."""
     return WPNViewPlanner("wpn_view", global_kernel, global_options, every, max_rounds, max_replans, movement,
                           max_path_len, trace, global_every)

@@ -335,3 +335,19 @@ def test_wpn_view_replans_when_a_wall_comes_into_view():
     path, plen = np.asarray(res.path), np.asarray(res.path_len)
     assert legal(wall, path[0], plen[0], start, goal) and legal(empty, path[1], plen[1], start, goal)
     assert cost(path[1], plen[1]) == pytest.approx(13.0)  # the empty map: straight to the goal
+
+
+def test_toward_goal_keeps_only_approaching_waypoints(maps, optimal):
+    res = make("wpn", global_kernel="wpn_test_random", every=1, toward_goal=True).plan(jax.random.key(1), maps)
+    _check_solved(maps, res, optimal)
+    wp, nwp, g = np.asarray(res.extras["waypoints"]), np.asarray(res.extras["num_waypoints"]), np.asarray(maps.goal)
+    for i in range(maps.batch_size):
+        d = np.abs(wp[i, : nwp[i]] - g[i])
+        octile = d.max(1) + (math.sqrt(2) - 1) * d.min(1)
+        assert np.all(np.diff(octile) < 0), octile
+
+
+def test_wpn_view_with_fresh_proposals_every_round_or_once(maps, optimal):
+    for every_round in (1, None):
+        res = make("wpn_view", global_kernel="wpn_test_random", global_every=every_round).plan(jax.random.key(0), maps)
+        _check_solved(maps, res, optimal)
