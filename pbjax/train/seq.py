@@ -12,6 +12,11 @@ The per-step features are not stored: the training step computes them from the m
 cells with :func:`pbjax.train.label.sequence_features`, the function the planners' rollout
 uses, so training and planning read the same numbers. :func:`pbjax.train.fit` trains on
 such a dataset through the ``"sequence"`` task (:mod:`pbjax.train.tasks`).
+
+:func:`rollout_dataset` labels the model's own rollouts instead (DAgger, Ross et al. 2011):
+the cells a trained policy visits, each with the optimal moves from there. A policy trained on
+optimal trajectories only never sees the states its own mistakes lead to; trained on both, it
+learns to recover from them.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from pbjax.train import label as L
 from pbjax.train.data import PROBLEM_KEYS, Dataset
 from pbjax.types import Problems
 
-__all__ = ["SEQUENCE_KEYS", "sequence_dataset", "generate_sequence_dataset"]
+__all__ = ["SEQUENCE_KEYS", "sequence_dataset", "generate_sequence_dataset", "rollout_dataset", "concat_datasets"]
 
 SEQUENCE_KEYS = ("traj_cells", "traj_mask", "traj_length", "traj_reached", "step_labels")
 
@@ -73,3 +78,63 @@ def generate_sequence_dataset(key: jax.Array, *, families: Sequence[str], n_maps
                for i, f in enumerate(families)]
     problems = batches[0] if len(batches) == 1 else maps.stack_problems(batches)
     return sequence_dataset(problems, max_len=max_len, movement=movement)
+
+
+def rollout_dataset(problems: Problems, model, *, max_len: int, movement: MovementModel = MOVINGAI, ray_clip: float = 16.0,
+                    avoid_visited: bool = True, tol: float = L.DEFAULT_TOL, chunk: int = 256) -> Dataset:
+    """The model's own rollouts on ``problems``, labelled with the optimal moves at every visited cell.
+
+    Args:
+      problems: 2D maps with start and goal.
+      model: a sequence network (:class:`pbjax.nets.OnlineLSTM` / :class:`pbjax.nets.CAELSTM`).
+      max_len: rollout steps kept (the rollout's cap).
+      movement, ray_clip, avoid_visited: as the planner runs it (:func:`pbjax.planners.lstm.rollout`).
+      tol: optimality tolerance of the labels.
+      chunk: problems per compiled call.
+
+    Returns:
+      A sequence dataset (the keys of :func:`sequence_dataset`): ``traj_cells`` the rollout's
+      cells, ``traj_mask`` True at the cells it visited that have an optimal move (not the
+      goal), ``traj_reached`` whether the rollout reached the goal.
+    """
+    import jax.numpy as jnp
+
+    from pbjax.grid.legal import legal_moves  # noqa: F401  (the labels' legality is dense_labels')
+    from pbjax.planners.lstm import STOP_GOAL, rollout
+
+    movement = as_movement(movement).resolve(2)
+    max_len = int(max_len)
+    arrays = {k: np.asarray(getattr(problems, k)) for k in PROBLEM_KEYS}
+    n = len(arrays["occupancy"])
+    parts = []
+    for lo in range(0, n, chunk):
+        occ, start, goal = (jnp.asarray(arrays[k][lo : lo + chunk]) for k in ("occupancy", "start", "goal"))
+        path, plen, _, _, stop = rollout(model, occ, start, goal, movement=movement, max_steps=max_len, ray_clip=ray_clip,
+                                         avoid_visited=avoid_visited)
+        d = L.cost_to_go(occ, goal, movement=movement)
+        lab = L.dense_labels(occ, d, movement=movement, tol=tol)
+        cells = path[:, :max_len]
+        seen = jnp.arange(max_len)[None] < plen[:, None]
+        step = L.trajectory_labels(lab, cells, seen)
+        mask = seen & jnp.any(step, -1)
+        parts.append(jax.device_get({"traj_cells": path, "traj_mask": mask, "traj_length": jnp.sum(mask, 1).astype(jnp.int32),
+                                     "traj_reached": stop == STOP_GOAL, "step_labels": step}))
+    for k in SEQUENCE_KEYS:
+        arrays[k] = np.concatenate([p[k] for p in parts], 0)
+    meta = {"tol": float(tol), "max_len": max_len, "view": 5, "families": list(problems.families),
+            "map_names": list(problems.map_names)}
+    return Dataset(arrays, meta, movement)
+
+
+def concat_datasets(a: Dataset, b: Dataset) -> Dataset:
+    """The maps of ``a`` then those of ``b`` (same arrays, trajectory length and movement model)."""
+    if set(a.arrays) != set(b.arrays):
+        raise ValueError(f"b: its arrays {sorted(b.arrays)} differ from a's {sorted(a.arrays)}")
+    if a.movement != b.movement:
+        raise ValueError(f"b: movement {b.movement} differs from a's {a.movement}")
+    bad = [k for k in a.arrays if a[k].shape[1:] != b[k].shape[1:]]
+    if bad:
+        raise ValueError(f"b: arrays {bad} have other shapes than a's (another max_len?)")
+    if list(a.meta.get("families", [])) != list(b.meta.get("families", [])):
+        raise ValueError("b: its family table differs from a's")
+    return Dataset({k: np.concatenate([a[k], b[k]], 0) for k in a.arrays}, dict(a.meta), a.movement)

@@ -1,0 +1,112 @@
+"""The LSTM planners: legal rollouts, bagging's choice, traces, one compile per shape, shipped weights."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pbjax.planners import make
+from pbjax.planners import lstm as P
+
+from conftest import legal_path_oracle
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return make("online_lstm", init_seed=0, trace=True)
+
+
+@pytest.fixture(scope="module")
+def result(planner, small_problems):
+    return planner.plan(jax.random.key(0), small_problems)
+
+
+def test_rollouts_stay_on_free_cells_and_make_legal_moves(planner, result, small_problems):
+    occ = np.asarray(small_problems.occupancy)
+    path, n = np.asarray(result.path), np.asarray(result.path_len)
+    stop = np.asarray(result.extras["stop"])
+    for b in range(len(occ)):
+        ok, why = legal_path_oracle(occ[b], np.asarray(small_problems.start[b]), None, path[b], int(n[b]))
+        assert ok, f"problem {b}: {why}"
+        reached = tuple(path[b, n[b] - 1].astype(int)) == tuple(np.asarray(small_problems.goal[b]))
+        assert reached == (stop[b] == P.STOP_GOAL)
+        np.testing.assert_array_equal(path[b, n[b] :], np.broadcast_to(path[b, n[b] - 1], path[b, n[b] :].shape))  # padding
+    assert planner.cap((16, 16)) == planner.cap((20, 12)) == 8 * 32  # max_steps_factor (H + W): the map size only
+    assert n.max() <= planner.cap((16, 16)) + 1
+    vis = np.asarray(result.visited)
+    assert not (vis & occ).any()
+
+
+def test_untrained_rollout_never_walks_into_walls_without_the_visit_rule(small_problems):
+    p = make("online_lstm", init_seed=3, avoid_visited=False, stuck_visits=2)
+    r = p.plan(jax.random.key(0), small_problems)
+    occ = np.asarray(small_problems.occupancy)
+    for b in range(len(occ)):
+        ok, why = legal_path_oracle(occ[b], np.asarray(small_problems.start[b]), None, np.asarray(r.path[b]), int(r.path_len[b]))
+        assert ok, why
+
+
+def test_trace_shapes_and_one_compile_per_shape(planner, result, small_problems):
+    b, t = result.path.shape[:2]
+    assert result.extras["trace_points"].shape == (b, t, 2) and result.extras["trace_points"].dtype == jnp.float32
+    np.testing.assert_array_equal(result.extras["trace_len"], result.path_len)
+    before = P._rollout._cache_size()
+    planner.plan(jax.random.key(1), small_problems)
+    assert P._rollout._cache_size() == before  # the same shape compiles once
+    assert "trace_points" not in make("online_lstm", init_seed=0).plan(jax.random.key(0), small_problems[:2]).extras
+
+
+def test_select_kernel_hand_case():
+    reached = jnp.asarray([[True, False, False], [True, False, False], [False, False, False]])
+    length = jnp.asarray([[9.0, 3.0, 1.0], [5.0, 2.0, 1.0], [1.0, 1.0, 1.0]])
+    left = jnp.asarray([[0.0, 4.0, 7.0], [0.0, 6.0, 2.0], [3.0, 5.0, 9.0]])
+    # problem 0: kernels 0 and 1 reached, 1 is shorter; 1, 2: none reached, the closest end wins
+    assert P.select_kernel(reached, length, left).tolist() == [1, 0, 1]
+
+
+def test_bagging_returns_the_best_kernels_rollout(small_problems):
+    """Bagging against each kernel rolled out alone and chosen by hand (success by the
+    independent path check, length from the path)."""
+    seeds = (0, 1, 2)
+    bag = make("bagging_lstm", init_seeds=seeds, trace=True).plan(jax.random.key(0), small_problems)
+    singles = [make("online_lstm", init_seed=s).plan(jax.random.key(0), small_problems) for s in seeds]
+    occ = np.asarray(small_problems.occupancy)
+    goal = np.asarray(small_problems.goal)
+    for b in range(len(occ)):
+        cands = []
+        for k, r in enumerate(singles):
+            n = int(r.path_len[b])
+            path = np.asarray(r.path[b, :n])
+            ok, _ = legal_path_oracle(occ[b], np.asarray(small_problems.start[b]), None, path, n)
+            assert ok
+            reached = tuple(path[-1].astype(int)) == tuple(goal[b])
+            length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+            cands.append((0 if reached else 1, length if reached else float(np.linalg.norm(path[-1] - goal[b])), k))
+        best = min(cands)[2]
+        assert int(bag.extras["kernel"][b]) == best
+        n = int(bag.path_len[b])
+        assert n == int(singles[best].path_len[b])
+        np.testing.assert_array_equal(np.asarray(bag.path[b, :n]), np.asarray(singles[best].path[b, :n]))
+    assert bag.extras["trace_points"].shape == bag.path.shape
+
+
+def test_bad_options_name_the_argument():
+    with pytest.raises(ValueError, match="stuck_visits"):
+        make("online_lstm", init_seed=0, stuck_visits=1)
+    with pytest.raises(ValueError, match="2D"):
+        from pbjax import maps
+
+        make("online_lstm", init_seed=0).plan(jax.random.key(0), maps.generate("uniform", jax.random.key(0), 1, shape=(6, 6, 6)))
+
+
+@pytest.mark.parametrize("name", ["online_lstm", "cae_lstm", "bagging_lstm"])
+def test_shipped_weights_load_and_plan(name, small_problems):
+    from pbjax.eval.metrics import metrics
+    from pbjax.planners.learned import shipped_weights
+
+    if not shipped_weights(name).is_dir():
+        pytest.fail(f"no shipped weights for {name} in {shipped_weights(name)}")
+    p = make(name)
+    r = p.plan(jax.random.key(0), small_problems)
+    m = metrics(small_problems, r, movement=p.movement)
+    assert float(np.mean(m["success"])) >= 0.5
