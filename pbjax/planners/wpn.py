@@ -2,17 +2,18 @@
 proposes waypoints along its rollout and the batched A* (the local kernel) connects them.
 
 **WPN-map** (``wpn``, the whole map known). The global kernel is any registered planner whose
-``path`` is a rollout from the start (``make("wpn", global_kernel="vin")``; the default is
-:func:`default_global_kernel`). Its rollout, the prefix of a failed one included, is cut into
-waypoints: the cells at every ``every``-th step (``every``, ``2 every``, ...) and the rollout's
-last cell, then always the goal. Fixed spacing rather than the rollout's turns: a greedy
-policy's rollout zig-zags, and a waypoint at every turn would make many short segments that
-bring A* nothing but call overhead, while a fixed spacing bounds each segment's search to a
-neighbourhood of about ``every`` cells of the rollout and lets A* straighten the rollout's
-local detours inside it. Blocked and out-of-map proposals (a bad kernel's) are dropped at once,
-and a loop (the rollout back at an earlier waypoint) is cut out. With ``toward_goal`` only
-proposals closer to the goal (octile distance) than the waypoint before them are kept: no
-effect on a good kernel's deviation, a bounded detour for a bad one's (off by default).
+``path`` is a rollout from the start (``make("wpn", global_kernel="online_lstm")``; the default
+is :data:`DEFAULT_GLOBAL_KERNEL`, the shipped ``vin``). Its rollout, the prefix of a failed one
+included, is cut into waypoints (:func:`rollout_waypoints`): blocked and out-of-map cells (a bad
+kernel's) dropped, every loop (the stretch between two visits of a cell) cut out, a failed
+rollout cut at its closest approach to the goal; of what is left, the cells at every
+``every``-th step and the last one, then always the goal. Fixed spacing rather than the
+rollout's turns: a greedy policy's rollout zig-zags, and a waypoint at every turn would make
+many short segments that bring A* nothing but call overhead, while a fixed spacing bounds each
+segment's search to a neighbourhood of about ``every`` cells of the rollout and lets A*
+straighten the rollout's local detours inside it. With ``toward_goal`` only proposals closer to
+the goal (octile distance) than the waypoint before them are kept: no effect on a good kernel's
+deviation, a bounded detour for a bad one's (off by default: it costs the good kernel search).
 
 The chain start -> w1 -> w2 -> ... -> goal is then connected in rounds; each round is one
 batched A* over every still-needed segment of every problem (one :class:`~pbjax.types.Problems`
@@ -75,20 +76,19 @@ from pbjax.planners.registry import make, names, register
 from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems
 
-__all__ = ["WPNPlanner", "WPNViewPlanner", "default_global_kernel", "rollout_waypoints"]
+__all__ = ["WPNPlanner", "WPNViewPlanner", "DEFAULT_GLOBAL_KERNEL", "default_global_kernel", "rollout_waypoints"]
 
 _SEGMENT_BYTES = 48 << 20  # memory of one chunk of segments' A* results (paths, visited, trace)
 
 
-def default_global_kernel() -> str:
-    """The global kernel ``make("wpn")`` uses: ``online_lstm`` when it is registered and its
-    shipped weights exist, else ``vin`` (shipped)."""
-    if "online_lstm" in names():
-        from pbjax.planners.learned import shipped_weights
+#: the global kernel ``make("wpn")`` uses (see ``docs/learned-planners.md`` §6 for the measurements
+#: behind the choice); any registered rollout planner can be passed as ``global_kernel``
+DEFAULT_GLOBAL_KERNEL = "vin"
 
-        if (shipped_weights("online_lstm") / "config.json").is_file():
-            return "online_lstm"
-    return "vin"
+
+def default_global_kernel() -> str:
+    """The global kernel ``make("wpn")`` uses: :data:`DEFAULT_GLOBAL_KERNEL`."""
+    return DEFAULT_GLOBAL_KERNEL
 
 
 def rollout_waypoints(path, path_len, occupancy, start, goal, every: int, width: int, toward_goal: bool = False):
@@ -104,9 +104,10 @@ def rollout_waypoints(path, path_len, occupancy, start, goal, every: int, width:
         before them (WPN-view: bad proposals cannot send the agent round the map).
 
     Returns:
-      ``(cand int32[B, W, 2], count int32[B])``: per problem the start (index 0), the
-      rollout's cells at steps ``every, 2 every, ...`` and its last cell (the valid ones, with
-      the loops between two visits of one cell cut out), then the goal (always last).
+      ``(cand int32[B, W, 2], count int32[B])``: per problem the start (index 0), then the
+      rollout's free in-map cells with every loop (the stretch between two visits of a cell)
+      cut out, up to the goal or, where the rollout did not reach it, its closest approach
+      (octile distance): every ``every``-th of those cells and the last; then the goal.
     """
     path = np.rint(np.asarray(path, np.float64)).astype(np.int64)
     plen = np.asarray(path_len, np.int64)
@@ -115,34 +116,41 @@ def rollout_waypoints(path, path_len, occupancy, start, goal, every: int, width:
     goal = np.asarray(goal, np.int64)
     b, t = path.shape[:2]
     h, w = occ.shape[1:]
-    steps = np.arange(t)
-    last = np.maximum(plen - 1, 0)[:, None]
-    pick = ((steps[None] % every == 0) & (steps[None] > 0) & (steps[None] < last)) | (steps[None] == last)
-    pick &= (steps[None] > 0) & (plen[:, None] > 0)
     r, c = path[..., 0], path[..., 1]
     inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-    free = np.zeros_like(inside)
-    free[inside] = ~occ[np.nonzero(inside)[0], r[inside], c[inside]]
-    pick &= free
+    usable = np.zeros_like(inside)
+    usable[inside] = ~occ[np.nonzero(inside)[0], r[inside], c[inside]]
+    usable &= np.arange(t)[None] < plen[:, None]
     cand = np.zeros((b, width, 2), np.int32)
     count = np.zeros(b, np.int32)
     for i in range(b):
-        chain = [tuple(start[i])]
-        for q in map(tuple, path[i, pick[i]]):
-            if q in chain:  # a loop back to an earlier waypoint: cut it out
-                del chain[chain.index(q) + 1 :]
-            else:
-                chain.append(q)
         gl = tuple(goal[i])
+        seq = [tuple(start[i])]
+        where = {seq[0]: 0}
+        for q in map(tuple, path[i, usable[i]]):
+            j = where.get(q)
+            if j is not None:  # back at an earlier cell: cut the loop out
+                for dead in seq[j + 1 :]:
+                    del where[dead]
+                del seq[j + 1 :]
+            else:
+                where[q] = len(seq)
+                seq.append(q)
+        if gl in where:
+            del seq[where[gl] + 1 :]
+        else:  # a rollout that did not reach the goal: its prefix up to its closest approach
+            d = np.abs(np.asarray(seq) - goal[i])
+            del seq[int(np.argmin(d.max(1) + (math.sqrt(2) - 1) * d.min(1))) + 1 :]
+        chain = seq[:1] + seq[every::every]
+        if len(seq) > 1 and chain[-1] != seq[-1]:
+            chain.append(seq[-1])
         if toward_goal:
             kept = [chain[0]]
             for q in chain[1:]:
                 if _octile(q, gl) < _octile(kept[-1], gl):
                     kept.append(q)
             chain = kept
-        if gl in chain:  # the rollout passed the goal (or the goal is the start): stop there
-            del chain[chain.index(gl) + 1 :]
-        else:
+        if chain[-1] != gl:
             chain.append(gl)  # always end with the goal
         pts = np.asarray(chain, np.int64)
         if len(pts) > width:  # keep the start, the goal and the latest proposals that fit

@@ -351,3 +351,24 @@ def test_wpn_view_with_fresh_proposals_every_round_or_once(maps, optimal):
     for every_round in (1, None):
         res = make("wpn_view", global_kernel="wpn_test_random", global_every=every_round).plan(jax.random.key(0), maps)
         _check_solved(maps, res, optimal)
+
+
+def test_rollout_waypoints_hand_computed():
+    from pbjax.planners.wpn import rollout_waypoints
+
+    occ = np.zeros((1, 6, 6), bool)
+    occ[0, 1, 1] = True  # a blocked proposal: dropped
+    roll = [(0, 0), (0, 1), (1, 1), (1, 0), (0, 1), (-1, 3), (1, 2), (2, 3), (3, 4), (2, 4)]
+    path = np.asarray([roll + [roll[-1]] * 2], np.float32)
+    cand, count = rollout_waypoints(path, [len(roll)], occ, [[0, 0]], [[5, 5]], every=2, width=8)
+    # loop (0,1) -> (1,0) -> (0,1) cut, (-1,3) outside, cut at the closest approach (3,4)
+    # (octile 2.41 to the goal against 3.41 for the last cell): (0,0) (0,1) (1,2) (2,3) (3,4);
+    # every 2nd cell and the last, then the goal
+    assert count.tolist() == [4]
+    assert cand[0, :4].tolist() == [[0, 0], [1, 2], [3, 4], [5, 5]]
+    assert cand[0, 4:].tolist() == [[5, 5]] * 4
+    # a rollout that reaches the goal stops there; an empty one leaves start and goal
+    cand, count = rollout_waypoints(np.asarray([[(0, 0), (1, 1), (2, 2), (2, 2)], [(0, 0)] * 4], np.float32), [3, 0],
+                                    np.zeros((2, 6, 6), bool), [[0, 0], [0, 0]], [[2, 2], [4, 1]], every=5, width=4)
+    assert count.tolist() == [2, 2]
+    assert cand[0, :2].tolist() == [[0, 0], [2, 2]] and cand[1, :2].tolist() == [[0, 0], [4, 1]]
