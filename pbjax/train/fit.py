@@ -34,6 +34,7 @@ from pbjax.train.config import TrainConfig
 from pbjax.train.data import Dataset, split_indices
 from pbjax.train.optim import make_optimizer
 from pbjax.train.plots import plot_history
+from pbjax.train.tasks import DENSE_KEYS, batch_keys, task_of
 
 __all__ = [
     "model_fns",
@@ -102,6 +103,9 @@ def loss_and_metrics(logits: jax.Array, labels: jax.Array, legal: jax.Array, wei
 
 
 def _batch_terms(apply, cfg, params, batch, weight=None, deep=False):
+    task = task_of(cfg.model)
+    if task is not None:  # a network trained on another task (pbjax.train.tasks)
+        return task.terms(apply, cfg, params, batch, weight)
     occ, goal, labels = batch["occupancy"], batch["goal"], batch["labels"]
     legal = legal_moves(occ, movement=cfg.movement)
     steps = cfg.model.deep_supervision() if deep else ()
@@ -146,12 +150,13 @@ def make_eval_step(apply: Callable, cfg: TrainConfig) -> Callable:
     return jax.jit(lambda params, batch, weight: _batch_terms(apply, cfg, params, batch, weight))
 
 
-def _gather(ds: Dataset, idx: np.ndarray, cost: bool = False) -> dict:
-    return {k: jnp.asarray(ds[k][idx]) for k in ("occupancy", "goal", "labels") + (("cost_to_go",) if cost else ())}
+def _gather(ds: Dataset, idx: np.ndarray, keys=DENSE_KEYS, cost: bool = False) -> dict:
+    return {k: jnp.asarray(ds[k][idx]) for k in tuple(keys) + (("cost_to_go",) if cost and "cost_to_go" not in keys else ())}
 
 
-def evaluate(eval_step: Callable, params, ds: Dataset, idx: np.ndarray, batch_size: int) -> dict:
-    """Mean loss and accuracy over the labelled cells of maps ``idx`` (fixed batch shape)."""
+def evaluate(eval_step: Callable, params, ds: Dataset, idx: np.ndarray, batch_size: int, *, keys=DENSE_KEYS) -> dict:
+    """Mean loss and accuracy over the labelled cells of maps ``idx`` (fixed batch shape);
+    ``keys``: the dataset arrays a batch holds (:func:`pbjax.train.tasks.batch_keys`)."""
     tot = {"loss_sum": 0.0, "correct": 0.0, "count": 0.0}
     idx = np.asarray(idx)
     for lo in range(0, len(idx), batch_size):
@@ -160,7 +165,7 @@ def evaluate(eval_step: Callable, params, ds: Dataset, idx: np.ndarray, batch_si
         if len(part) < batch_size:  # pad with copies of the first map at weight 0
             w[len(part) :] = 0.0
             part = np.concatenate([part, np.full(batch_size - len(part), part[0])])
-        t = jax.device_get(eval_step(params, _gather(ds, part), jnp.asarray(w)))
+        t = jax.device_get(eval_step(params, _gather(ds, part, keys), jnp.asarray(w)))
         for k in tot:
             tot[k] += float(t[k])
     n = max(tot["count"], 1.0)
@@ -302,7 +307,12 @@ def fit(
     Returns:
       A :class:`FitResult`.
     """
-    if "labels" not in dataset:
+    if task_of(cfg.model) is not None:
+        missing = [k for k in batch_keys(cfg.model) if k not in dataset]
+        if missing:
+            raise ValueError(f"dataset: model {cfg.model.name!r} trains on the arrays {missing}, which it lacks "
+                             f"(pbjax.train.seq.sequence_dataset builds them)")
+    elif "labels" not in dataset:
         raise ValueError("dataset: needs the 'labels' field (pbjax.train.data.augment(ds, ['labels']))")
     if cfg.model.deep_supervision() and "cost_to_go" not in dataset:
         raise ValueError("dataset: deep supervision (model.deep_every > 0) needs the 'cost_to_go' field")
@@ -332,6 +342,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     if spe == 0:
         raise ValueError(f"batch_size: {bs} exceeds the {len(train_idx)} training maps")
     total = spe * sched.epochs
+    keys = batch_keys(cfg.model, deep=bool(cfg.model.deep_supervision()))
     apply, init_fn, tx, step_fn, eval_fn = _functions(_compile_key(cfg))
     manager = ckpt.checkpoint_manager(workdir / "checkpoints", max_to_keep=sched.max_to_keep)
     resuming = resume and manager.latest_step() is not None
@@ -371,7 +382,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
             perm = np.asarray(jax.random.permutation(jax.random.fold_in(k_shuffle, epoch), len(train_idx)))
             perm_epoch = epoch
         idx = train_idx[perm[i * bs : (i + 1) * bs]]
-        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx, cost=bool(cfg.model.deep_supervision())))
+        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx, keys))
         mt = jax.device_get(mt)
         running = [running[0] + float(mt["loss"]), running[1] + float(mt["accuracy"]), running[2] + 1]
         step += 1
@@ -380,7 +391,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
         if not math.isfinite(float(mt["loss"])):
             raise FloatingPointError(f"training diverged at step {step}: loss {mt['loss']}; lower learning_rate")
         if step % spe == 0:
-            v = evaluate(eval_fn, params, dataset, val_idx, bs)
+            v = evaluate(eval_fn, params, dataset, val_idx, bs, keys=keys)
             rec = {
                 "epoch": epoch + 1,
                 "step": step,
