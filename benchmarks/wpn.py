@@ -119,6 +119,7 @@ def main(argv=None):
     ap.add_argument("--pairs", type=int, default=10)
     ap.add_argument("--street-global-options", default='{"batch_size": 4}',
                     help="JSON options for the global kernel on the street maps (memory of 512x512 forwards)")
+    ap.add_argument("--once", action="store_true", help="plan each batch once (its time includes compilation)")
     ap.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = ap.parse_args(argv)
     names = [s for s in a.planners.split(",") if s]
@@ -131,8 +132,10 @@ def main(argv=None):
     out = {}
     if a.n:
         p = generated(a.n)
-        rows = [(label, run(pl, p)) for label, pl in _planners(names, gk, json.loads(a.global_options), every, vge)]
-        _table(f"{p.batch_size} held-out 64x64 maps ({a.n} per family: {', '.join(FAMILIES)})", rows)
+        rows = [(label, run(pl, p, repeat=not a.once))
+                for label, pl in _planners(names, gk, json.loads(a.global_options), every, vge)]
+        _table(f"{p.batch_size} held-out 64x64 maps ({a.n} per family: {', '.join(FAMILIES)})"
+               + (" (time includes compilation)" if a.once else ""), rows)
         out["64x64"] = dict(rows)
     if a.street:
         p = street(a.street_maps, a.pairs)

@@ -292,6 +292,9 @@ def test_wpn_view_solves_with_legal_walks(maps, optimal):
     _check_solved(maps, res, optimal)
     occ = np.asarray(maps.occupancy)
     path, plen, seen = np.asarray(res.path).astype(int), np.asarray(res.path_len), np.asarray(res.extras["seen"])
+    np.testing.assert_array_equal(np.asarray(res.extras["trace_points"]), path)  # the trace is the walk
+    np.testing.assert_array_equal(np.asarray(res.extras["trace_len"]), plen)
+    assert seen.shape == (maps.batch_size,) + maps.shape and seen.dtype == bool
     for i in range(maps.batch_size):  # what it reports seen is exactly what the rays from its walk reach
         np.testing.assert_array_equal(seen[i], rays_seen(occ[i], path[i, : plen[i]]), err_msg=f"problem {i}")
 
