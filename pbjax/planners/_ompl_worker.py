@@ -34,6 +34,7 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 from pbjax.planners._grid import ExactGrid, visited_cells
+from pbjax.planners.trace import tree_trace
 
 LOG_LEVELS = ("none", "error", "warn", "info", "debug")
 
@@ -136,6 +137,7 @@ class Spec:
     log_level: str
     has_planner_data: bool
     search_space: str = "auto"
+    trace: bool = False
 
 
 def _motion_validator_class():
@@ -256,6 +258,9 @@ def _solve_one(spec: Spec, occ, start, goal, extent, seed: int) -> dict:
         out["exact"] = False  # a claimed solution that fails the re-check (AORRTC, see module doc)
     verts, ea, eb = out.pop("vertices"), out.pop("edge_a"), out.pop("edge_b")
     out["visited"] = visited_cells(verts, ea, eb, occ.shape)
+    if spec.trace:
+        roots = (start_f, goal_f) if spec.ompl_class in _TWO_ROOTS else (start_f,)
+        out["trace_points"], out["trace_parent"] = tree_trace(roots, ea, eb, verts)
     out["seed"] = seed
     out["time"] = time.perf_counter() - t_begin
     if out["memory_bytes"] is None:  # no mallinfo2: the documented estimate
@@ -395,6 +400,9 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
             _RECORD_CHECK(spec, (verts, ea, eb, nv), _planner_data(ob, si, ss, nd))
     elif spec.has_planner_data:
         verts, ia, ib = _planner_data(ob, si, ss, nd)
+        if spec.trace:  # edges by their newer vertex: the planner data numbers vertices as they were added
+            o = np.lexsort((ia, ib))
+            ia, ib = ia[o], ib[o]
         ea, eb, nv = verts[ia], verts[ib], len(verts)
     else:
         verts = ea = eb = np.zeros((0, nd))
@@ -523,6 +531,10 @@ def _recorded_tree(nd: int, roots, motions: list, valid_states: list, start, goa
     if "goal" in roots:
         pts.append(np.asarray(goal, np.float64).reshape(1, nd))
     return np.concatenate(pts), seg[:, :nd], seg[:, nd:], nv
+
+
+#: the planners whose tree grows from the goal too (their trace has two roots)
+_TWO_ROOTS = frozenset({"RRTConnect", "BKPIECE1", "LBKPIECE1", "BFMT"})
 
 
 def _planner_data(ob, si, ss, nd: int):

@@ -51,6 +51,12 @@ Behaviour, per problem:
   data) and BIT* (reading it leaks the space information in OMPL 2.0.1) ``visited`` is None,
   so the search-space metric is NaN, expansions are 0 and ``extras["has_planner_data"]`` is
   False.
+- Trace (``trace=True``, off by default; :mod:`pbjax.planners.trace`): the tree or roadmap as
+  ``trace_points`` / ``trace_parent`` / ``trace_len``, one entry per vertex with the index of
+  the vertex it was connected from (:func:`pbjax.planners._ompl_worker.tree_trace`): in the
+  order the planner added them for RRT, RRT-Connect and PRM (the recorded tree), by planner-data
+  vertex otherwise (OMPL numbers a tree's vertices about in insertion order; a roadmap's edges
+  to known vertices repeat their end).
 - Memory: ``extras["peak_memory_mb"]`` is the C heap the solve holds when it returns, with
   the planner's tree or roadmap still alive (glibc ``mallinfo2``, measured in the worker
   around each problem; see :mod:`pbjax.planners._ompl_worker`); ``extras["memory_measured"]``
@@ -127,6 +133,7 @@ from pbjax.moves import MOVINGAI, MovementModel
 from pbjax.planners._ompl_worker import LOG_LEVELS, Spec, ompl_geometric, ompl_params, snake_case, solve_chunk
 from pbjax.planners._procpool import WorkerPool
 from pbjax.planners.registry import register
+from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems, validate_problems
 
 __all__ = [
@@ -201,6 +208,7 @@ _ADAPTER_OPTIONS = (
     "chunk_size",
     "log_level",
     "search_space",
+    "trace",
 )
 # Just under eval's 0.5-cell success radius, leaving room for the float32 rounding of paths.
 DEFAULT_GOAL_THRESHOLD = 0.499
@@ -470,6 +478,15 @@ def _assemble(rows: list, shape: tuple, nd: int, start: np.ndarray, with_visited
         extras[k] = jnp.asarray(np.asarray([r[k] for r in rows], bool))
     for k in ("solve_time", "simplify_time", "time", "peak_memory_mb"):
         extras[k] = jnp.asarray(np.asarray([r[k] for r in rows], np.float32))
+    if b and "trace_points" in rows[0]:
+        tl = np.asarray([len(r["trace_points"]) for r in rows], np.int32)
+        T = max(1, int(tl.max()))
+        pts = np.zeros((b, T, nd), np.float32)
+        par = np.full((b, T), -1, np.int32)
+        for i, r in enumerate(rows):
+            pts[i, : tl[i]], par[i, : tl[i]] = r["trace_points"], r["trace_parent"]
+            pts[i, tl[i] :] = r["trace_points"][-1] if tl[i] else start[i]
+        extras.update(trace_points=jnp.asarray(pts), trace_parent=jnp.asarray(par), trace_len=jnp.asarray(tl))
     return PlanResult(
         path=jnp.asarray(path),
         path_len=jnp.asarray(lens),
@@ -493,6 +510,7 @@ def _factory(name: str, cls_name: Optional[str]):
         chunk_size: Optional[int] = None,
         log_level: str = "none",
         search_space: str = "auto",
+        trace: bool = False,
         **params,
     ) -> OMPLPlanner:
         if isinstance(max_iterations, str) and max_iterations == "auto":
@@ -521,6 +539,7 @@ def _factory(name: str, cls_name: Optional[str]):
             raise ValueError(f"planner {name!r}: search_space must be one of {_SEARCH_SPACES}, got {search_space!r}")
         if chunk_size is not None and (not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1):
             raise ValueError(f"planner {name!r}: chunk_size must be a positive int or None, got {chunk_size!r}")
+        trace = bool(trace_option(trace))
         spec_params = planner_parameters(name)
         checked = []
         for k, v in sorted(params.items()):
@@ -548,6 +567,7 @@ def _factory(name: str, cls_name: Optional[str]):
             log_level=log_level,
             has_planner_data=cls_name not in _NO_PLANNER_DATA,
             search_space=search_space,
+            trace=trace,
         )
         return OMPLPlanner(name=name, spec=spec, workers=None if workers is None else int(workers), executor=executor, chunk_size=chunk_size)
 

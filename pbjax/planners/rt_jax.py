@@ -24,6 +24,12 @@ Result (``PlanResult``): ``path: float32[B, L, nd]`` (``L = max_path_len``), ``p
 on failure, or when the path has more than ``L`` waypoints: ``extras["truncated"]``),
 ``visited`` None (the tree's cells are not rasterised), ``expansions`` the tree's vertices,
 ``extras``: ``iterations``, ``hit_max_iterations``, ``truncated``.
+
+Trace (``trace=True``, off by default; :mod:`pbjax.planners.trace`): the tree's vertices in
+insertion order as ``trace_points: float32[B, max_iterations + 2, nd]`` (the start first,
+padded by repeating the last vertex), ``trace_parent`` (the vertex each was grown from, -1 for
+the start) and ``trace_len`` (the vertex count, ``expansions``): ``B x (max_iterations + 2)``
+vertices are kept, so trace a few problems, not a benchmark.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from pbjax.grid.supercover import crossing_cap, point_blocked, segment_blocked, 
 from pbjax.moves import MOVINGAI, MovementModel
 from pbjax.planners.registry import register
 from pbjax.planners.sprm_jax import box_bounds, problem_keys, run_split
+from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems, validate_problems
 
 __all__ = ["RTPlanner", "make_rt"]
@@ -50,9 +57,10 @@ DEFAULT_GOAL_THRESHOLD = 0.499  # as the OMPL adapter's: just under eval's 0.5-c
 _IDLE, _GROW, _WALK = 0, 1, 2
 
 
-@functools.partial(jax.jit, static_argnames=("n_iter", "max_len", "lanes", "cap"))
-def _rt_kernel(maps, rows, start, goal, extent, keys, rng, goal_bias, goal_threshold, *, n_iter, max_len, lanes, cap):
-    """The random trees of a batch (module docstring); ``rng``: ``float32[B]`` step lengths."""
+@functools.partial(jax.jit, static_argnames=("n_iter", "max_len", "lanes", "cap", "trace"))
+def _rt_kernel(maps, rows, start, goal, extent, keys, rng, goal_bias, goal_threshold, *, n_iter, max_len, lanes, cap, trace=False):
+    """The random trees of a batch (module docstring); ``rng``: ``float32[B]`` step lengths.
+    ``trace``: also return every problem's tree (its vertices and parents)."""
     b, nd = start.shape
     w = min(lanes, b)
     nv = n_iter + 2
@@ -85,7 +93,7 @@ def _rt_kernel(maps, rows, start, goal, extent, keys, rng, goal_bias, goal_thres
         return new, vi, ok, conn, near
 
     def body(st):
-        (verts, parent, depth, count, it, found, mode, p, wnode, wpos, q, out_path, out_len, out_it, out_nv, out_trunc) = st
+        (verts, parent, depth, count, it, found, mode, p, wnode, wpos, q, out_path, out_len, out_it, out_nv, out_trunc, tree) = st
         # 1. lanes without a problem take the next ones from the queue
         idle = mode == _IDLE
         rank = jnp.cumsum(idle.astype(jnp.int32)) - 1
@@ -138,8 +146,10 @@ def _rt_kernel(maps, rows, start, goal, extent, keys, rng, goal_bias, goal_thres
         out_it = out_it.at[fp].set(it, mode="drop")
         out_nv = out_nv.at[fp].set(count, mode="drop")
         out_trunc = out_trunc.at[fp].set(too_long, mode="drop")
+        if trace:  # the finished lanes' trees
+            tree = (tree[0].at[fp].set(verts, mode="drop"), tree[1].at[fp].set(parent, mode="drop"))
         mode = jnp.where(fin | (mode == _IDLE), _IDLE, mode)
-        return (verts, parent, depth, count, it, found, mode, p, wnode, wpos, q, out_path, out_len, out_it, out_nv, out_trunc)
+        return (verts, parent, depth, count, it, found, mode, p, wnode, wpos, q, out_path, out_len, out_it, out_nv, out_trunc, tree)
 
     def cond(st):
         mode, q = st[6], st[10]
@@ -148,14 +158,19 @@ def _rt_kernel(maps, rows, start, goal, extent, keys, rng, goal_bias, goal_thres
     zi = jnp.zeros((w,), jnp.int32)
     st = (jnp.zeros((w, nv, nd), jnp.float32), jnp.full((w, nv), -1, jnp.int32), jnp.zeros((w, nv), jnp.int32), zi, zi,
           zi - 1, zi, zi + b, zi, zi, jnp.int32(0), jnp.zeros((b, max_len, nd), jnp.float32), jnp.zeros((b,), jnp.int32),
-          jnp.zeros((b,), jnp.int32), jnp.zeros((b,), jnp.int32), jnp.zeros((b,), bool))
+          jnp.zeros((b,), jnp.int32), jnp.zeros((b,), jnp.int32), jnp.zeros((b,), bool),
+          (jnp.zeros((b, nv, nd), jnp.float32), jnp.full((b, nv), -1, jnp.int32)) if trace else ())
     st = lax.while_loop(cond, body, st)
-    out_path, out_len, out_it, out_nv, out_trunc = st[11:]
+    out_path, out_len, out_it, out_nv, out_trunc, tree = st[11:]
     j = jnp.arange(max_len)[None, :]
     src = jnp.minimum(j, jnp.maximum(out_len - 1, 0)[:, None])
     path = jnp.take_along_axis(out_path, src[..., None], axis=1)
     path = jnp.where((out_len > 0)[:, None, None], path, startf[:, None, :])
-    return path, out_len, out_it, out_nv, out_trunc
+    if trace:  # a lane's buffer holds older problems' vertices past the count: pad with the last vertex
+        k = jnp.arange(nv)[None, :]
+        last = jnp.maximum(out_nv - 1, 0)[:, None]
+        tree = (jnp.take_along_axis(tree[0], jnp.minimum(k, last)[..., None], axis=1), jnp.where(k <= last, tree[1], -1))
+    return path, out_len, out_it, out_nv, out_trunc, tree
 
 
 def _positive(name: str, value, *, integer=False):
@@ -180,6 +195,7 @@ class RTPlanner:
       lanes: trees grown side by side.
       threads: the batch is cut into this many parts planned from as many threads (None = the
         number of cores; at most one part per ``lanes`` problems).
+      trace: also return each tree (module docstring).
     """
 
     name: str = "rt"
@@ -190,6 +206,7 @@ class RTPlanner:
     max_path_len: int = 1024
     lanes: int = 128
     threads: Optional[int] = None
+    trace: bool = False
 
     @property
     def movement(self) -> MovementModel:
@@ -212,7 +229,7 @@ class RTPlanner:
         rows = jnp.arange(b, dtype=jnp.int32) if problems.map_index is None else problems.map_index
         maps = problems.maps
         opts = dict(n_iter=self.max_iterations, max_len=min(self.max_path_len, self.max_iterations + 2), lanes=self.lanes,
-                    cap=crossing_cap(longest * (1 + 1e-6)))
+                    cap=crossing_cap(longest * (1 + 1e-6)), **trace_option(self.trace))
         threads = self.threads if self.threads is not None else (os.cpu_count() or 1)
         threads = max(1, min(threads, b // self.lanes))
         scalars = (jnp.float32(self.goal_bias), jnp.float32(self.goal_threshold))
@@ -221,15 +238,17 @@ class RTPlanner:
             return _rt_kernel(maps, rows, start, goal, extent, keys, rng, *scalars, **opts)
 
         args = (rows, problems.start, problems.goal, problems.extent, problem_keys(key, b), rng)
-        path, plen, it, nv, trunc = run_split(run, b, threads, args)
+        path, plen, it, nv, trunc, tree = run_split(run, b, threads, args)
         extras = dict(iterations=it, hit_max_iterations=(plen == 0) & (it >= self.max_iterations), truncated=trunc)
+        if self.trace:
+            extras.update(trace_points=tree[0], trace_parent=tree[1], trace_len=nv.astype(jnp.int32))
         return PlanResult(path=path, path_len=plen.astype(jnp.int32), visited=None, expansions=nv.astype(jnp.int32), extras=extras)
 
 
 @register("rt", family="sampling", backend="jax", dims=(2, 3))
 def make_rt(range: Optional[float] = None, goal_bias: float = 0.05, max_iterations: int = 10_000,
             goal_threshold: float = DEFAULT_GOAL_THRESHOLD, max_path_len: int = 1024, lanes: int = 128,
-            threads: Optional[int] = None) -> RTPlanner:
+            threads: Optional[int] = None, trace: bool = False) -> RTPlanner:
     """random tree: extend a uniformly random vertex towards a sample (batched JAX kernel)"""
     if range is not None:
         range = _positive("range", range)
@@ -243,4 +262,4 @@ def make_rt(range: Optional[float] = None, goal_bias: float = 0.05, max_iteratio
     if threads is not None:
         threads = _positive("threads", threads, integer=True)
     return RTPlanner(range=range, goal_bias=float(goal_bias), max_iterations=max_iterations, goal_threshold=float(goal_threshold),
-                     max_path_len=max_path_len, lanes=lanes, threads=threads)
+                     max_path_len=max_path_len, lanes=lanes, threads=threads, trace=bool(trace_option(trace)))

@@ -40,6 +40,13 @@ marks them (the OMPL-RNG version's definition; about 5x the planning time),
 ``n_found`` (valid samples), ``draws`` (uniform draws made), ``hit_max_draws``, ``radius``,
 ``candidates`` (pairs within the radius), ``edges`` (free ones) and ``cost`` (float32 roadmap
 path length, inf on failure).
+
+Trace (``trace=True``, off by default; :mod:`pbjax.planners.trace`): the roadmap as
+``trace_points`` / ``trace_parent`` / ``trace_len`` (:func:`pbjax.planners.trace.tree_trace`):
+its vertices in draw order (start, goal, samples; parent -1), then every edge, ordered by its
+newer vertex, as that vertex again with the older one as its parent. It runs the JAX kernel
+(whose weight matrix holds the edges) and assembles the traces on the host, padded to the
+batch's longest: trace a few problems, not a benchmark.
 """
 
 from __future__ import annotations
@@ -62,6 +69,7 @@ from pbjax.planners import _ffi
 from pbjax.planners.common import reverse_paths
 from pbjax.planners.registry import register
 from pbjax.planners.sampling import prm_star_radius
+from pbjax.planners.trace import trace_option, tree_trace
 from pbjax.types import PlanResult, Problems, validate_problems
 
 __all__ = ["SPRMPlanner", "make_sprm", "problem_keys", "box_bounds"]
@@ -309,10 +317,11 @@ def _roadmap_compiled(occ, verts, valid, r, threads: int = 1):
 
 
 def _sprm_group(occ, start, goal, extent, keys, radius, *, n: int, rounds: int, r_cap: float, cap: int,
-                window: int, edge_chunk: int, search_space: bool, impl: str = "jax", threads: int = 1):
+                window: int, edge_chunk: int, search_space: bool, impl: str = "jax", threads: int = 1, trace: bool = False):
     """sPRM (module docstring) on a group of problems planned side by side; ``radius`` <= 0
     means the PRM* default; ``impl`` ``"compiled"`` builds the roadmap and answers the query
-    in the compiled CPU kernel (``search_space`` False only), over ``threads`` CPU threads."""
+    in the compiled CPU kernel (``search_space`` False only), over ``threads`` CPU threads;
+    ``trace`` (``impl="jax"`` only) adds the roadmap's weight matrix as ``extras["weights"]``."""
     prep = functools.partial(_prepare, n=n, rounds=rounds, r_cap=r_cap, search_space=search_space)
     tables, verts, valid, r, vis, found, draws = jax.vmap(prep, in_axes=(0, 0, 0, 0, 0, None))(occ, start, goal, extent, keys, radius)
     if impl == "compiled":
@@ -322,6 +331,8 @@ def _sprm_group(occ, start, goal, extent, keys, radius, *, n: int, rounds: int, 
         rev, plen, cost, edges = jax.vmap(_finish)(w, verts)
     extras = dict(vertices=verts, n_found=found, draws=draws, hit_max_draws=found < n, radius=r, candidates=total,
                   edges=edges, cost=cost)
+    if trace:
+        extras["weights"] = w
     return rev, plen, vis, found + 2, extras
 
 
@@ -335,15 +346,15 @@ def _mark(vis, cells, ok):
 
 
 @functools.partial(jax.jit, static_argnames=("n", "rounds", "r_cap", "cap", "window", "edge_chunk", "search_space", "lanes", "impl",
-                                             "threads"))
+                                             "threads", "trace"))
 def _sprm_kernel(maps, rows, start, goal, extent, keys, radius, *, n, rounds, r_cap, cap, window, edge_chunk, search_space, lanes,
-                 impl="jax", threads=1):
+                 impl="jax", threads=1, trace=False):
     b = start.shape[0]
     c = min(lanes, b)
     m = -(-b // c)
     idx = jnp.minimum(jnp.arange(m * c), b - 1)
     group = functools.partial(_sprm_group, n=n, rounds=rounds, r_cap=r_cap, cap=cap, window=window, edge_chunk=edge_chunk,
-                              search_space=search_space, impl=impl, threads=threads)
+                              search_space=search_space, impl=impl, threads=threads, **trace_option(trace))
 
     def chunk(x):
         r, s, g, e, k = x
@@ -382,6 +393,7 @@ class SPRMPlanner:
       threads: CPU threads (None = the number of cores): the compiled kernel splits each group
         of ``lanes`` problems over them; the JAX kernel cuts the batch into this many parts
         planned from as many host threads (at most one part per ``lanes`` problems).
+      trace: also return the roadmap in order (module docstring; runs the JAX kernel).
     """
 
     name: str = "sprm"
@@ -393,6 +405,7 @@ class SPRMPlanner:
     search_space: bool = False
     threads: Optional[int] = None
     impl: str = "auto"
+    trace: bool = False
 
     @property
     def movement(self) -> MovementModel:
@@ -417,11 +430,11 @@ class SPRMPlanner:
             chunk = int(min(v * (v - 1) // 2, 512 * math.ceil(0.9 * v * per / 2 / 512)))
         rounds = math.ceil((self.max_draws if self.max_draws is not None else 100 * n) / n)
         return dict(n=n, rounds=max(1, rounds), r_cap=r_cap, cap=crossing_cap(r_max), window=window, edge_chunk=chunk,
-                    search_space=self.search_space, lanes=self.lanes, impl=self.kernel())
+                    search_space=self.search_space, lanes=self.lanes, impl=self.kernel(), **trace_option(self.trace))
 
     def kernel(self) -> str:
         """The kernel ``plan`` runs: ``"compiled"`` or ``"jax"`` (``impl`` resolved)."""
-        if self.impl == "jax" or self.search_space:
+        if self.impl == "jax" or self.search_space or self.trace:
             return "jax"
         if _ffi.load("pbjax.planners._sprm_ffi", "sprm", "sprm runs its JAX kernel on the CPU (slower)", what="sPRM kernel"):
             return "compiled" if self.impl == "compiled" or _ffi.cpu_only() else "jax"
@@ -448,14 +461,35 @@ class SPRMPlanner:
                 return _sprm_kernel(maps, rows, start, goal, extent, keys, radius, **opts)
 
             path, plen, vis, nverts, extras = run_split(run, b, max(1, min(threads, b // self.lanes)), args)
+        if self.trace:
+            extras.update(_roadmap_traces(extras.pop("weights"), extras["vertices"], nverts, problems.start))
         return PlanResult(path=path, path_len=plen.astype(jnp.int32), visited=vis if self.search_space else None,
                           expansions=nverts.astype(jnp.int32), extras=extras)
+
+
+def _roadmap_traces(w, verts, nverts, start) -> dict:
+    """The traces of a batch's roadmaps from their weight matrices (module docstring)."""
+    w, verts, nverts = np.asarray(w), np.asarray(verts, np.float64), np.asarray(nverts)
+    rows = []
+    for i in range(len(w)):
+        v = int(nverts[i])
+        a, c = np.nonzero(np.triu(np.isfinite(w[i, :v, :v]), 1))  # a < c
+        o = np.lexsort((a, c))
+        rows.append(tree_trace(verts[i, :v], verts[i, a[o]], verts[i, c[o]], verts[i, :v]))
+    tl = np.asarray([len(p) for p, _ in rows], np.int32)
+    t = max(1, int(tl.max()) if len(rows) else 1)
+    pts = np.zeros((len(rows), t, verts.shape[-1]), np.float32)
+    par = np.full((len(rows), t), -1, np.int32)
+    for i, (p, q) in enumerate(rows):
+        pts[i, : tl[i]], par[i, : tl[i]] = p, q
+        pts[i, tl[i] :] = p[-1] if tl[i] else np.asarray(start[i], np.float32)
+    return {"trace_points": jnp.asarray(pts), "trace_parent": jnp.asarray(par), "trace_len": jnp.asarray(tl)}
 
 
 @register("sprm", family="sampling", backend="jax", dims=(2, 3))
 def make_sprm(n_samples: int = 500, radius: Optional[float] = None, max_draws: Optional[int] = None, lanes: int = 16,
               edge_chunk: Optional[int] = None, search_space: bool = False, threads: Optional[int] = None,
-              impl: str = "auto") -> SPRMPlanner:
+              impl: str = "auto", trace: bool = False) -> SPRMPlanner:
     """simplified PRM: n uniform samples, fixed connection radius, Dijkstra (batched JAX kernel)"""
     n_samples = _check_int("n_samples", n_samples, 1)
     if radius is not None:
@@ -478,4 +512,4 @@ def make_sprm(n_samples: int = 500, radius: Optional[float] = None, max_draws: O
     if impl == "compiled" and search_space:
         raise ValueError("planner 'sprm': impl='compiled' does not compute the search space; use search_space=False or impl='jax'")
     return SPRMPlanner(n_samples=n_samples, radius=radius, max_draws=max_draws, lanes=lanes, edge_chunk=edge_chunk,
-                       search_space=bool(search_space), threads=threads, impl=impl)
+                       search_space=bool(search_space), threads=threads, impl=impl, trace=bool(trace_option(trace)))

@@ -163,6 +163,34 @@ def test_sprm_roadmap_equals_numpy_reference(search_space):
             np.testing.assert_array_equal(np.asarray(res.visited[i]), expect)
 
 
+def test_sprm_trace_is_the_roadmap():
+    """``trace=True``: the vertices in draw order, then one entry per edge (its newer vertex,
+    parented to the older), the edges being the numpy reference's (pairs within the radius
+    whose supercover is free); the same paths as without the trace."""
+    p = _block_problems()[:4]
+    res = _planner("sprm", trace=True, **SPRM).plan(jax.random.key(0), p)
+    plain = _sprm_result(0)
+    np.testing.assert_array_equal(np.asarray(res.path), np.asarray(plain.path)[:4])
+    assert not any(k.startswith("trace") for k in plain.extras) and "weights" not in res.extras
+    occ = np.asarray(p.occupancy)
+    for i in range(4):
+        v = int(res.expansions[i])
+        pts = np.asarray(res.extras["vertices"][i], np.float64)[:v]
+        n = int(res.extras["trace_len"][i])
+        tp, par = np.asarray(res.extras["trace_points"][i, :n], np.float64), np.asarray(res.extras["trace_parent"][i, :n])
+        np.testing.assert_allclose(tp[:v], pts, atol=1e-6)
+        assert np.all(par[:v] == -1) and np.all(par[v:] >= 0)
+        r = float(res.extras["radius"][i])
+        d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+        ii, jj = np.nonzero(np.triu(d <= r, 1) & (np.abs(d - r) > 1e-4))
+        ref = {(a, b) for a, b in zip(ii, jj) if _segment_free(occ[i], pts[a], pts[b])}
+        near_r = int((np.triu(np.abs(d - r) <= 1e-4, 1)).sum())
+        newer = [int(np.flatnonzero(np.all(np.abs(pts - q) < 1e-6, 1))[0]) for q in tp[v:]]
+        got = list(zip(par[v:].tolist(), newer))
+        assert all(a < b for a, b in got) and newer == sorted(newer)  # by the newer vertex
+        assert len(got) == int(res.extras["edges"][i]) and len(set(got) ^ ref) <= near_r
+
+
 def _success(p, res):
     occ, st, go = (np.asarray(a) for a in (p.occupancy, p.start, p.goal))
     path, plen = np.asarray(res.path), np.asarray(res.path_len)

@@ -299,3 +299,105 @@ def test_learned_trace_is_the_rollout():
     for a, b in zip(t[:-1], t[1:]):
         assert tuple(b - a) in mv and not occ[0][tuple(b)]
     assert "trace_points" not in planners.make("vin", init_seed=0).plan(None, p).extras
+
+
+def _free_segment(occ, a, b, n=400):
+    """Dense samples along ``a -> b`` all in free cells (nearest cell; a necessary condition of
+    the supercover rule the planners use)."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    cells = np.rint(a + t * (b - a)).astype(int)
+    return not occ[cells[:, 0], cells[:, 1]].any()
+
+
+def _edges(pts, par):
+    pts = np.asarray(pts, np.float64)
+    return {tuple(sorted((tuple(np.round(pts[p], 4)), tuple(np.round(pts[i], 4))))) for i, p in enumerate(par) if p >= 0}
+
+
+@pytest.mark.parametrize("name", ["rrt", "rrt_connect"])
+def test_ompl_tree_trace_is_the_tree(problems, name):
+    """The trace of RRT / RRT-Connect (recorded from the collision callbacks) is a tree in
+    insertion order rooted at the start (and goal): one point per vertex, parents earlier, free
+    edges, and the same edge set as OMPL's own planner data (``search_space="planner_data"``)."""
+    key = jax.random.key(1)
+    r = planners.make(name, trace=True, workers=1).plan(key, problems)
+    ref = planners.make(name, trace=True, workers=1, search_space="planner_data").plan(key, problems)
+    plain = planners.make(name, workers=1).plan(key, problems)
+    np.testing.assert_array_equal(np.asarray(plain.path), np.asarray(r.path))
+    assert not any(k.startswith("trace") for k in plain.extras)
+    roots = 2 if name == "rrt_connect" else 1
+    for i in range(problems.batch_size):
+        occ, s, g = _np(problems, i)
+        n = int(r.extras["trace_len"][i])
+        pts, par = np.asarray(r.extras["trace_points"][i, :n], np.float64), np.asarray(r.extras["trace_parent"][i, :n])
+        assert n == int(r.expansions[i])  # a tree: each point is a new vertex
+        np.testing.assert_array_equal(pts[0], s)
+        if roots == 2:
+            np.testing.assert_array_equal(pts[1], g)
+        assert np.all(par[:roots] == -1) and np.all((0 <= par[roots:]) & (par[roots:] < np.arange(roots, n)))
+        assert all(_free_segment(occ, pts[p], pts[j]) for j, p in enumerate(par) if p >= 0)
+        m = int(ref.extras["trace_len"][i])
+        assert _edges(pts, par) == _edges(np.asarray(ref.extras["trace_points"][i, :m]), np.asarray(ref.extras["trace_parent"][i, :m]))
+        if name == "rrt" and int(r.path_len[i]):  # the path is the tree's branch to the goal
+            path = np.asarray(r.path[i, : int(r.path_len[i])], np.float64)
+            if bool(r.extras["goal_appended"][i]):
+                path = path[:-1]
+            j = int(np.flatnonzero(np.all(np.abs(pts - path[-1]) < 1e-4, 1))[0])
+            walk = [j]
+            while par[walk[-1]] >= 0:
+                walk.append(int(par[walk[-1]]))
+            np.testing.assert_allclose(pts[walk[::-1]], path, atol=1e-4)
+
+
+def test_tree_trace_on_a_hand_made_record():
+    """Roots first, an edge recorded towards the tree (a goal tree's) reversed, a roadmap edge
+    between known points repeating its end, an edge of two new points, an isolated vertex."""
+    from pbjax.planners.trace import tree_trace
+
+    s, g = (0.0, 0.0), (5.0, 5.0)
+    ea = np.array([[0, 0], [4, 5], [1, 1], [2, 2]], float)
+    eb = np.array([[1, 1], [5, 5], [4, 5], [3, 3]], float)
+    verts = np.array([[0, 0], [1, 1], [5, 5], [4, 5], [2, 2], [3, 3], [9, 9]], float)
+    pts, par = tree_trace((s, g), ea, eb, verts)
+    np.testing.assert_array_equal(pts, [[0, 0], [5, 5], [1, 1], [4, 5], [4, 5], [2, 2], [3, 3], [9, 9]])
+    np.testing.assert_array_equal(par, [-1, -1, 0, 1, 2, -1, 5, -1])
+
+
+def _branch(pts, par, end):
+    """The tree's points from the root to the first point equal to ``end``."""
+    j = int(np.flatnonzero(np.all(np.abs(pts - end) < 1e-4, 1))[0])
+    walk = [j]
+    while par[walk[-1]] >= 0:
+        walk.append(int(par[walk[-1]]))
+    return pts[walk[::-1]]
+
+
+def test_rt_trace_is_the_tree(problems):
+    """``rt``'s trace: its tree in insertion order from the start, parents earlier, free edges
+    (dense samples), one vertex per expansion, and the path is the branch to the goal."""
+    r = planners.make("rt", trace=True, max_iterations=400).plan(jax.random.key(0), problems)
+    assert r.extras["trace_points"].shape == (problems.batch_size, 402, 2)
+    for i in range(problems.batch_size):
+        occ, s, _ = _np(problems, i)
+        n = int(r.extras["trace_len"][i])
+        assert n == int(r.expansions[i])
+        pts, par = np.asarray(r.extras["trace_points"][i, :n], np.float64), np.asarray(r.extras["trace_parent"][i])
+        np.testing.assert_array_equal(pts[0], s)
+        assert par[0] == -1 and np.all((0 <= par[1:n]) & (par[1:n] < np.arange(1, n))) and np.all(par[n:] == -1)
+        assert all(_free_segment(occ, pts[par[j]], pts[j]) for j in range(1, n))
+        if int(r.path_len[i]):
+            path = np.asarray(r.path[i, : int(r.path_len[i])], np.float64)
+            np.testing.assert_allclose(_branch(pts, par, path[-1]), path, atol=1e-5)
+
+
+def test_rt_trace_off_compiles_the_same_function(problems):
+    from pbjax.planners import rt_jax
+
+    b = problems.batch_size
+    args = (problems.maps, np.arange(b, dtype=np.int32), problems.start, problems.goal, problems.extent,
+            rt_jax.problem_keys(jax.random.key(0), b), np.full(b, 5.0, np.float32), np.float32(0.05), np.float32(0.499))
+    kw = dict(n_iter=50, max_len=52, lanes=8, cap=16)
+    text = rt_jax._rt_kernel.lower(*args, **kw).as_text()
+    assert rt_jax._rt_kernel.lower(*args, **kw, trace=False).as_text() == text
+    assert rt_jax._rt_kernel.lower(*args, **kw, trace=True).as_text() != text  # the check can fail
+    assert planners.make("rt").trace is False and planners.make("rt", trace=False) == planners.make("rt")
