@@ -192,10 +192,12 @@ class WPNPlanner:
         a path that does not fit is returned empty with ``extras["truncated"]``.
       trace: also return ``extras["trace"]``.
       toward_goal: keep only proposals closer to the goal than the waypoint before them.
+      shortcut: one more A* round that skips every other waypoint where the direct segment
+        is shorter (:meth:`_Chains.shortcut`).
     """
 
     def __init__(self, name="wpn", global_kernel=None, global_options=None, every=8, max_rounds=3,
-                 movement=None, max_path_len=None, trace=False, toward_goal=False):
+                 movement=None, max_path_len=None, trace=False, toward_goal=False, shortcut=False):
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
             raise ValueError(f"every: must be an integer >= 1 (rollout steps between waypoints), got {every!r}")
         if isinstance(max_rounds, bool) or not isinstance(max_rounds, (int, np.integer)) or max_rounds < 1:
@@ -223,6 +225,9 @@ class WPNPlanner:
         if not isinstance(toward_goal, bool):
             raise ValueError(f"toward_goal: must be True or False, got {toward_goal!r}")
         self.toward_goal = toward_goal
+        if not isinstance(shortcut, bool):
+            raise ValueError(f"shortcut: must be True or False, got {shortcut!r}")
+        self.shortcut = shortcut
         self.every = int(every)
         self.max_rounds = int(max_rounds)
         self.max_path_len = None if max_path_len is None else int(max_path_len)
@@ -317,6 +322,8 @@ class WPNPlanner:
                     base[i] = int(trace0[i].max()) + 1
         chains = _Chains(self, problems, cand, count, base)
         chains.run()
+        if self.shortcut:
+            chains.shortcut()
         L = self.path_buffer(shape)
         path, plen, trunc, wp, nwp = chains.assemble(L, width)
         visited = chains.visited if gvis is None else chains.visited | gvis
@@ -439,6 +446,36 @@ class _Chains:
                     else:
                         self.failed[i] = True
 
+    def shortcut(self):
+        """One more batched A* round: for every solved chain, each pair of consecutive segments
+        ``a_k -> a_k+1 -> a_k+2`` (``k`` even) is replaced by the direct segment ``a_k -> a_k+2``
+        where that is shorter."""
+        solved = [i for i in range(self.b) if self.solved[i]]
+        need = [(i, acc[k], acc[k + 2]) for i in solved for acc in [self.accepted[i]] for k in range(0, len(acc) - 2, 2)]
+        need = [q for q in need if q not in self.cache]
+        if not need:
+            return
+        self._search(need)
+        self.rounds += 1
+
+        def length(q):
+            p = self.cache[q][1].astype(np.float64)
+            return float(np.sqrt((np.diff(p, axis=0) ** 2).sum(1)).sum())
+
+        for i in solved:
+            acc, new = self.accepted[i], [self.accepted[i][0]]
+            for k in range(0, len(acc) - 1, 2):
+                if k + 2 < len(acc):
+                    direct = self.cache[(i, acc[k], acc[k + 2])]
+                    if direct[0] and length((i, acc[k], acc[k + 2])) < (
+                            length((i, acc[k], acc[k + 1])) + length((i, acc[k + 1], acc[k + 2])) - 1e-6):
+                        new.append(acc[k + 2])
+                        continue
+                    new += [acc[k + 1], acc[k + 2]]
+                else:
+                    new.append(acc[k + 1])
+            self.accepted[i] = new
+
     def _search(self, need):
         """One round: the batched A* over the segments ``need`` (``(problem, i, j)``), in chunks."""
         pr = self.problems
@@ -511,10 +548,10 @@ class _Chains:
 
 @register("wpn", family="learned", backend="jax", dims=(2,))
 def make_wpn(global_kernel=None, global_options=None, every=8, max_rounds=3, movement=None, max_path_len=None,
-             trace=False, toward_goal=False):
+             trace=False, toward_goal=False, shortcut=False):
     """Waypoint planning network (WPN-map): global-kernel waypoints joined by the batched A*."""
     return WPNPlanner("wpn", global_kernel, global_options, every, max_rounds, movement, max_path_len, trace,
-                      toward_goal)
+                      toward_goal, shortcut)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -375,3 +375,13 @@ def test_rollout_waypoints_hand_computed():
                                     np.zeros((2, 6, 6), bool), [[0, 0], [0, 0]], [[2, 2], [4, 1]], every=5, width=4)
     assert count.tolist() == [2, 2]
     assert cand[0, :2].tolist() == [[0, 0], [2, 2]] and cand[1, :2].tolist() == [[0, 0], [4, 1]]
+
+
+def test_shortcut_never_lengthens_and_helps_bad_proposals(maps, optimal):
+    plain = make("wpn", global_kernel="wpn_test_random", every=1).plan(jax.random.key(2), maps)
+    short = make("wpn", global_kernel="wpn_test_random", every=1, shortcut=True).plan(jax.random.key(2), maps)
+    _check_solved(maps, short, optimal)
+    a = [cost(np.asarray(plain.path)[i], int(plain.path_len[i])) for i in range(maps.batch_size)]
+    b = [cost(np.asarray(short.path)[i], int(short.path_len[i])) for i in range(maps.batch_size)]
+    assert all(y <= x + 1e-9 for x, y in zip(a, b)) and sum(b) < sum(a) - 1.0
+    assert np.all(np.asarray(short.expansions) >= np.asarray(plain.expansions))
