@@ -6,7 +6,8 @@ and angle, legal moves; normalised), pass them through a linear input layer, a s
 cells and a two-layer head to one logit per move of the movement model. CAE-LSTM also feeds
 every step the latent code of the whole map from a convolutional autoencoder
 (:class:`pbjax.nets.cae.CAE`), trained first on its reconstruction loss and then kept frozen
-(``freeze_encoder``, default) while the LSTM trains.
+(``freeze_encoder``, default) while the LSTM trains; the code is standardised per map
+(:meth:`CAELSTM.context`).
 
 The recurrence is written for a batch: :meth:`OnlineLSTM.step` advances every problem's state
 by one step (what the planner's batched ``while_loop`` calls) and ``__call__`` scans it over a
@@ -172,8 +173,11 @@ class CAELSTM(OnlineLSTM):
         self.freeze_encoder = bool(freeze_encoder)
 
     def context(self, occupancy: jax.Array) -> jax.Array:
-        """``float32[B, latent]`` code of the maps (no gradient when ``freeze_encoder``)."""
+        """``float32[B, latent]`` code of the maps, standardised over its entries (zero mean,
+        unit variance per map; the raw code's entries spread over tens, which swamped the
+        [0, 1] step features), no gradient into the encoder when ``freeze_encoder``."""
         z = self.cae.encode(occupancy)
+        z = (z - jnp.mean(z, -1, keepdims=True)) / (jnp.std(z, -1, keepdims=True) + 1e-6)
         return jax.lax.stop_gradient(z) if self.freeze_encoder else z
 
 

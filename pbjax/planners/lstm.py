@@ -54,7 +54,7 @@ __all__ = ["rollout", "select_kernel", "LSTMPlanner", "BaggingLSTMPlanner", "STO
 
 STOP_GOAL, STOP_CAP, STOP_STUCK, STOP_REVISIT = 1, 3, 4, 5
 #: map cells (problems x H x W) per compiled rollout call: bounds the per-map tables' memory
-CELL_BUDGET = 1 << 22
+CELL_BUDGET = 1 << 24
 
 
 def _tables(occ, movement, ray_clip):
