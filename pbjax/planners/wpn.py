@@ -168,10 +168,10 @@ def _octile(a, b) -> float:
 
 def _bucket(n: int, b: int) -> int:
     """The batch size a round of ``n`` of ``b`` problems is padded to: ``b`` up to 64, else the
-    smallest of ``64, 128, ..., b`` that holds ``n`` (a few compiles per shape, never one per round)."""
+    smallest of ``8, 16, ..., b`` that holds ``n`` (a few compiles per shape, never one per round)."""
     if b <= 64:
         return b
-    s = 64
+    s = 8
     while s < n:
         s *= 2
     return min(s, b)
