@@ -333,8 +333,8 @@ class MPNetPlanner:
       trace: record the proposals (module docstring).
     """
 
-    def __init__(self, name, model, config, *, hybrid=False, steps_factor=0.25, replan_factor=0.125, replan_rounds=10,
-                 replan_slots=2, n_points=None, dropout=None, chunk=256, trace=False):
+    def __init__(self, name, model, config, *, hybrid=False, steps_factor=0.25, replan_factor=0.125, replan_rounds=20,
+                 replan_slots=4, n_points=None, dropout=None, chunk=256, trace=False):
         from flax import nnx
 
         if dropout is not None:
@@ -552,8 +552,8 @@ def _load(name, checkpoint, init_seed, config):
 
 
 def _factory(name, hybrid):
-    def factory(checkpoint=None, init_seed=None, config=None, steps_factor=0.25, replan_factor=0.125, replan_rounds=10,
-                replan_slots=2, n_points=None, dropout=None, chunk=256, trace=False):
+    def factory(checkpoint=None, init_seed=None, config=None, steps_factor=0.25, replan_factor=0.125, replan_rounds=20,
+                replan_slots=4, n_points=None, dropout=None, chunk=256, trace=False):
         model, net = _load(name, checkpoint, init_seed, config)
         return MPNetPlanner(name, model, net, hybrid=hybrid, steps_factor=steps_factor, replan_factor=replan_factor,
                             replan_rounds=replan_rounds, replan_slots=replan_slots, n_points=n_points, dropout=dropout,

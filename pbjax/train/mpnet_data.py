@@ -33,9 +33,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["mpnet_targets", "mpnet_dataset", "train_mpnet", "CPU_PRESET", "GPU_PRESET"]
+__all__ = ["mpnet_targets", "mpnet_dataset", "train_mpnet", "train_shipped", "shipped_config", "CPU_PRESET", "GPU_PRESET", "SHIPPED_SEED"]
 
-CPU_PRESET = dict(n_maps=2000, val_maps=150, pairs=64, epochs=12, batch_maps=32, lr=1e-3, max_step=6.0)
+CPU_PRESET = dict(n_maps=2000, val_maps=150, pairs=64, epochs=10, batch_maps=32, lr=1e-3, max_step=6.0)
 GPU_PRESET = dict(n_maps=20000, val_maps=500, pairs=32, epochs=40, batch_maps=64, lr=1e-3, max_step=6.0)
 
 
@@ -135,6 +135,24 @@ def mpnet_dataset(key, n_maps: int, *, families=("uniform", "block", "house"), s
         xs.append(x), gs.append(g), ys.append(y), masks.append(mask), fam.append(np.full(len(targets), f, np.int32))
     return dict(occupancy=np.concatenate(occs), x=np.concatenate(xs), g=np.concatenate(gs), y=np.concatenate(ys),
                 mask=np.concatenate(masks), family=np.concatenate(fam))
+
+
+SHIPPED_SEED = 2026  #: the key of the shipped model's run: ``jax.random.key(SHIPPED_SEED)``
+
+
+def shipped_config():
+    """The shipped model's network: the defaults with an 11 x 11 local window."""
+    from pbjax.nets.mpnet import MPNetConfig
+
+    return MPNetConfig(patch=11)
+
+
+def train_shipped(out_dir, *, preset: str = "cpu", log=print):
+    """Trains the shipped model's recipe (``train_mpnet`` with :func:`shipped_config`, key
+    :data:`SHIPPED_SEED`, ``preset``) into ``out_dir``; returns the history. Copy ``out_dir``'s
+    files into ``pbjax/nets/weights/mpnet/`` to ship it."""
+    _, hist = train_mpnet(jax.random.key(SHIPPED_SEED), out_dir, config=shipped_config(), preset=preset, log=log)
+    return hist
 
 
 def _loss_fn(model, pts, x, g, y, mask, key, occ):
