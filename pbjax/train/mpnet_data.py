@@ -147,11 +147,20 @@ def shipped_config():
     return MPNetConfig(patch=11)
 
 
-def train_shipped(out_dir, *, preset: str = "cpu", log=print):
+def train_shipped(out_dir, *, preset: str = "cpu", ship: bool = False, log=print) -> dict:
     """Trains the shipped model's recipe (``train_mpnet`` with :func:`shipped_config`, key
-    :data:`SHIPPED_SEED`, ``preset``) into ``out_dir``; returns the history. Copy ``out_dir``'s
-    files into ``pbjax/nets/weights/mpnet/`` to ship it."""
+    :data:`SHIPPED_SEED`, ``preset``) into ``out_dir``; returns the history. ``ship``: then
+    replaces ``pbjax/nets/weights/mpnet/`` (what ``make("mpnet")`` loads) with it."""
+    import shutil
+
+    from pbjax.planners.learned import shipped_weights
+
     _, hist = train_mpnet(jax.random.key(SHIPPED_SEED), out_dir, config=shipped_config(), preset=preset, log=log)
+    if ship:
+        dest = shipped_weights("mpnet")
+        shutil.rmtree(dest, ignore_errors=True)
+        shutil.copytree(Path(out_dir), dest)
+        log(f"mpnet: shipped {str(dest)!r}")
     return hist
 
 
