@@ -55,7 +55,7 @@ PRESETS = {
     "cpu": {"online_lstm": dict(n_maps=1500, epochs=10, batch_size=64, lr=3e-3, hidden=64, dagger=(4,), dagger_lr=1e-3),
             "cae": dict(n_maps=800, epochs=10, batch_size=64, lr=2e-3),
             "cae_lstm": dict(n_maps=1500, epochs=10, batch_size=64, lr=3e-3, hidden=64, dagger=(4,), dagger_lr=1e-3),
-            "bagging_lstm": dict(n_maps=600, epochs=8, batch_size=64, lr=3e-3, hidden=48, kernels=3, dagger=(4,), dagger_lr=1e-3)},
+            "bagging_lstm": dict(n_maps=400, epochs=6, batch_size=64, lr=3e-3, hidden=48, kernels=3, dagger=(3,), dagger_lr=1e-3)},
     "gpu": {"online_lstm": dict(n_maps=10000, epochs=30, batch_size=128, lr=2e-3, hidden=128, dagger=(10, 10), dagger_lr=1e-3),
             "cae": dict(n_maps=10000, epochs=30, batch_size=128, lr=1e-3),
             "cae_lstm": dict(n_maps=10000, epochs=30, batch_size=128, lr=2e-3, hidden=128, dagger=(10, 10), dagger_lr=1e-3),
@@ -277,8 +277,10 @@ def _score(planner, problems) -> dict:
             "seconds_per_map": secs / len(s), "batch_seconds": secs}
 
 
-def evaluate(planners=PLANNERS, *, n_eval: int = 1000, street: bool = True, quick: bool = False, options=None) -> dict:
-    """The planners on held-out generated 64x64 maps (``n_eval`` per family) and the street maps."""
+def evaluate(planners=PLANNERS, *, n_eval: int = 1000, street: bool = True, street_maps: int = 30, quick: bool = False,
+             options=None) -> dict:
+    """The planners on held-out generated 64x64 maps (``n_eval`` per family) and the first
+    ``street_maps`` street maps (10 scenario problems each)."""
     from pbjax import maps
     from pbjax.maps import select
     from pbjax.planners import make
@@ -290,7 +292,7 @@ def evaluate(planners=PLANNERS, *, n_eval: int = 1000, street: bool = True, quic
         files = select.map_files([STREET], argname="street")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            sets["street"], _ = select.load_selected(files, n=2 if quick else 30, pairs=10, seed=0)
+            sets["street"], _ = select.load_selected(files, n=2 if quick else street_maps, pairs=10, seed=0)
     out = {}
     for name in planners:
         opts = dict((options or {}).get(name, {}))
@@ -324,6 +326,7 @@ def main(argv=None) -> int:
     ap.add_argument("--planners", default=",".join(PLANNERS))
     ap.add_argument("--n-eval", type=int, default=1000, help="held-out 64x64 maps per family")
     ap.add_argument("--no-street", action="store_true")
+    ap.add_argument("--street-maps", type=int, default=30, help="street maps scored (10 problems each; default all 30)")
     ap.add_argument("--quick", action="store_true", help="tiny models and data, untrained planners: a smoke run")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
@@ -344,7 +347,7 @@ def main(argv=None) -> int:
         (out / "train_records.json").write_text(json.dumps(records, indent=1))
     if a.eval or a.quick:
         res = evaluate([p for p in a.planners.split(",") if p], n_eval=8 if a.quick else a.n_eval, street=not a.no_street,
-                       quick=a.quick)
+                       street_maps=a.street_maps, quick=a.quick)
         print_table(res)
         out.mkdir(parents=True, exist_ok=True)
         (out / "eval.json").write_text(json.dumps(res, indent=1))
