@@ -280,7 +280,7 @@ def _replan_kernel(state, occ, z, path, n, keys, rnd, *, graphdef, n_steps, cap,
         keep_old = over | ~fits
         path = jnp.where(keep_old, path, new)
         n = jnp.where(keep_old, n, m2)
-        return path, n, jnp.any(bad_segments(t, path, n, cap=cap)), a, b, seg, props, parent, n_props, calls
+        return path, n, jnp.sum(bad_segments(t, path, n, cap=cap)), a, b, seg, props, parent, n_props, calls
 
     return jax.vmap(one)(tabs, occ, z, path, n, keys)
 
@@ -327,6 +327,8 @@ class MPNetPlanner:
       hybrid: fill the segments still infeasible after replanning with A*.
       steps_factor, replan_factor: proposal caps as multiples of ``H + W``.
       replan_rounds: replanning rounds at most; replan_slots: segments replanned per path and round.
+      patience: a path stops being replanned after this many rounds in a row without fewer
+        infeasible segments than its best so far (None: never; it runs every round).
       n_points: obstacle points per map (default: the model config's).
       dropout: the planner MLP's dropout rate at planning time (default: the one it was trained with).
       chunk: problems per compiled call.
@@ -334,8 +336,12 @@ class MPNetPlanner:
     """
 
     def __init__(self, name, model, config, *, hybrid=False, steps_factor=0.25, replan_factor=0.125, replan_rounds=20,
-                 replan_slots=4, n_points=None, dropout=None, chunk=256, trace=False):
+                 replan_slots=4, patience=None, n_points=None, dropout=None, chunk=256, trace=False):
         from flax import nnx
+
+        if patience is not None and (isinstance(patience, bool) or not isinstance(patience, (int, np.integer)) or patience < 1):
+            raise ValueError(f"patience: expected None or an int >= 1, got {patience!r}")
+        self.patience = np.iinfo(np.int32).max if patience is None else int(patience)
 
         if dropout is not None:
             if isinstance(dropout, bool) or not isinstance(dropout, (int, float)) or not 0.0 <= dropout < 1.0:
@@ -407,16 +413,21 @@ class MPNetPlanner:
                 s, g = np.asarray(start[idx], np.float32), np.asarray(goal[idx], np.float32)
                 for j, i in enumerate(part):
                     traces[i].append((s[j], g[j], props[j, : used[j]], parent[j, : used[j]]))
+        best = np.full(B, np.iinfo(np.int32).max, np.int64)
+        stall = np.zeros(B, np.int32)
         for r in range(self.replan_rounds):
-            live = np.flatnonzero(bad)
+            live = np.flatnonzero(bad & (stall < self.patience))
             if live.size == 0:
                 break
             for part, idx in self._chunks(live):
                 out = _replan_kernel(self._state, maps[rows[idx]], jnp.asarray(Z[idx]), jnp.asarray(path[idx]), jnp.asarray(plen[idx]),
                                      keys[idx], jnp.int32(r), n_steps=R, slots=K, **opts)
-                p, n, bd, a, b, seg, props, parent, used, calls = jax.device_get(out)
+                p, n, nbad, a, b, seg, props, parent, used, calls = jax.device_get(out)
                 k = len(part)
-                path[part], plen[part], bad[part] = p[:k], n[:k], bd[:k]
+                path[part], plen[part], bad[part] = p[:k], n[:k], nbad[:k] > 0
+                better = nbad[:k] < best[part]
+                stall[part] = np.where(better, 0, stall[part] + 1)
+                best[part] = np.minimum(best[part], nbad[:k])
                 expans[part] += calls[:k].sum(1)
                 rounds[part] += 1
                 if traces is not None:
@@ -553,10 +564,10 @@ def _load(name, checkpoint, init_seed, config):
 
 def _factory(name, hybrid):
     def factory(checkpoint=None, init_seed=None, config=None, steps_factor=0.25, replan_factor=0.125, replan_rounds=20,
-                replan_slots=4, n_points=None, dropout=None, chunk=256, trace=False):
+                replan_slots=4, patience=None, n_points=None, dropout=None, chunk=256, trace=False):
         model, net = _load(name, checkpoint, init_seed, config)
         return MPNetPlanner(name, model, net, hybrid=hybrid, steps_factor=steps_factor, replan_factor=replan_factor,
-                            replan_rounds=replan_rounds, replan_slots=replan_slots, n_points=n_points, dropout=dropout,
+                            replan_rounds=replan_rounds, replan_slots=replan_slots, patience=patience, n_points=n_points, dropout=dropout,
                             chunk=chunk, trace=trace)
 
     return factory

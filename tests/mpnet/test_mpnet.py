@@ -284,6 +284,10 @@ def test_bad_input_is_named():
         make("mpnet", replan_rounds=-1)
     with pytest.raises(ValueError, match="steps_factor"):
         make("mpnet", steps_factor=0)
+    with pytest.raises(ValueError, match="patience"):
+        make("mpnet", patience=0)
+    with pytest.raises(ValueError, match="dropout"):
+        make("mpnet", dropout=1.5)
     p3 = generate("uniform", jax.random.key(0), 1, shape=(6, 6, 6))
     with pytest.raises(ValueError, match="2D"):
         make("mpnet").plan(jax.random.key(0), p3)
