@@ -42,7 +42,8 @@ per replanned segment, ``max_path_len = steps + 2`` waypoints (``4 * (steps + 2)
 hybrid). The optimal path is never read.
 
 Randomness: problem ``i`` draws from ``fold_in(key, i)`` (its point cloud, every dropout mask),
-so the same key gives the same paths whatever the batch or chunk.
+so the same key and ``chunk`` give the same paths (another chunk size draws the same numbers
+but batches the network's matrix products differently, whose rounding may differ).
 
 Result: ``path float32[B, L, 2]`` (continuous points, cell coordinates), ``path_len``,
 ``visited`` None (the search space metric is NaN, as for the sampling planners),
