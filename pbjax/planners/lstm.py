@@ -46,7 +46,7 @@ from pbjax.nets import lstm as _lstm_nets  # noqa: F401  (registers online_lstm,
 from pbjax.planners.learned import shipped_weights
 from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
-from pbjax.train.label import ray_distances, sequence_feature_vector
+from pbjax.train.label import clipped_ray_distances, sequence_feature_vector
 from pbjax.types import PlanResult, Problems
 
 __all__ = ["rollout", "select_kernel", "LSTMPlanner", "BaggingLSTMPlanner", "STOP_GOAL", "STOP_CAP", "STOP_STUCK", "STOP_REVISIT",
@@ -59,7 +59,7 @@ CELL_BUDGET = 1 << 24
 
 def _tables(occ, movement, ray_clip):
     """Per-map ``rays uint8[B, H, W, 8]`` (clipped at ``ray_clip``) and ``legal bool[B, H, W, K]``."""
-    rays = jnp.minimum(ray_distances(occ), math.ceil(ray_clip)).astype(jnp.uint8)
+    rays = clipped_ray_distances(occ, math.ceil(ray_clip)).astype(jnp.uint8)
     return rays, legal_moves(occ, movement=movement)
 
 

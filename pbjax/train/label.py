@@ -22,6 +22,7 @@ have no optimal move.
 from __future__ import annotations
 
 import itertools
+import math
 from functools import partial
 
 import jax
@@ -40,6 +41,7 @@ __all__ = [
     "optimal_trajectories",
     "ray_directions",
     "ray_distances",
+    "clipped_ray_distances",
     "step_features",
     "FEATURE_NAMES",
     "sequence_features",
@@ -200,6 +202,32 @@ def ray_distances(occupancy) -> jax.Array:
     return jnp.stack(out, -1)
 
 
+@partial(jax.jit, static_argnames=("clip",))
+def clipped_ray_distances(occupancy, clip: int) -> jax.Array:
+    """``min(ray_distances(occupancy), clip)`` in ``clip`` sweeps instead of ``max(S)``.
+
+    Args:
+      occupancy: ``bool[B, *S]``; True = blocked.
+      clip: static number of cells (>= 1) at which the distances stop counting.
+
+    Returns:
+      ``float32[B, *S, R]`` as :func:`ray_distances`, clipped at ``clip``: on a 512x512 map with
+      ``clip=16`` it is 32 times less work.
+    """
+    occ = occupancy
+    nd = occ.ndim - 1
+    out = []
+    for d in ray_directions(nd):
+        blocked_next = shift(occ, d, True)
+
+        def body(_, r, d=d, blocked_next=blocked_next):
+            return jnp.where(blocked_next, 0.0, 1.0 + shift(r, d, 0.0))
+
+        r = jax.lax.fori_loop(0, int(clip), body, jnp.zeros(occ.shape, jnp.float32))
+        out.append(jnp.where(occ, 0.0, r))
+    return jnp.stack(out, -1)
+
+
 FEATURE_NAMES = (
     "agent_pos",
     "goal_pos",
@@ -340,7 +368,7 @@ def _gather_cells(table, cells):
 @partial(jax.jit, static_argnames=("movement", "ray_clip"))
 def _sequence_features(occ, positions, goal, movement, ray_clip):
     legal = legal_moves(occ, movement=movement)
-    rays = ray_distances(occ)
+    rays = clipped_ray_distances(occ, math.ceil(ray_clip))  # the features clip them there anyway
     return sequence_feature_vector(_gather_cells(rays, positions), _gather_cells(legal, positions), positions,
                                    goal[:, None, :], occ.shape[1:], ray_clip=ray_clip)
 

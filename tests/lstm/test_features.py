@@ -86,3 +86,12 @@ def test_trajectory_labels_checks_shapes():
     lab = jnp.zeros((1, 3, 3, 8), bool)
     with pytest.raises(ValueError, match="mask"):
         L.trajectory_labels(lab, jnp.zeros((1, 4, 2), jnp.int32), jnp.zeros((1, 3), bool))
+
+
+def test_clipped_rays_equal_the_full_rays_clipped():
+    from pbjax import maps
+
+    occ = maps.generate("block", __import__("jax").random.key(3), 2, shape=(20, 20)).occupancy
+    full = np.asarray(L.ray_distances(occ))
+    for clip in (1, 3, 7):
+        np.testing.assert_array_equal(np.asarray(L.clipped_ray_distances(occ, clip)), np.minimum(full, clip))

@@ -47,23 +47,27 @@ def test_tiny_online_lstm_loss_falls(seq_data, tmp_path):
     assert losses[-1] < 0.8 * losses[0], losses
 
 
-def test_tiny_cae_lstm_trains_with_frozen_encoder(seq_data, tmp_path):
-    from pbjax.nets import load_network
-
-    cfg = _cfg({"name": "cae_lstm", "hidden": 8, "head": 8, "cae_size": 16, "cae_channels": [4, 4], "cae_latent": 4}, 3)
-    r = fit(cfg, seq_data, tmp_path, progress=False, plot=False)
-    first = r.history[0]["train_loss"]
-    assert r.history[-1]["train_loss"] < first
-    model, _, _ = load_network(tmp_path / "best")
-    # no gradient reaches the frozen encoder; the LSTM gets one
-    ds = {k: jnp.asarray(seq_data[k][:3]) for k in ("occupancy", "goal", "traj_cells", "traj_mask", "step_labels")}
+def test_cae_lstm_encoder_gets_no_gradient_when_frozen(seq_data):
+    from pbjax.train import build_model
     from pbjax.train.fit import pure_apply
     from pbjax.train.tasks import SequenceTask
 
-    apply, params = pure_apply(model)
-    grads = jax.grad(lambda p: SequenceTask().terms(apply, cfg, p, ds)["loss_sum"])(params)
-    assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.tree.leaves(grads["cae"]))
-    assert any(float(jnp.abs(g).max()) > 0.0 for g in jax.tree.leaves(grads["cells"]))
+    batch = {k: jnp.asarray(seq_data[k][:3]) for k in SequenceTask.keys}
+    for frozen in (True, False):
+        cfg = _cfg({"name": "cae_lstm", "hidden": 8, "head": 8, "cae_size": 16, "cae_channels": [4, 4], "cae_latent": 4,
+                    "freeze_encoder": frozen}, 1)
+        apply, params = pure_apply(build_model(cfg, jax.random.key(0)))
+        grads = jax.grad(lambda p: SequenceTask().terms(apply, cfg, p, batch)["loss_sum"])(params)
+        enc = max(float(jnp.abs(g).max()) for g in jax.tree.leaves(grads["cae"]["enc"]))
+        assert (enc == 0.0) == frozen
+        assert max(float(jnp.abs(g).max()) for g in jax.tree.leaves(grads["cells"])) > 0.0
+
+
+@pytest.mark.slow
+def test_tiny_cae_lstm_loss_falls(seq_data, tmp_path):
+    cfg = _cfg({"name": "cae_lstm", "hidden": 8, "head": 8, "cae_size": 16, "cae_channels": [4, 4], "cae_latent": 4}, 4)
+    r = fit(cfg, seq_data.take(np.concatenate([np.arange(6)] * 2)), tmp_path, progress=False, plot=False)
+    assert r.history[-1]["train_loss"] < 0.9 * r.history[0]["train_loss"]
 
 
 def test_cae_reconstructs_better_than_the_mean_map(tmp_path):
