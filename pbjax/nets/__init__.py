@@ -2,7 +2,10 @@
 
 from pbjax.nets.common import grid_inputs
 from pbjax.nets.config import ConfigPart, ModelConfig, init_only
+from pbjax.nets.cae import CAE, CAEConfig
 from pbjax.nets.gppn import GPPN, GPPNConfig
+from pbjax.nets.lstm import CAELSTM, CAELSTMConfig, OnlineLSTM, OnlineLSTMConfig
+from pbjax.nets.mpnet import MPNet, MPNetConfig
 from pbjax.nets.registry import architecture, build, config_class, model_config_from_dict, model_names, register_model
 from pbjax.nets.saved import NetworkConfig, load_network, model_dir, network_config_from_dict, save_network
 from pbjax.nets.vin import VIN, VINConfig
@@ -12,6 +15,14 @@ __all__ = [
     "VINConfig",
     "GPPN",
     "GPPNConfig",
+    "CAE",
+    "CAEConfig",
+    "OnlineLSTM",
+    "OnlineLSTMConfig",
+    "CAELSTM",
+    "CAELSTMConfig",
+    "MPNet",
+    "MPNetConfig",
     "grid_inputs",
     "ConfigPart",
     "ModelConfig",
