@@ -33,8 +33,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-from pbjax.planners._grid import ExactGrid, visited_cells
-from pbjax.planners.trace import tree_trace
+from pbjax.planners._grid import ExactGrid, tree_trace, visited_cells
 
 LOG_LEVELS = ("none", "error", "warn", "info", "debug")
 

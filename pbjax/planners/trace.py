@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+
+from pbjax.planners._grid import tree_trace
 
 __all__ = ["trace_option", "rank_order", "tree_trace", "TRACE_KEYS"]
 
@@ -69,41 +70,3 @@ def rank_order(values: jax.Array, settled: jax.Array) -> jax.Array:
     perm = jnp.argsort(v, axis=1, stable=True)  # settled cells first, by value then index
     rank = jnp.zeros_like(perm).at[jnp.arange(b)[:, None], perm].set(jnp.arange(v.shape[1], dtype=perm.dtype)[None, :])
     return jnp.where(settled.reshape(b, -1), rank, -1).astype(jnp.int32).reshape(values.shape)
-
-
-def tree_trace(roots, edge_a, edge_b, vertices):
-    """A tree or roadmap as a search trace: ``(points float32[T, nd], parent int32[T])``
-    (``trace_points`` / ``trace_parent`` of one problem).
-
-    The roots come first (parent -1); then, for each edge in order, its new end with the index
-    of its other end's first entry as its parent: the new end is ``b`` of ``(a, b)``, or ``a``
-    when only ``b`` is already in the trace (``a`` is added first, parent -1, when neither
-    is); then the vertices no edge touches (parent -1). A point is repeated when several edges
-    reach it (a roadmap), so every edge is drawn once. The OMPL adapter passes a tree's edges
-    in the order the planner added them where it records the tree (RRT, RRT-Connect, PRM) and
-    by their newer planner-data vertex otherwise; ``sprm`` passes all its vertices as roots,
-    then its edges by their newer vertex.
-    """
-    nd = np.asarray(vertices).shape[-1] if np.asarray(vertices).size else len(roots[0])
-    points: list = []
-    parent: list = []
-    first: dict = {}
-
-    def add(p, par: int) -> int:
-        first.setdefault(p, len(points))
-        points.append(p)
-        parent.append(par)
-        return first[p]
-
-    for r in roots:
-        add(tuple(np.asarray(r, np.float64).tolist()), -1)
-    for a, b in zip(np.asarray(edge_a, np.float64).tolist(), np.asarray(edge_b, np.float64).tolist()):
-        a, b = tuple(a), tuple(b)
-        if a not in first and b in first:  # grown from b (a goal tree checks its motions towards the tree)
-            a, b = b, a
-        ia = first.get(a)
-        add(b, add(a, -1) if ia is None else ia)
-    for v in np.asarray(vertices, np.float64).reshape(-1, nd).tolist():
-        if tuple(v) not in first:
-            add(tuple(v), -1)
-    return np.asarray(points, np.float32).reshape(-1, nd), np.asarray(parent, np.int32)
