@@ -302,6 +302,9 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
 
     og = ompl_geometric()
     nd = grid.ndim
+    stepped = spec.ompl_class in STEPPED_ROADMAPS
+    if stepped:  # for _grow_roadmap's query; loaded before the heap is measured and the clock starts
+        import scipy.sparse.csgraph  # noqa: F401
     heap0 = heap_bytes()
     ou.RNG.setSeed(seed)  # before any OMPL object draws a seed (see module docstring)
     space = ob.RealVectorStateSpace(nd)
@@ -346,9 +349,6 @@ def _solve_ompl(spec: Spec, grid: ExactGrid, start, goal, extent, seed: int) -> 
         getattr(planner, setters[k][0])(v)
     ss.setPlanner(planner)
     ss.setup()
-    stepped = spec.ompl_class in STEPPED_ROADMAPS
-    if stepped:
-        import scipy.sparse.csgraph  # noqa: F401  (for _grow_roadmap's query; loaded before the clock starts)
     # Only C++ conditions here (see _Budget); the iteration cap trips `ptc` from the callbacks.
     ptc = ob.timedPlannerTerminationCondition(spec.time_limit) if spec.time_limit is not None else ob.plannerNonTerminatingCondition()
     if spec.mode == "first":
