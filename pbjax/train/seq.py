@@ -99,7 +99,6 @@ def rollout_dataset(problems: Problems, model, *, max_len: int, movement: Moveme
     """
     import jax.numpy as jnp
 
-    from pbjax.grid.legal import legal_moves  # noqa: F401  (the labels' legality is dense_labels')
     from pbjax.planners.lstm import STOP_GOAL, rollout
 
     movement = as_movement(movement).resolve(2)
