@@ -28,7 +28,40 @@ from pbjax.nets.cae import CAE
 from pbjax.nets.config import ModelConfig, init_only
 from pbjax.nets.registry import register_model
 
-__all__ = ["OnlineLSTM", "OnlineLSTMConfig", "CAELSTM", "CAELSTMConfig", "n_step_features"]
+__all__ = ["OnlineLSTM", "OnlineLSTMConfig", "CAELSTM", "CAELSTMConfig", "n_step_features", "sequence_feature_vector"]
+
+
+def sequence_feature_vector(rays, legal, pos, goal, shape, *, ray_clip: float = 16.0) -> jax.Array:
+    """The LSTM planners' normalised feature vector from values already gathered at ``pos``.
+
+    Args:
+      rays: ``float[..., R]`` obstacle ray distances at the agent's cell (:func:`pbjax.grid.rays.ray_distances`).
+      legal: ``bool[..., K]`` legal moves there.
+      pos, goal: ``int[..., nd]`` agent and goal cells (broadcast against each other).
+      shape: the map's spatial shape (static).
+      ray_clip: rays and the near-goal distance are clipped at this many cells and divided by it.
+
+    Returns:
+      ``float32[..., F]``, in order: ``min(ray, clip) / clip`` (R); the goal's unit direction
+      (nd; 0 at the goal); ``dist / sum(shape)`` and ``min(dist, clip) / clip`` (Euclidean
+      distance to the goal); the goal angle over pi (2D ``atan2(d_row, d_col) / pi``; 3D
+      azimuth and elevation); the legal-move flags (K). ``F`` =
+      :func:`n_step_features`.
+    """
+    nd = len(shape)
+    clip = float(ray_clip)
+    diff = (jnp.asarray(goal) - jnp.asarray(pos)).astype(jnp.float32)
+    dist = jnp.sqrt(jnp.sum(diff**2, -1, keepdims=True))
+    unit = jnp.where(dist > 0, diff / jnp.maximum(dist, 1e-12), 0.0)
+    if nd == 2:
+        angle = jnp.arctan2(diff[..., 0], diff[..., 1])[..., None]
+    else:
+        angle = jnp.stack([jnp.arctan2(diff[..., 1], diff[..., 2]),
+                           jnp.arctan2(diff[..., 0], jnp.sqrt(diff[..., 1] ** 2 + diff[..., 2] ** 2))], -1)
+    r = jnp.minimum(jnp.asarray(rays, jnp.float32), clip) / clip
+    unit, dist, angle = (jnp.broadcast_to(a, r.shape[:-1] + a.shape[-1:]) for a in (unit, dist, angle))
+    return jnp.concatenate([r, unit, dist / float(sum(shape)), jnp.minimum(dist, clip) / clip, angle / jnp.pi,
+                            jnp.asarray(legal, jnp.float32)], -1)
 
 
 def n_step_features(nd: int, n_moves: int) -> int:

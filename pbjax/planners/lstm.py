@@ -1,7 +1,7 @@
 """The LSTM planners of PathBench: ``online_lstm``, ``cae_lstm``, ``bagging_lstm``.
 
 Each is a batched rollout of a recurrent policy (:mod:`pbjax.nets.lstm`): from the start, at
-every step the agent reads its local features at its cell (:func:`pbjax.train.label.
+every step the agent reads its local features at its cell (:func:`pbjax.nets.lstm.
 sequence_feature_vector`: clipped ray distances, goal direction / distance / angle, legal
 moves; CAE-LSTM also the map's autoencoder code, computed once per map), the LSTM advances its
 state and the agent takes the best-scoring legal move (illegal moves are masked before the
@@ -41,12 +41,12 @@ import numpy as np
 from flax import nnx
 
 from pbjax.grid.legal import legal_moves
+from pbjax.grid.rays import clipped_ray_distances
 from pbjax.moves import MovementModel, as_movement
-from pbjax.nets import lstm as _lstm_nets  # noqa: F401  (registers online_lstm, cae_lstm, cae)
+from pbjax.nets.lstm import sequence_feature_vector  # (importing it registers online_lstm, cae_lstm, cae)
 from pbjax.planners.learned import shipped_weights
 from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
-from pbjax.train.label import clipped_ray_distances, sequence_feature_vector
 from pbjax.types import PlanResult, Problems
 
 __all__ = ["rollout", "select_kernel", "LSTMPlanner", "BaggingLSTMPlanner", "STOP_GOAL", "STOP_CAP", "STOP_STUCK", "STOP_REVISIT",

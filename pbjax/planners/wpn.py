@@ -28,7 +28,7 @@ is a failure with the legal partial path to the last accepted waypoint. The path
 concatenation of optimal segments, so its detour comes only from the waypoints' route.
 
 **WPN-view** (``wpn_view``, the map revealed as the agent moves). The agent sees along its 8
-rays (:func:`pbjax.train.label.ray_directions`) up to and including the first blocked cell or
+rays (:func:`pbjax.grid.rays.ray_directions`) up to and including the first blocked cell or
 the map's edge; everything it has not seen counts as free. In rounds: the WPN-map planner above
 plans from the agent's cell on the seen map (the global kernel and A* see nothing else), then
 the agent follows the plan one move per step, looking along its rays at every cell; when a
@@ -560,7 +560,7 @@ def make_wpn(global_kernel=None, global_options=None, every=8, max_rounds=3, mov
 
 def _rays(shape):
     """``(dirs int32[8, 2], steps int32[T])``: the ray directions and the steps along them."""
-    from pbjax.train.label import ray_directions
+    from pbjax.grid.rays import ray_directions
 
     return jnp.asarray(ray_directions(2), jnp.int32), jnp.arange(1, max(shape) + 1, dtype=jnp.int32)
 

@@ -21,7 +21,6 @@ have no optimal move.
 
 from __future__ import annotations
 
-import itertools
 import math
 from functools import partial
 
@@ -32,7 +31,9 @@ import numpy as np
 from pbjax.grid.cells import check_occupancy, shift
 from pbjax.grid.field import distance_field
 from pbjax.grid.legal import legal_moves
+from pbjax.grid.rays import clipped_ray_distances, ray_directions, ray_distances
 from pbjax.moves import MOVINGAI, MovementModel, as_movement
+from pbjax.nets.lstm import sequence_feature_vector
 
 __all__ = [
     "legal_moves",
@@ -171,63 +172,6 @@ def optimal_trajectories(labels, start, goal, *, max_len: int, movement: Movemen
     return {"cells": cells, "actions": acts.astype(jnp.int32), "mask": valid, "length": n.astype(jnp.int32), "reached": reached}
 
 
-def ray_directions(nd: int) -> np.ndarray:
-    """``int32[R, nd]`` ray directions: 8 in 2D, 26 in 3D (all non-zero unit offsets)."""
-    return np.asarray([d for d in itertools.product((-1, 0, 1), repeat=nd) if any(d)], np.int32)
-
-
-@jax.jit
-def ray_distances(occupancy) -> jax.Array:
-    """Free cells along each ray direction before the first blocked cell or the map edge.
-
-    Args:
-      occupancy: ``bool[B, *S]``; True = blocked.
-
-    Returns:
-      ``float32[B, *S, R]``, ``R`` = 8 (2D) / 26 (3D) in :func:`ray_directions` order; 0 when
-      the neighbour in that direction is blocked; undefined meaning (0) at blocked cells.
-    """
-    occ = occupancy
-    nd = occ.ndim - 1
-    n = max(occ.shape[1:])
-    out = []
-    for d in ray_directions(nd):
-        blocked_next = shift(occ, d, True)
-
-        def body(_, r, d=d, blocked_next=blocked_next):
-            return jnp.where(blocked_next, 0.0, 1.0 + shift(r, d, 0.0))
-
-        r = jax.lax.fori_loop(0, n, body, jnp.zeros(occ.shape, jnp.float32))
-        out.append(jnp.where(occ, 0.0, r))
-    return jnp.stack(out, -1)
-
-
-@partial(jax.jit, static_argnames=("clip",))
-def clipped_ray_distances(occupancy, clip: int) -> jax.Array:
-    """``min(ray_distances(occupancy), clip)`` in ``clip`` sweeps instead of ``max(S)``.
-
-    Args:
-      occupancy: ``bool[B, *S]``; True = blocked.
-      clip: static number of cells (>= 1) at which the distances stop counting.
-
-    Returns:
-      ``float32[B, *S, R]`` as :func:`ray_distances`, clipped at ``clip``: on a 512x512 map with
-      ``clip=16`` it is 32 times less work.
-    """
-    occ = occupancy
-    nd = occ.ndim - 1
-    out = []
-    for d in ray_directions(nd):
-        blocked_next = shift(occ, d, True)
-
-        def body(_, r, d=d, blocked_next=blocked_next):
-            return jnp.where(blocked_next, 0.0, 1.0 + shift(r, d, 0.0))
-
-        r = jax.lax.fori_loop(0, int(clip), body, jnp.zeros(occ.shape, jnp.float32))
-        out.append(jnp.where(occ, 0.0, r))
-    return jnp.stack(out, -1)
-
-
 FEATURE_NAMES = (
     "agent_pos",
     "goal_pos",
@@ -322,39 +266,6 @@ def step_features(
     if view < 1 or view % 2 == 0:
         raise ValueError(f"view: must be a positive odd window side, got {view}")
     return _features(occ, positions, goal, int(view), as_movement(movement).resolve(nd))
-
-
-def sequence_feature_vector(rays, legal, pos, goal, shape, *, ray_clip: float = 16.0) -> jax.Array:
-    """The LSTM planners' normalised feature vector from values already gathered at ``pos``.
-
-    Args:
-      rays: ``float[..., R]`` obstacle ray distances at the agent's cell (:func:`ray_distances`).
-      legal: ``bool[..., K]`` legal moves there.
-      pos, goal: ``int[..., nd]`` agent and goal cells (broadcast against each other).
-      shape: the map's spatial shape (static).
-      ray_clip: rays and the near-goal distance are clipped at this many cells and divided by it.
-
-    Returns:
-      ``float32[..., F]``, in order: ``min(ray, clip) / clip`` (R); the goal's unit direction
-      (nd; 0 at the goal); ``dist / sum(shape)`` and ``min(dist, clip) / clip`` (Euclidean
-      distance to the goal); the goal angle over pi (2D ``atan2(d_row, d_col) / pi``; 3D
-      azimuth and elevation); the legal-move flags (K). ``F`` =
-      :func:`pbjax.nets.lstm.n_step_features`.
-    """
-    nd = len(shape)
-    clip = float(ray_clip)
-    diff = (jnp.asarray(goal) - jnp.asarray(pos)).astype(jnp.float32)
-    dist = jnp.sqrt(jnp.sum(diff**2, -1, keepdims=True))
-    unit = jnp.where(dist > 0, diff / jnp.maximum(dist, 1e-12), 0.0)
-    if nd == 2:
-        angle = jnp.arctan2(diff[..., 0], diff[..., 1])[..., None]
-    else:
-        angle = jnp.stack([jnp.arctan2(diff[..., 1], diff[..., 2]),
-                           jnp.arctan2(diff[..., 0], jnp.sqrt(diff[..., 1] ** 2 + diff[..., 2] ** 2))], -1)
-    r = jnp.minimum(jnp.asarray(rays, jnp.float32), clip) / clip
-    unit, dist, angle = (jnp.broadcast_to(a, r.shape[:-1] + a.shape[-1:]) for a in (unit, dist, angle))
-    return jnp.concatenate([r, unit, dist / float(sum(shape)), jnp.minimum(dist, clip) / clip, angle / jnp.pi,
-                            jnp.asarray(legal, jnp.float32)], -1)
 
 
 def _gather_cells(table, cells):
