@@ -30,7 +30,7 @@ from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems
 
-__all__ = ["LearnedPlanner", "rollout", "shipped_weights", "STOP_GOAL", "STOP_LOOP", "STOP_CAP", "STOP_STUCK"]
+__all__ = ["LearnedPlanner", "rollout", "shipped_weights", "load_model", "STOP_GOAL", "STOP_LOOP", "STOP_CAP", "STOP_STUCK"]
 
 STOP_GOAL, STOP_LOOP, STOP_CAP, STOP_STUCK = 1, 2, 3, 4
 _WEIGHTS = Path(__file__).resolve().parents[1] / "nets" / "weights"
@@ -213,8 +213,18 @@ def _network_config(name: str, config, movement):
     return config
 
 
-def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None, max_steps: int | None = None, batch_size: int = 64,
-          movement: MovementModel | None = None, trace: bool = False):
+def load_model(name: str, checkpoint=None, config=None, init_seed: int | None = None, movement: MovementModel | None = None, *,
+               train_hint: str | None = None):
+    """``(model, NetworkConfig)`` of learned planner ``name``: from ``checkpoint`` (a model
+    folder or a training workdir), an untrained network of ``config`` / ``init_seed``, or, with
+    none of them, the weights shipped in :func:`shipped_weights`.
+
+    Raises:
+      FileNotFoundError: no weights ship for ``name`` (the message says how to train some:
+        ``train_hint``, default ``pbjax train NAME --config FILE``).
+      ValueError: the checkpoint or config is another network's, or ``movement`` differs
+        from the one the network was trained under.
+    """
     from pbjax.nets import build, load_network, model_dir
 
     if checkpoint is None and config is None and init_seed is None:
@@ -222,7 +232,8 @@ def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None,
         if not (checkpoint / "config.json").is_file():
             raise FileNotFoundError(
                 f"planner {name!r}: no pretrained weights are shipped in {str(checkpoint)!r} yet; train a model "
-                f"(`pbjax train {name} --config FILE`) and pass checkpoint='<workdir>/best', or pass init_seed=0 for an untrained network"
+                f"({train_hint or f'`pbjax train {name} --config FILE`'}) and pass checkpoint='<workdir>/best', "
+                "or pass init_seed=0 for an untrained network"
             )
     if checkpoint is not None:
         path = model_dir(checkpoint)  # a model folder or a training workdir
@@ -237,6 +248,12 @@ def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None,
     if movement is not None and as_movement(movement).resolve(2) != net.movement:
         raise ValueError(f"movement: planner {name!r} was trained under {net.movement} and plans under that model only, "
                          f"not {as_movement(movement).resolve(2)}")
+    return model, net
+
+
+def _make(name: str, checkpoint=None, config=None, init_seed: int | None = None, max_steps: int | None = None, batch_size: int = 64,
+          movement: MovementModel | None = None, trace: bool = False):
+    model, net = load_model(name, checkpoint, config, init_seed, movement)
     return LearnedPlanner(name, model, net, max_steps=max_steps, batch_size=batch_size, trace=trace)
 
 

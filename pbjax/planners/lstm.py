@@ -44,7 +44,7 @@ from pbjax.grid.legal import legal_moves
 from pbjax.grid.rays import clipped_ray_distances
 from pbjax.moves import MovementModel, as_movement
 from pbjax.nets.lstm import sequence_feature_vector  # (importing it registers online_lstm, cae_lstm, cae)
-from pbjax.planners.learned import shipped_weights
+from pbjax.planners.learned import load_model, shipped_weights
 from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems
@@ -256,29 +256,7 @@ BaggingLSTMPlanner = LSTMPlanner  # the same class, made with a list of kernels
 
 
 def _load(name: str, checkpoint, config, init_seed, movement):
-    from pbjax.nets import build, load_network, model_dir
-    from pbjax.planners.learned import _network_config
-
-    if checkpoint is None and config is None and init_seed is None:
-        checkpoint = shipped_weights(name)
-        if not (checkpoint / "config.json").is_file():
-            raise FileNotFoundError(f"planner {name!r}: no pretrained weights in {str(checkpoint)!r}; train a model "
-                                    f"(experiments/train_lstm_wpn_mpnet.py) and pass checkpoint='<workdir>/best', "
-                                    f"or pass init_seed=0 for an untrained network")
-    if checkpoint is not None:
-        path = model_dir(checkpoint)
-        model, net, _ = load_network(path)
-        if net.model.name != name:
-            raise ValueError(f"checkpoint: {str(path)!r} holds a {net.model.name!r} model, not {name!r}")
-    else:
-        net = _network_config(name, config, movement)
-        if net.model.name != name:
-            raise ValueError(f"config: model is {net.model.name!r}, not {name!r}")
-        model = build(net.model, jax.random.key(0 if init_seed is None else int(init_seed)), movement=net.movement)
-    if movement is not None and as_movement(movement).resolve(2) != net.movement:
-        raise ValueError(f"movement: planner {name!r} was trained under {net.movement} and plans under that model only, "
-                         f"not {as_movement(movement).resolve(2)}")
-    return model, net
+    return load_model(name, checkpoint, config, init_seed, movement, train_hint="experiments/train_lstm_wpn_mpnet.py")
 
 
 @register("online_lstm", family="learned", backend="jax", dims=(2,))
