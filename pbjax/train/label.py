@@ -255,6 +255,14 @@ def step_features(
       (azimuth, elevation); ``rays`` ``[.., R]`` obstacle distances; ``valid_moves``
       ``bool[.., K]``; ``local_view`` ``bool[.., k, k]``.
     """
+    occ, nd, positions, goal = _check_positions(occupancy, positions, goal)
+    if view < 1 or view % 2 == 0:
+        raise ValueError(f"view: must be a positive odd window side, got {view}")
+    return _features(occ, positions, goal, int(view), as_movement(movement).resolve(nd))
+
+
+def _check_positions(occupancy, positions, goal):
+    """``(occ, nd, positions int32, goal int32)``, checked against each other (naming the argument)."""
     occ = check_occupancy(occupancy)
     nd = occ.ndim - 1
     positions = jnp.asarray(positions, jnp.int32)
@@ -263,9 +271,7 @@ def step_features(
         raise ValueError(f"positions: expected int[B={occ.shape[0]}, T, nd={nd}], got {tuple(positions.shape)}")
     if goal.shape != (occ.shape[0], nd):
         raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
-    if view < 1 or view % 2 == 0:
-        raise ValueError(f"view: must be a positive odd window side, got {view}")
-    return _features(occ, positions, goal, int(view), as_movement(movement).resolve(nd))
+    return occ, nd, positions, goal
 
 
 def _gather_cells(table, cells):
@@ -297,14 +303,7 @@ def sequence_features(occupancy, positions, goal, *, movement: MovementModel = M
     Returns:
       ``float32[B, T, F]``.
     """
-    occ = check_occupancy(occupancy)
-    nd = occ.ndim - 1
-    positions = jnp.asarray(positions, jnp.int32)
-    goal = jnp.asarray(goal, jnp.int32)
-    if positions.ndim != 3 or positions.shape[0] != occ.shape[0] or positions.shape[2] != nd:
-        raise ValueError(f"positions: expected int[B={occ.shape[0]}, T, nd={nd}], got {tuple(positions.shape)}")
-    if goal.shape != (occ.shape[0], nd):
-        raise ValueError(f"goal: expected shape [B={occ.shape[0]}, nd={nd}], got {tuple(goal.shape)}")
+    occ, nd, positions, goal = _check_positions(occupancy, positions, goal)
     if not ray_clip > 0:
         raise ValueError(f"ray_clip: must be > 0, got {ray_clip}")
     return _sequence_features(occ, positions, goal, as_movement(movement).resolve(nd), float(ray_clip))
