@@ -1,11 +1,11 @@
 """Trains the shipped sequence planners of issue #22 and scores them beside PathBench's Table III.
 
 One function per model (``train_online_lstm``, ``train_cae``, ``train_cae_lstm``,
-``train_bagging_lstm``; the WPN and MPNet parts go in their own functions, see ``MODELS``),
-each training on generated 64x64 maps of the three families (``uniform``, ``block``, ``house``)
+``train_bagging_lstm``, ``train_mpnet``; see ``MODELS``), each training on generated 64x64 maps of the three families (``uniform``, ``block``, ``house``)
 from a training key, with ``pbjax.train.fit`` (optax, orbax checkpoints, resume, curves),
 writing its run folder under ``--out`` and, with ``--ship``, its best model to
-``pbjax/nets/weights/<planner>/``.
+``pbjax/nets/weights/<planner>/``. WPN and WPN-view train nothing of their own: their global
+kernel is a shipped planner's (``pbjax.planners.wpn``).
 
 Evaluation (``--eval``): the planners on ``--n-eval`` held-out generated 64x64 maps per family
 (a key no training uses) and on the MovingAI street maps (512x512, 10 scenario problems per
@@ -17,6 +17,7 @@ Examples::
 
     python experiments/train_lstm_wpn_mpnet.py --models online_lstm --ship      # CPU preset
     python experiments/train_lstm_wpn_mpnet.py --models cae,cae_lstm,bagging_lstm --ship
+    python experiments/train_lstm_wpn_mpnet.py --models mpnet --ship            # or --preset gpu
     python experiments/train_lstm_wpn_mpnet.py --eval --n-eval 1000              # the table
     python experiments/train_lstm_wpn_mpnet.py --quick                           # a smoke run
 """
@@ -48,6 +49,7 @@ PAPER = {
     "bagging_lstm": {"64": (92.3, 1.63, 1.052), "street": 43.3},
     "wpn": {"64": (100.0, 1.86, 0.617), "street": 100.0},
     "mpnet": {"64": (21.4, 28.17, 0.988), "street": None},
+    "mpnet_hybrid": {"64": (21.4, 28.17, 0.988), "street": None},
 }
 
 # maps per family, epochs, batch size, learning rate; cpu: 10-25 min each on 2 shared cores
@@ -55,16 +57,19 @@ PRESETS = {
     "cpu": {"online_lstm": dict(n_maps=1500, epochs=10, batch_size=64, lr=3e-3, hidden=64, dagger=(4,), dagger_lr=1e-3),
             "cae": dict(n_maps=800, epochs=10, batch_size=64, lr=2e-3),
             "cae_lstm": dict(n_maps=1500, epochs=10, batch_size=64, lr=3e-3, hidden=64, dagger=(4,), dagger_lr=1e-3),
-            "bagging_lstm": dict(n_maps=400, epochs=6, batch_size=64, lr=3e-3, hidden=48, kernels=3, dagger=(3,), dagger_lr=1e-3)},
+            "bagging_lstm": dict(n_maps=400, epochs=6, batch_size=64, lr=3e-3, hidden=48, kernels=3, dagger=(3,), dagger_lr=1e-3),
+            "mpnet": dict(preset="cpu")},
     "gpu": {"online_lstm": dict(n_maps=10000, epochs=30, batch_size=128, lr=2e-3, hidden=128, dagger=(10, 10), dagger_lr=1e-3),
             "cae": dict(n_maps=10000, epochs=30, batch_size=128, lr=1e-3),
             "cae_lstm": dict(n_maps=10000, epochs=30, batch_size=128, lr=2e-3, hidden=128, dagger=(10, 10), dagger_lr=1e-3),
             "bagging_lstm": dict(n_maps=3000, epochs=20, batch_size=128, lr=2e-3, hidden=64, kernels=5, dagger=(10,),
-                                 dagger_lr=1e-3)},
+                                 dagger_lr=1e-3),
+            "mpnet": dict(preset="gpu")},
     "quick": {"online_lstm": dict(n_maps=12, epochs=2, batch_size=8, lr=3e-3, hidden=8, dagger=(1,), dagger_lr=1e-3),
               "cae": dict(n_maps=12, epochs=2, batch_size=8, lr=2e-3),
               "cae_lstm": dict(n_maps=12, epochs=2, batch_size=8, lr=3e-3, hidden=8, dagger=(1,), dagger_lr=1e-3),
-              "bagging_lstm": dict(n_maps=8, epochs=2, batch_size=8, lr=3e-3, hidden=8, kernels=2, dagger=(1,), dagger_lr=1e-3)},
+              "bagging_lstm": dict(n_maps=8, epochs=2, batch_size=8, lr=3e-3, hidden=8, kernels=2, dagger=(1,), dagger_lr=1e-3),
+              "mpnet": dict(tiny=True, n_maps=4, epochs=1)},
 }
 MAX_LEN = 160  # trajectory pad length on 64x64 maps (longer optimal paths are cut)
 STEP_FACTOR = 4.0  # rollout cap: 4 (H + W) steps
@@ -134,17 +139,22 @@ def _ship(src: Path, name: str) -> None:
     shutil.copytree(src, dst)
 
 
+def _fit_and_dagger(cfg, ds, t_data: float, name: str, p: dict, out: Path, ship: bool, progress: bool) -> dict:
+    """Fits ``cfg`` on ``ds`` in ``out/name``, then its DAgger rounds; ships the best model."""
+    rec = {"data_seconds": t_data, **_fit(cfg, ds, out / name, progress)}
+    best, rec["dagger"] = _dagger(cfg, ds, out / name, p, progress)
+    rec["train_seconds_total"] = rec["train_seconds"] + sum(r["train_seconds"] + r["data_seconds"] for r in rec["dagger"])
+    if ship:
+        _ship(best, name)
+    return rec
+
+
 def train_online_lstm(preset: dict, out: Path, *, ship=False, progress=True) -> dict:
     """Online LSTM on optimal trajectories of ``n_maps`` maps per family."""
     p = preset["online_lstm"]
     ds, t_data = _sequence_data(jax.random.fold_in(jax.random.key(TRAIN_SEED), 0), p["n_maps"], out / f"seq_0_{p['n_maps']}.npz")
     cfg = _config({"name": "online_lstm", "hidden": p["hidden"]}, p, 0, p["n_maps"])
-    rec = {"data_seconds": t_data, **_fit(cfg, ds, out / "online_lstm", progress)}
-    best, rec["dagger"] = _dagger(cfg, ds, out / "online_lstm", p, progress)
-    rec["train_seconds_total"] = rec["train_seconds"] + sum(r["train_seconds"] + r["data_seconds"] for r in rec["dagger"])
-    if ship:
-        _ship(best, "online_lstm")
-    return rec
+    return _fit_and_dagger(cfg, ds, t_data, "online_lstm", p, out, ship, progress)
 
 
 def train_cae(preset: dict, out: Path, *, ship=False, progress=True) -> dict:
@@ -212,12 +222,7 @@ def train_cae_lstm(preset: dict, out: Path, *, ship=False, progress=True) -> dic
     init = save_model(out / "cae_lstm_init", nnx.to_pure_dict(nnx.state(model, nnx.Param)), cfg)
     cfg = cfg.replace(schedule=dict(init_from=str(init)))
     ds, t_data = _sequence_data(jax.random.fold_in(jax.random.key(TRAIN_SEED), 0), p["n_maps"], out / f"seq_0_{p['n_maps']}.npz")
-    rec = {"data_seconds": t_data, **_fit(cfg, ds, out / "cae_lstm", progress)}
-    best, rec["dagger"] = _dagger(cfg, ds, out / "cae_lstm", p, progress)
-    rec["train_seconds_total"] = rec["train_seconds"] + sum(r["train_seconds"] + r["data_seconds"] for r in rec["dagger"])
-    if ship:
-        _ship(best, "cae_lstm")
-    return rec
+    return _fit_and_dagger(cfg, ds, t_data, "cae_lstm", p, out, ship, progress)
 
 
 def train_bagging_lstm(preset: dict, out: Path, *, ship=False, progress=True) -> dict:
@@ -245,19 +250,26 @@ def train_bagging_lstm(preset: dict, out: Path, *, ship=False, progress=True) ->
             "data_seconds": sum(r["data_seconds"] for r in recs)}
 
 
-def train_wpn(preset: dict, out: Path, *, ship=False, progress=True) -> dict:
-    """WPN / WPN-view (its global kernel is ``online_lstm``): added by the WPN part of issue #22."""
-    raise NotImplementedError("the WPN part of issue #22 is not in this script yet")
-
-
 def train_mpnet(preset: dict, out: Path, *, ship=False, progress=True) -> dict:
-    """MPNet: added by the MPNet part of issue #22."""
-    raise NotImplementedError("the MPNet part of issue #22 is not in this script yet")
+    """MPNet: :func:`pbjax.train.mpnet_data.train_shipped` (the shipped recipe) at the preset's
+    size, or a tiny run for ``--quick``."""
+    from pbjax.train import mpnet_data
+
+    p = preset["mpnet"]
+    t0 = time.perf_counter()
+    log = print if progress else (lambda *a, **k: None)
+    if p.get("tiny"):
+        _, hist = mpnet_data.train_mpnet(jax.random.key(mpnet_data.SHIPPED_SEED), out / "mpnet", n_maps=p["n_maps"],
+                                         val_maps=p["n_maps"], epochs=p["epochs"], log=log)
+    else:
+        hist = mpnet_data.train_shipped(out / "mpnet", preset=p["preset"], ship=ship, log=log)
+    return {"train_seconds": time.perf_counter() - t0, "history": hist if isinstance(hist, (dict, list)) else None}
 
 
 MODELS = {"online_lstm": train_online_lstm, "cae": train_cae, "cae_lstm": train_cae_lstm, "bagging_lstm": train_bagging_lstm,
-          "wpn": train_wpn, "mpnet": train_mpnet}
-PLANNERS = ("online_lstm", "cae_lstm", "bagging_lstm")
+          "mpnet": train_mpnet}
+#: WPN and WPN-view have no weights of their own: their global kernel is a shipped planner's.
+PLANNERS = ("online_lstm", "cae_lstm", "bagging_lstm", "wpn", "wpn_view", "mpnet", "mpnet_hybrid")
 
 
 def _score(planner, problems) -> dict:
@@ -296,8 +308,11 @@ def evaluate(planners=PLANNERS, *, n_eval: int = 1000, street: bool = True, stre
     out = {}
     for name in planners:
         opts = dict((options or {}).get(name, {}))
-        if quick:
-            opts = {"init_seeds": [0, 1]} if name == "bagging_lstm" else {"init_seed": 0}
+        if quick:  # untrained networks
+            if name in ("wpn", "wpn_view"):
+                opts = {"global_kernel": make("online_lstm", init_seed=0)}
+            else:
+                opts = {"init_seeds": [0, 1]} if name == "bagging_lstm" else {"init_seed": 0}
         p = make(name, **opts)
         out[name] = {s: _score(p, pr) for s, pr in sets.items()}
     return out

@@ -200,3 +200,21 @@ def test_a_continued_setup_trains_its_base_in_the_base_setups_folder(tmp_path, m
     assert calls == ["stage1", "28_gppn", "64_gppn"]
     rows = json.loads((tmp_path / "both" / "summary.json").read_text())
     assert [r["setup"] for r in rows] == ["64"] * 3 + ["28"] * 3
+
+
+@pytest.mark.slow
+def test_train_lstm_wpn_mpnet_quick(tmp_path, capsys):
+    """The issue #22 script end to end at its tiny preset: every model trains and every planner
+    is scored (untrained networks; the figures are not checked, the table and records are)."""
+    mod = _load("train_lstm_wpn_mpnet")
+    models = "online_lstm,cae,cae_lstm,bagging_lstm,mpnet"
+    assert mod.main(["--quick", "--no-progress", "--no-street", "--out", str(tmp_path), "--models", models]) == 0
+    out = capsys.readouterr().out
+    records = json.loads((tmp_path / "train_records.json").read_text())
+    assert list(records) == models.split(",") and all(r["wall_seconds"] > 0 for r in records.values())
+    res = json.loads((tmp_path / "eval.json").read_text())
+    assert list(res) == list(mod.PLANNERS)
+    for name, by in res.items():
+        assert by["64"]["n"] == 24 and 0.0 <= by["64"]["success"] <= 100.0 and f"| {name} | 64x64 | 24 |" in out
+    for name in ("wpn", "wpn_view", "mpnet_hybrid"):  # every solvable problem is solved, whatever the network
+        assert res[name]["64"]["success"] == 100.0
