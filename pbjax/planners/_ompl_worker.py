@@ -25,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import functools
+import gc
 import itertools
 import math
 import re
@@ -237,7 +238,13 @@ def _solve_one(spec: Spec, occ, start, goal, extent, seed: int) -> dict:
     if spec.ompl_class is None:
         out = _solve_python(spec, grid, start_f, goal_f, extent, seed)
     else:
-        out = _solve_ompl(spec, grid, start_f, goal_f, extent, seed)
+        collect = gc.isenabled()
+        gc.disable()  # a garbage collection freeing older objects mid-solve would read as negative solve memory
+        try:
+            out = _solve_ompl(spec, grid, start_f, goal_f, extent, seed)
+        finally:
+            if collect:
+                gc.enable()
     path = out["path"]
     out["goal_appended"] = False
     if out["exact"] and len(path) and not np.array_equal(path[-1], goal_f) and grid.segment_free(path[-1], goal_f):

@@ -85,7 +85,7 @@ def test_worker_module_imports_only_what_a_worker_solves_with():
     mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert {m.split(".")[0] for m in mods} <= {"__future__", "ctypes", "dataclasses", "functools", "itertools", "math", "re",
-                                               "time", "typing", "numpy", "ompl", "pbjax", "scipy"}, mods
+                                               "time", "typing", "numpy", "ompl", "pbjax", "scipy", "gc"}, mods
     assert {m for m in mods if m.startswith("pbjax")} == {"pbjax.planners._grid"}, mods
 
 

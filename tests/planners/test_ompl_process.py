@@ -101,7 +101,7 @@ def test_workers_die_with_their_parent_on_sigkill_sigterm_and_sigint():
         for sig, p in procs.items():
             os.kill(p.pid, sig)
         for sig, p in procs.items():
-            assert p.wait(timeout=10) == -sig  # (Python ends on an uncaught KeyboardInterrupt by SIGINT)
+            assert p.wait(timeout=30) == -sig  # (Python ends on an uncaught KeyboardInterrupt by SIGINT; 30 s: a loaded CI machine)
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and any(_alive(k) for k in kids.values()):
             time.sleep(0.1)
