@@ -162,6 +162,8 @@ QUICK_SETS_OF = {"II": ("64x64", "city"), "III": ("64x64",), "IV": ("28x28x28",)
 # --quick runs one planner of each kind (compiled grid search, exact distance field, batched JAX
 # sampling, OMPL) and plots two metrics: most of a small run's time is compiling
 QUICK_PLANNERS = {"II": ("astar", "dijkstra", "sprm", "rrt_connect"), "IV": ("astar", "dijkstra", "rrt_connect")}
+#: --quick's Table III: one planner of each kind (dense network, sequence network, waypoints)
+QUICK_LEARNED = ("vin", "gppn", "online_lstm", "wpn")
 QUICK_PLOTS = ("success", "path_deviation")
 OMPL_TIME_LIMIT_NOTE = "the adapter's default (mode first, per-planner collision-check budget, time_limit 10 s)"
 
@@ -174,7 +176,8 @@ _TIME_COLUMNS = ("time", "batch_time_s", "compile_s", "load_s", "amortised_time_
 
 def table_planners(table: str, quick: bool = False) -> tuple:
     """``(planner ids, {skipped id: why})`` of a table (``quick``: its --quick subset); Table III
-    asks the registry."""
+    asks the registry for the learned 2D planners with shipped weights (``--quick``: those of
+    :data:`QUICK_LEARNED`)."""
     from pbjax import planners as registry
 
     if quick and table in QUICK_PLANNERS:
@@ -194,6 +197,9 @@ def table_planners(table: str, quick: bool = False) -> tuple:
             registry.make(name)
         except FileNotFoundError as e:  # registered, but no trained weights ship
             skipped[name] = f"no shipped weights ({e})"
+            continue
+        if quick and name not in QUICK_LEARNED:
+            skipped[name] = "left out of --quick"
             continue
         ids.append(name)
     return tuple(ids), skipped
