@@ -401,3 +401,11 @@ def test_rt_trace_off_compiles_the_same_function(problems):
     assert rt_jax._rt_kernel.lower(*args, **kw, trace=False).as_text() == text
     assert rt_jax._rt_kernel.lower(*args, **kw, trace=True).as_text() != text  # the check can fail
     assert planners.make("rt").trace is False and planners.make("rt", trace=False) == planners.make("rt")
+
+
+def test_every_registered_planner_takes_the_trace_option():
+    """Every planner can record its search (#25): its factory takes ``trace``."""
+    import inspect
+
+    missing = [n for n in planners.names() if "trace" not in inspect.signature(planners.info(n).factory).parameters]
+    assert not missing, missing
