@@ -259,22 +259,26 @@ def _load(name: str, checkpoint, config, init_seed, movement):
     return load_model(name, checkpoint, config, init_seed, movement, train_hint="experiments/train_lstm_wpn_mpnet.py")
 
 
+def _single(name: str, checkpoint, config, init_seed, movement, **options) -> LSTMPlanner:
+    """The planner of one network ``name`` (shipped weights, a checkpoint or untrained)."""
+    model, net = _load(name, checkpoint, config, init_seed, movement)
+    return LSTMPlanner(name, model, net, **options)
+
+
 @register("online_lstm", family="learned", backend="jax", dims=(2,))
 def make_online_lstm(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=1024, movement=None,
                      avoid_visited=True, stuck_visits=5, trace=False):
     """PathBench's Online LSTM: a 2-layer LSTM over local features, one move per step."""
-    model, net = _load("online_lstm", checkpoint, config, init_seed, movement)
-    return LSTMPlanner("online_lstm", model, net, max_steps=max_steps, batch_size=batch_size, avoid_visited=avoid_visited,
-                       stuck_visits=stuck_visits, trace=trace)
+    return _single("online_lstm", checkpoint, config, init_seed, movement, max_steps=max_steps, batch_size=batch_size,
+                   avoid_visited=avoid_visited, stuck_visits=stuck_visits, trace=trace)
 
 
 @register("cae_lstm", family="learned", backend="jax", dims=(2,))
 def make_cae_lstm(checkpoint=None, config=None, init_seed=None, max_steps=None, batch_size=1024, movement=None,
                   avoid_visited=True, stuck_visits=5, trace=False):
     """PathBench's CAE-LSTM: the Online LSTM with a map autoencoder's code at every step."""
-    model, net = _load("cae_lstm", checkpoint, config, init_seed, movement)
-    return LSTMPlanner("cae_lstm", model, net, max_steps=max_steps, batch_size=batch_size, avoid_visited=avoid_visited,
-                       stuck_visits=stuck_visits, trace=trace)
+    return _single("cae_lstm", checkpoint, config, init_seed, movement, max_steps=max_steps, batch_size=batch_size,
+                   avoid_visited=avoid_visited, stuck_visits=stuck_visits, trace=trace)
 
 
 def _kernel_paths(folder: Path) -> list:
