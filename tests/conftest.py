@@ -18,6 +18,15 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
+# Compile at LLVM -O1 rather than XLA's default -O2: about 60 % of the suite's CPU time is
+# compiling small kernels that then run for milliseconds, and -O1 compiles them 2-5x faster
+# (the suite runs in about 80 % of the time). XLA builds the same HLO at either level: maps,
+# VIN / GPPN logits, eight planners' paths and their metrics on 16 house maps came out
+# bit-identical at both, apart from one sPRM path deviation in the last float32 bit. Set
+# PBJAX_TEST_XLA_OPT=default to test at the default level.
+if os.environ.get("PBJAX_TEST_XLA_OPT", "1") != "default" and "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
+
 import pytest  # noqa: E402
 
 from pbjax.data import data_dir  # noqa: E402
