@@ -83,8 +83,11 @@ def ref_metrics(occ, start, goal, path, plen, visited=None, movement=MOVINGAI):
     length = mv.path_cost(p)
     cost = ref_cost(p, movement)
     left = 0.0 if legal else float(np.linalg.norm(ref_reached(occ, p, start, grid, movement) - np.asarray(goal, float)))
-    opt = ref_optimal(occ, start, goal, movement)
-    dev = (cost - opt) / opt * 100 if legal and opt > 0 else (0.0 if legal else np.nan)
+    if legal:  # the optimum only enters the deviation of a successful run (Dijkstra is the costly part)
+        opt = ref_optimal(occ, start, goal, movement)
+        dev = (cost - opt) / opt * 100 if opt > 0 else 0.0
+    else:
+        dev = np.nan
     edt = ref_edt(occ)
     samples = []
     for a, b in zip(p[:-1], p[1:]):
@@ -126,9 +129,12 @@ def ref_metrics(occ, start, goal, path, plen, visited=None, movement=MOVINGAI):
 
 
 def _result(paths, visited=None, L=None):
-    """PlanResult from a list of waypoint lists (padded by repeating the last waypoint)."""
+    """PlanResult from a list of waypoint lists (padded by repeating the last waypoint).
+
+    The buffer holds at least 16 waypoints, as a planner's padded buffer would: the metrics cut
+    it to a power of two, so short paths of different lengths share compiled kernels."""
     nd = len(next(p for p in paths if len(p))[0])
-    L = L or max(2, max(len(p) for p in paths))
+    L = L or max(16, max(len(p) for p in paths))
     out = np.zeros((len(paths), L, nd), np.float32)
     for i, p in enumerate(paths):
         if len(p):
@@ -145,6 +151,11 @@ def _result(paths, visited=None, L=None):
 def _metrics(problems, result, **kw):
     out = metrics(problems, result, **kw)
     return {k: np.asarray(v) for k, v in out.items()}
+
+
+# the map shape of the hand-computed cases whose values do not depend on the map size: one
+# problem on an 8 x 8 map, so they share compiled metric kernels
+ROOM = (8, 8)
 
 
 def _corridor():
@@ -193,7 +204,7 @@ def test_l_shaped_path_hand_computed():
 
 
 def test_zigzag_path_hand_computed():
-    occ = np.zeros((6, 10), bool)
+    occ = np.zeros(ROOM, bool)  # open; nothing checked here depends on its size
     # alternating diagonals: (1,1)->(2,2)->(1,3)->(2,4)->(1,5), each turn 90 degrees
     path = [(1, 1), (2, 2), (1, 3), (2, 4), (1, 5)]
     p = make_problems(occ, np.array([1, 1]), np.array([1, 5]))
@@ -234,14 +245,14 @@ def test_path_through_wall_fails():
 
 
 def test_corner_cutting_rule():
-    occ = np.zeros((3, 3), bool)
+    occ = np.zeros(ROOM, bool)  # only the cells next to (0, 0) matter
     occ[0, 1] = True
     p = make_problems(occ, np.array([0, 0]), np.array([1, 1]))
     r = _result([[(0, 0), (1, 1)]])
     assert not _metrics(p, r)["success"][0]  # diagonal past a blocked orthogonal neighbour
     assert _metrics(p, r, movement=MovementModel(corner_cutting=True), optimal=[SQ2])["success"][0]
     # 4-connected: a diagonal is not a move at all
-    free = make_problems(np.zeros((3, 3), bool), np.array([0, 0]), np.array([1, 1]))
+    free = make_problems(np.zeros(ROOM, bool), np.array([0, 0]), np.array([1, 1]))
     assert not _metrics(free, r, movement=MovementModel(connectivity=4), optimal=[2.0])["success"][0]
 
 
@@ -250,7 +261,7 @@ PAPER = MovementModel(corner_cutting=True, unit_cost=True)  # the GPPN paper's m
 
 def test_unit_cost_hand_computed():
     """Under unit cost a path costs its number of moves and the optimum is the fewest moves."""
-    occ = np.zeros((5, 5), bool)
+    occ = np.zeros(ROOM, bool)  # open: the optima below do not depend on its size
     # (0,0) -> (1,1) -> (0,2): 2 moves, 2 sqrt 2 long; the optimum is 2 moves (and 2 cells long)
     vee = [(0, 0), (1, 1), (0, 2)]
     p = make_problems(occ, np.array([0, 0]), np.array([0, 2]))
@@ -358,7 +369,7 @@ def _empty(p):
 
 
 def test_wrong_start_or_goal_fails_and_continuous_goal_tolerance():
-    occ = np.zeros((6, 6), bool)
+    occ = np.zeros(ROOM, bool)  # open; nothing checked here depends on its size
     p = make_problems(occ, np.array([1, 1]), np.array([4, 4]))
     assert not _metrics(p, _result([[(1, 2), (2, 3), (3, 4), (4, 4)]]))["success"][0]  # wrong start
     cont = _result([[(1.0, 1.0), (2.5, 2.6), (3.7, 3.8)]])  # ends 0.36 from the goal: success
@@ -425,13 +436,10 @@ def _random_paths(rng, occ, n_paths, kind):
     return paths
 
 
-@pytest.mark.parametrize(
-    "nd,kind,movement",
-    [(2, "grid", MOVINGAI), (2, "cont", MOVINGAI), (2, "mixed", MOVINGAI), (3, "grid", MOVINGAI), (3, "cont", MOVINGAI),
-     (2, "grid", PAPER), (2, "mixed", PAPER)],
-)
-def test_random_paths_match_reference(nd, kind, movement):
-    """All-grid batches take the flat segment kernel, others the per-problem one: both checked."""
+def _random_batch(nd, kind, movement):
+    """24 random problems and paths of one kind (seeded by the kind), as ``(occupancy, starts,
+    goals, paths, visited)``: 24 problems on 12 x 12 maps like the shared-map test below, so
+    both compile the optimum, clearance and metric kernels once."""
     rng = np.random.default_rng(10 + nd + (kind == "cont") + 2 * (kind == "mixed"))
     shape = (12, 12) if nd == 2 else (6, 6, 6)
     n = 24
@@ -449,6 +457,18 @@ def test_random_paths_match_reference(nd, kind, movement):
         starts.append(s)
         goals.append(g)
     visited = rng.random((n,) + shape) < 0.3
+    return occ, starts, goals, paths, visited
+
+
+@pytest.mark.parametrize(
+    "nd,kind,movement",
+    [(2, "grid", MOVINGAI), (2, "cont", MOVINGAI), (2, "mixed", MOVINGAI), (3, "grid", MOVINGAI), (3, "cont", MOVINGAI),
+     (2, "grid", PAPER), (2, "mixed", PAPER)],
+)
+def test_random_paths_match_reference(nd, kind, movement):
+    """All-grid batches take the flat segment kernel, others the per-problem one: both checked."""
+    occ, starts, goals, paths, visited = _random_batch(nd, kind, movement)
+    n = len(paths)
     p = make_problems(occ, np.stack(starts), np.stack(goals))
     m = _metrics(p, _result(paths, visited=visited, L=16), movement=movement)
     for i in range(n):
@@ -486,7 +506,7 @@ def test_shared_maps_give_the_metrics_of_copied_maps(kind):
 
     rng = np.random.default_rng(31 + (kind == "mixed"))
     maps = rng.random((3, 12, 12)) < 0.2
-    n = 18
+    n = 24  # the batch size of the random-path tests above: the copied batch reuses their kernels
     index = rng.integers(0, 3, n).astype(np.int32)
     paths, starts, goals = [], [], []
     for i in range(n):
