@@ -313,20 +313,22 @@ _SHARDED = textwrap.dedent(
     p = _problems(n=20)
     placed = _place(p, _mesh())
     assert len(placed.occupancy.sharding.device_set) == 2
-    df = benchmark(["dijkstra"], p, key=5, chunk_size=10)
+    df = benchmark(["astar"], p, key=5, chunk_size=8)
     df.to_csv(sys.argv[1], index=False, float_format="%.17g")
     # a shared map table is replicated on both devices, the per-problem arrays are sharded
     from tests.eval.test_benchmark import _shared
     shared, _ = _shared()
     placed = _place(shared, _mesh())
     assert placed.maps.sharding.is_fully_replicated and len(placed.start.sharding.device_set) == 2
-    df = benchmark(["dijkstra"], shared, key=5, chunk_size=10)
+    df = benchmark(["astar"], shared, key=5, chunk_size=8)
     df.to_csv(sys.argv[2], index=False, float_format="%.17g")
     """
 )
 
 
 def test_sharded_two_devices_equals_one(tmp_path):
+    """The runner on two devices gives the rows of one device. A* in chunks of 8, as the tests
+    above: the single-device runs here reuse the module planner's compiled executables."""
     env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip(),
                JAX_PLATFORMS="cpu")
     root = Path(__file__).resolve().parents[2]
@@ -337,13 +339,13 @@ def test_sharded_two_devices_equals_one(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     sharded = pd.read_csv(csv, keep_default_na=True, dtype={"family": str, "map_name": str})
     assert jax.device_count() == 1
-    single = benchmark(["dijkstra"], _problems(n=20), key=5, chunk_size=10)
+    single = benchmark({"astar": ASTAR}, _problems(n=20), key=5, chunk_size=8)
     cols = ["problem", "success", "path_length", "distance_left", "path_deviation", "search_space",
             "obstacle_clearance", "smoothness", "optimal", "expansions", "path_waypoints"]
     pd.testing.assert_frame_equal(sharded[cols].reset_index(drop=True), single[cols].reset_index(drop=True),
                                   check_dtype=False, rtol=1e-6)
     shared = pd.read_csv(tmp_path / "shared.csv", keep_default_na=True, dtype={"family": str, "map_name": str})
-    single = benchmark(["dijkstra"], _shared()[1], key=5, chunk_size=10)
+    single = benchmark({"astar": ASTAR}, _shared()[1], key=5, chunk_size=8)
     pd.testing.assert_frame_equal(shared[cols].reset_index(drop=True), single[cols].reset_index(drop=True),
                                   check_dtype=False, rtol=1e-6)
 
