@@ -235,7 +235,9 @@ def test_timing_reaches_the_benchmark(dao, tmp_path, captured, capsys):
 
 def test_an_out_folder_of_another_run_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
     out = tmp_path / "res"
-    base = ["bench", "--families", "uniform", "--n", "2", "--shape", "16x16", "--quiet", "--no-plots", "--out", str(out)]
+    # uniform maps of the size and number the bench CLI test in test_reports generates: in a full
+    # run the generator's compile comes from the shared cache
+    base = ["bench", "--families", "uniform", "--n", "3", "--shape", "12x12", "--quiet", "--no-plots", "--out", str(out)]
     assert main(base + ["--planners", "dijkstra"]) == 0
     manifest = json.loads((out / "manifest.json").read_text())["config"]
     assert manifest["planners"] == ["dijkstra"]
@@ -246,7 +248,7 @@ def test_an_out_folder_of_another_run_is_refused_before_any_work(tmp_path, capsy
     monkeypatch.setattr(pbjax.eval, "benchmark", boom)
     monkeypatch.setattr(pbjax.eval, "generate_families", boom)
     for extra, said in [(["--planners", "astar"], "planners"), (["--planners", "dijkstra", "--trials", "2"], "trials"),
-                        (["--planners", "dijkstra", "--n", "3"], "n_per_family"),
+                        (["--planners", "dijkstra", "--n", "4"], "n_per_family"),
                         (["--planners", "dijkstra", "--option", "dijkstra.connectivity=4"], "planner_options")]:
         with pytest.raises(SystemExit) as e:
             main(base[:3] + base[5:] + extra if "--n" in extra else base + extra)

@@ -112,7 +112,7 @@ def test_plots_written(tmp_path):
         assert p.stat().st_size > 1000
     img = imread(tmp_path / "plots" / "bar_path_deviation.png")
     assert img.ndim == 3 and img.shape[0] > 100
-    occ = np.zeros((8, 8), bool)
+    occ = np.zeros((12, 12), bool)  # the size of the bench CLI test's maps: its picture's plan compiles once
     occ[2:6, 4] = True
     p = make_problems(occ, np.array([3, 1]), np.array([3, 7]))
     planner = ev.resolve_planners(["dijkstra"])[0][1]
@@ -168,13 +168,13 @@ def test_random_pairs_connected_and_dataset_analysis():
     # the 4 pairs on a map share its row of the map table
     assert p.num_maps == 3 and list(np.asarray(p.map_index)) == [0] * 4 + [1] * 4 + [2] * 4
     np.testing.assert_array_equal(occ_r, occ[np.repeat(np.arange(3), 4)])
+    want = [ref_optimal(occ_r[i], s[i], g[i]) for i in range(12)]
     for i in range(12):
         assert not occ_r[i][tuple(s[i])] and not occ_r[i][tuple(g[i])]
-        assert not np.array_equal(s[i], g[i]) and np.isfinite(ref_optimal(occ_r[i], s[i], g[i]))
+        assert not np.array_equal(s[i], g[i]) and np.isfinite(want[i])
     stats = ev.training_dataset_analysis(p)
     assert np.allclose(stats.obstacle_ratio, occ_r.reshape(12, -1).mean(1))
     assert np.allclose(stats.euclidean_distance, np.linalg.norm(g - s, axis=1))
-    want = [ref_optimal(occ_r[i], s[i], g[i]) for i in range(12)]
     assert np.allclose(stats.optimal_distance, want, rtol=1e-5)
     assert stats.solvable.all() and stats.astar_success.all()
     assert (stats.path_steps >= np.ceil(np.abs(g - s).max(axis=1))).all()
