@@ -43,6 +43,10 @@ JAX_CASES = [c for c in CASES if info(c.values[0]).backend == "jax"]
 # whole budget, a short clock
 OMPL_SOLVE = dict(time_limit=30.0, max_iterations=5000, workers=1)
 OMPL_FAIL = dict(time_limit=0.05, workers=1)
+# options of the JAX planners under test, where a default only sizes the work: MPNet pads every
+# batch to ``chunk`` problems (default 256) and replans all of them, so the contract's batches of
+# 2-3 problems ran (and compiled) 256-wide; a chunk of 4 still pads them, at 1/64 the work
+SIZE_OPTIONS = {"mpnet": dict(chunk=4), "mpnet_hybrid": dict(chunk=4)}
 # planners that are not reproducible for a fixed key (none: PRM and PRM* grow their roadmaps
 # in one thread since the adapter drives them itself, pbjax.planners.ompl's module docstring)
 NOT_REPRODUCIBLE: set = set()
@@ -124,7 +128,7 @@ def _planner(name, fail_budget=False):
     """The planner under test (one object per name: a learned planner compiles per object)."""
     if info(name).backend == "ompl":
         return _make(name, **(OMPL_FAIL if fail_budget else OMPL_SOLVE))
-    return _make(name)
+    return _make(name, **SIZE_OPTIONS.get(name, {}))
 
 
 @functools.lru_cache(None)
