@@ -21,6 +21,12 @@ def result(planner, small_problems):
     return planner.plan(jax.random.key(0), small_problems)
 
 
+@pytest.fixture(scope="module")
+def plain(small_problems):
+    """The same network without the trace, on the same batch (the same compiled rollout)."""
+    return make("online_lstm", init_seed=0).plan(jax.random.key(0), small_problems)
+
+
 def test_rollouts_stay_on_free_cells_and_make_legal_moves(planner, result, small_problems):
     occ = np.asarray(small_problems.occupancy)
     path, n = np.asarray(result.path), np.asarray(result.path_len)
@@ -46,14 +52,14 @@ def test_untrained_rollout_never_walks_into_walls_without_the_visit_rule(small_p
         assert ok, why
 
 
-def test_trace_shapes_and_one_compile_per_shape(planner, result, small_problems):
+def test_trace_shapes_and_one_compile_per_shape(planner, result, plain, small_problems):
     b, t = result.path.shape[:2]
     assert result.extras["trace_points"].shape == (b, t, 2) and result.extras["trace_points"].dtype == jnp.float32
     np.testing.assert_array_equal(result.extras["trace_len"], result.path_len)
     before = P._rollout._cache_size()
     planner.plan(jax.random.key(1), small_problems)
     assert P._rollout._cache_size() == before  # the same shape compiles once
-    assert "trace_points" not in make("online_lstm", init_seed=0).plan(jax.random.key(0), small_problems[:2]).extras
+    assert "trace_points" not in plain.extras
 
 
 def test_select_kernel_hand_case():
@@ -64,12 +70,12 @@ def test_select_kernel_hand_case():
     assert P.select_kernel(reached, length, left).tolist() == [1, 0, 1]
 
 
-def test_bagging_returns_the_best_kernels_rollout(small_problems):
+def test_bagging_returns_the_best_kernels_rollout(small_problems, plain):
     """Bagging against each kernel rolled out alone and chosen by hand (success by the
     independent path check, length from the path)."""
     seeds = (0, 1)
     bag = make("bagging_lstm", init_seeds=seeds, trace=True).plan(jax.random.key(0), small_problems)
-    singles = [make("online_lstm", init_seed=s).plan(jax.random.key(0), small_problems) for s in seeds]
+    singles = [plain if s == 0 else make("online_lstm", init_seed=s).plan(jax.random.key(0), small_problems) for s in seeds]
     occ = np.asarray(small_problems.occupancy)
     goal = np.asarray(small_problems.goal)
     for b in range(len(occ)):
@@ -94,9 +100,10 @@ def test_bad_options_name_the_argument():
     with pytest.raises(ValueError, match="stuck_visits"):
         make("online_lstm", init_seed=0, stuck_visits=1)
     with pytest.raises(ValueError, match="2D"):
-        from pbjax import maps
+        from pbjax import make_problems
 
-        make("online_lstm", init_seed=0).plan(jax.random.key(0), maps.generate("uniform", jax.random.key(0), 1, shape=(6, 6, 6)))
+        p3 = make_problems(np.zeros((1, 6, 6, 6), bool), np.zeros((1, 3), int), np.ones((1, 3), int))  # a 3D problem, no generator compile
+        make("online_lstm", init_seed=0).plan(jax.random.key(0), p3)
 
 
 @pytest.mark.parametrize("name", ["online_lstm", "cae_lstm", "bagging_lstm"])
