@@ -131,6 +131,7 @@ def test_hand_set_vin_plans_like_dijkstra():
     from pbjax.train.data import generate_dataset
     from pbjax.train.fit import loss_and_metrics
 
+    # 4 maps of each family at 24x24: the generator compiles tests/planners/test_sprm_jax.py shares
     ds = generate_dataset(jax.random.key(5), families=("uniform", "block", "house"), n_maps=4, shape=(24, 24), fields=("labels",))
     occ, goal = jnp.asarray(ds["occupancy"]), jnp.asarray(ds["goal"])
     logits = forward(_hand_set_vin(k=60), occ, goal)

@@ -77,14 +77,17 @@ def test_paths_legal_start_to_goal(which):
 
 
 def test_sprm_open_map_near_straight_line():
+    # the open map twice (two problems, two sample sets): the batch size of the walled maps
+    # below, so one compiled kernel serves both tests
     occ = np.zeros((N, N), bool)
-    p = pbjax.make_problems(occ, np.asarray([1, 1]), np.asarray([N - 2, N - 2]))
+    p = pbjax.make_problems(np.stack([occ, occ]), np.asarray([[1, 1]] * 2), np.asarray([[N - 2, N - 2]] * 2))
     res = _planner("sprm", **SPRM).plan(jax.random.key(0), p)
-    n = int(res.path_len[0])
     straight = math.hypot(N - 3, N - 3)
-    assert n >= 2 and continuous_path_is_legal(occ, np.asarray(res.path[0]), n, start=(1, 1), goal=(N - 2, N - 2))
-    # a roadmap path hops between samples (PRM* radius ~ 4 cells here): a few percent longer
-    assert straight <= path_cost(np.asarray(res.path[0]), n) <= 1.1 * straight
+    for i in range(2):
+        n = int(res.path_len[i])
+        assert n >= 2 and continuous_path_is_legal(occ, np.asarray(res.path[i]), n, start=(1, 1), goal=(N - 2, N - 2))
+        # a roadmap path hops between samples (PRM* radius ~ 4 cells here): a few percent longer
+        assert straight <= path_cost(np.asarray(res.path[i]), n) <= 1.1 * straight
 
 
 @pytest.mark.parametrize("nd", [2, 3])
@@ -227,8 +230,13 @@ def test_compiled_and_jax_kernels_agree():
         pytest.skip("the compiled sPRM kernel is not built (pip install -e . with a C++17 compiler)")
     from pbjax.maps.io.common import stack_problems
 
-    for fams, shape, n in [(("uniform", "block", "house"), (N, N), 8), (("uniform", "block"), (8, 8, 8), 4)]:
-        p = stack_problems([generate(f, jax.random.key(5), n, shape=shape) for f in fams])
+    # 2D: 24 problems (the shared block batch's size: its compiled kernel is reused), 16 of them
+    # the shared block maps, and 4 uniform and 4 house maps of the size tests/nets generates
+    # (one compiled generator each); 3D: 4 maps of each family
+    blocks = _block_problems()[:16]
+    for fams, shape, n in [(("uniform", blocks, "house"), (N, N), 4), (("uniform", "block"), (8, 8, 8), 4)]:
+        p = stack_problems([f if not isinstance(f, str) else generate(f, jax.random.key(5), n, shape=shape) for f in fams])
+        assert p.batch_size == (24 if len(shape) == 2 else 8)
         a = make("sprm", impl="jax", **SPRM).plan(jax.random.key(2), p)
         b = make("sprm", impl="compiled", **SPRM).plan(jax.random.key(2), p)
         np.testing.assert_array_equal(np.asarray(a.path_len), np.asarray(b.path_len))

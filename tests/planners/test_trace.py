@@ -124,7 +124,9 @@ def check_settle_order(occ, trace, d, src, unit=False, tol=1e-4, buckets=False):
 
 @pytest.fixture(scope="module")
 def problems():
-    return maps.generate("block", jax.random.key(7), 6, shape=(24, 24))
+    # 6 of a batch of 24: the batch size and shape tests/planners/test_sprm_jax.py generates, so
+    # one compiled generator serves both files
+    return maps.generate("block", jax.random.key(7), 24, shape=(24, 24))[:6]
 
 
 def _np(p, i):
