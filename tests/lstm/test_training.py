@@ -57,7 +57,8 @@ def test_cae_lstm_encoder_gets_no_gradient_when_frozen(seq_data):
         cfg = _cfg({"name": "cae_lstm", "hidden": 8, "head": 8, "cae_size": 16, "cae_channels": [4, 4], "cae_latent": 4,
                     "freeze_encoder": frozen}, 1)
         apply, params = pure_apply(build_model(cfg, jax.random.key(0)))
-        grads = jax.grad(lambda p: SequenceTask().terms(apply, cfg, p, batch)["loss_sum"])(params)
+        # one compiled gradient per setting (run eagerly, every op of the model compiled on its own)
+        grads = jax.jit(jax.grad(lambda p: SequenceTask().terms(apply, cfg, p, batch)["loss_sum"]))(params)
         enc = max(float(jnp.abs(g).max()) for g in jax.tree.leaves(grads["cae"]["enc"]))
         assert (enc == 0.0) == frozen
         assert max(float(jnp.abs(g).max()) for g in jax.tree.leaves(grads["cells"])) > 0.0
@@ -70,13 +71,16 @@ def test_tiny_cae_lstm_loss_falls(seq_data, tmp_path):
     assert r.history[-1]["train_loss"] < 0.9 * r.history[0]["train_loss"]
 
 
-def test_cae_reconstructs_better_than_the_mean_map(tmp_path):
+def test_cae_reconstructs_better_than_the_mean_map(small_problems, tmp_path):
     from pbjax import maps
     from pbjax.nets import load_network
     from pbjax.train.data import from_problems
 
-    train = maps.generate("block", jax.random.key(1), 96, shape=(16, 16))
-    held = maps.generate("block", jax.random.key(2), 32, shape=(16, 16)).occupancy
+    # 96 training and 32 held-out block maps, independent draws of the generator, made two at a
+    # time: the generator the small_problems fixture compiled (block, 2 maps, 16x16), not two more
+    pairs = [maps.generate("block", jax.random.fold_in(jax.random.key(1), i), 2, shape=(16, 16)) for i in range(64)]
+    train = maps.stack_problems(pairs[:48])
+    held = maps.stack_problems(pairs[48:]).occupancy
     cfg = TrainConfig(model={"name": "cae", "size": 16, "channels": [8, 16], "latent": 16}, data={"shape": [16, 16]},
                       schedule={"batch_size": 16, "epochs": 25, "val_metric": "loss"}, optim={"learning_rate": 1e-2})
     fit(cfg, from_problems(train, fields=()), tmp_path, progress=False, plot=False)
