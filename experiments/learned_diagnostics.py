@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     ap.add_argument("--k", default="", help="comma list of test-time iteration counts")
     ap.add_argument("--batch-size", type=int, default=32, help="maps per forward pass")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quick", action="store_true", help="tiny run: an untrained 16x16 model, 6 maps per family")
+    ap.add_argument("--quick", action="store_true", help="tiny run: an untrained 16x16 model, 16 maps per family")
     a = ap.parse_args(argv)
     try:
         ks = [int(x) for x in a.k.split(",") if x.strip()]
@@ -72,7 +72,8 @@ def main(argv=None) -> int:
         ap.error(f"--k: iteration counts must be >= 1, got {ks}")
     if a.quick:
         cfg = TrainConfig(model=config_class(a.planner)(k=4, channels=8, kernel=3), data=DataConfig(shape=(16, 16)))
-        model, n_maps = build_model(cfg, jax.random.key(a.seed)), 6
+        # 16 maps per family, as train_vin_gppn.py --quick holds out: the same generator compiles
+        model, n_maps = build_model(cfg, jax.random.key(a.seed)), 16
         src = "untrained (--quick)"
     else:
         src = Path(a.model_dir) if a.model_dir else shipped_weights(a.planner)

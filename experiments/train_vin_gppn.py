@@ -269,7 +269,7 @@ def train_setup(setup: str, model: str, a, configs: dict, root: Path, done: dict
         return done[(setup, model)]
     n_train = a.n_train or (CPU_TRAIN_MAPS[(setup, model)] if a.preset == "cpu" else 3000)
     if a.quick:
-        n_train = 40
+        n_train = 16  # as many as the held-out maps below: each family's maps compile their generator once
     cfg = configs[(setup, model)].replace(data=dict(families=FAMILIES, n_maps=n_train), schedule=dict(seed=a.seed))
     if a.quick:
         cfg = cfg.replace(data=dict(shape=(16, 16) if setup == "64" else (28, 28)), schedule=dict(epochs=2, batch_size=8),
@@ -322,7 +322,7 @@ def main(argv=None) -> int:
                     help="seconds of training for each model's final stage: sets its epochs by a timed probe of the "
                          "train step (instead of --epochs; the epochs chosen are printed and kept in its config)")
     ap.add_argument("--workdir", default="runs/train_vin_gppn")
-    ap.add_argument("--quick", action="store_true", help="tiny run: 16x16 / 28x28 maps, small models, 2 epochs, few maps")
+    ap.add_argument("--quick", action="store_true", help="tiny run: 16x16 / 28x28 maps, small models, 2 epochs, 16 maps per family")
     ap.add_argument("--ship", action="store_true", help="copy the best 64x64 models into pbjax/nets/weights/")
     ap.add_argument("--init-from", default=None,
                     help="start from this saved model instead of the CPU first stage, e.g. pbjax/nets/weights/vin to "
