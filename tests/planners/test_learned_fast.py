@@ -114,10 +114,8 @@ def test_infer_gives_the_training_forward_pass_logits(make):
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=tol)
 
 
-def _shipped_against_reference(name, n, maps=None):
+def _shipped_against_reference(name, problems):
     model, net, _ = load_network(learned.shipped_weights(name))
-    problems, _, _ = ev.generate_families(["uniform", "block", "house"], jax.random.key(7), n, shape=(64, 64))
-    problems = problems[:maps] if maps else problems
     occ, goal = problems.occupancy, problems.goal
     gd, st = nnx.split(model)
     old = jax.jit(lambda st, o, g: nnx.merge(gd, st)(o, g))
@@ -145,12 +143,22 @@ def _shipped_against_reference(name, n, maps=None):
     np.testing.assert_array_equal(np.asarray(res.extras["stop"]), np.asarray(stop))
 
 
+def _first_map():
+    """The map the default check has always used, the first of
+    ``generate_families(["uniform", "block", "house"], key(7), 1)``: generated alone (the
+    uniform batch of the first split key), without compiling the block and house generators
+    only to drop their maps."""
+    from pbjax.maps import generate
+
+    return generate("uniform", jax.random.split(jax.random.key(7), 3)[0], 1, shape=(64, 64))
+
+
 @pytest.mark.parametrize("name", ["vin", "gppn"])
 def test_shipped_planners_plan_as_before(name):
-    _shipped_against_reference(name, 1, maps=1)
+    _shipped_against_reference(name, _first_map())
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["vin", "gppn"])
 def test_shipped_planners_plan_as_before_on_more_maps(name):
-    _shipped_against_reference(name, 20)
+    _shipped_against_reference(name, ev.generate_families(["uniform", "block", "house"], jax.random.key(7), 20, shape=(64, 64))[0])
