@@ -205,8 +205,9 @@ def epochs_for_budget(cfg: TrainConfig, seconds: float, *, n_maps_total: int | N
         occ = jax.random.uniform(k_occ, (bs,) + tuple(data.shape)) < 0.2
         goal = jnp.zeros((bs, 2), jnp.int32)
         legal = legal_moves(occ, movement=cfg.movement)
-        batch = {"occupancy": occ, "goal": goal, "labels": legal & (jax.random.uniform(k_lab, legal.shape) < 0.3),
-                 "cost_to_go": jnp.zeros(occ.shape, jnp.float32)}
+        batch = {"occupancy": occ, "goal": goal, "labels": legal & (jax.random.uniform(k_lab, legal.shape) < 0.3)}
+        if cfg.model.deep_supervision():  # the arrays fit's batches hold, so fit reuses the probe's compiled steps
+            batch["cost_to_go"] = jnp.zeros(occ.shape, jnp.float32)
         params = init(jax.random.key(cfg.schedule.seed))
         opt_state = tx.init(params)
         weight = jnp.ones(bs, jnp.float32)
@@ -355,6 +356,9 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
     if resuming:
         state, meta, _ = ckpt.restore_state(manager, state)
+        # orbax restores committed arrays, for which the jitted steps compile again (a fresh
+        # state is uncommitted); through the host, a resumed run reuses the compiled steps
+        state = jax.tree.map(lambda x: jnp.asarray(jax.device_get(x)), state)
         # fields added since the checkpoint was made take their defaults, which keep the old behaviour
         if _saved_config(meta["config"]) != cfg:
             raise ValueError(f"{workdir}: its checkpoints were made with a different config; use a new workdir or resume=False")
