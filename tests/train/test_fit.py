@@ -21,6 +21,9 @@ def tiny(model="vin", *, epochs=10, **model_fields) -> TrainConfig:
                        schedule=ScheduleConfig(batch_size=3, epochs=epochs))
 
 
+DEEP = dict(kernel=3, deep_every=1, deep_speed=1.5)  # a GPPN under deep supervision: k=4 scored after steps 1, 2, 3 and 4
+
+
 def one_table(cfg: TrainConfig, to_dict=TrainConfig.to_dict) -> dict:
     """``cfg`` in the one-table form of older files (every field at the top level)."""
     d = to_dict(cfg)
@@ -155,7 +158,7 @@ def test_vin_init_reaches_the_initialisation():
 def test_deep_supervision_loss_by_hand(ds):
     # k=4, every step: the policies after steps 1, 2, 3 each scored within cost 1.5 * s of the
     # goal, beside the final one over every labelled cell
-    cfg = tiny("gppn", kernel=3, deep_every=1, deep_speed=1.5)
+    cfg = tiny("gppn", **DEEP)
     *_, tx, step, _ = _functions(_compile_key(cfg))
     _, params = model_fns(cfg, jax.random.key(3))
     batch = _gather(ds, np.arange(3), cost=True)
@@ -176,9 +179,11 @@ def test_deep_supervision_loss_by_hand(ds):
     assert float(want) > final["loss_sum"] / final["count"]
 
 
-@pytest.mark.parametrize("value_head", [False, True])
-def test_deep_supervision_trains_and_needs_cost_to_go(ds, tmp_path, value_head):
-    cfg = tiny("gppn", kernel=3, deep_every=2, value_head=value_head, epochs=4)
+# without the value head, the model of test_deep_supervision_loss_by_hand (its train step
+# compiles once for both); with it, scored every second step
+@pytest.mark.parametrize("kw", [DEEP, dict(kernel=3, deep_every=2, value_head=True)], ids=["every_step", "value_head"])
+def test_deep_supervision_trains_and_needs_cost_to_go(ds, tmp_path, kw):
+    cfg = tiny("gppn", **kw, epochs=4)
     r = fit(cfg, ds, tmp_path / "a", progress=False)
     loss = [h["train_loss"] for h in r.history]
     assert loss[-1] < 0.97 * loss[0], loss
@@ -314,8 +319,11 @@ def test_epochs_for_budget_by_hand_and_by_probe():
     # the default dataset size is n_maps per family: 2 x 50 maps, the same 100
     two = cfg.replace(data=dict(n_maps=50, families=("uniform", "block")))
     assert epochs_for_budget(two, 20.0, step_seconds=0.5, eval_seconds=0.1) == 5
-    # timed: a larger budget never buys fewer epochs (the probe is noisy, so only bounds)
-    small, big = epochs_for_budget(cfg, 1e-6, n_maps_total=100), epochs_for_budget(cfg, 1e4, n_maps_total=100)
+    # timed: a larger budget never buys fewer epochs (the probe is noisy, so only bounds). The
+    # probe runs the tiny VIN of the fits above (same model, optimiser and batch shape), so it
+    # times the train and eval steps they compiled instead of compiling its own
+    probe = tiny("vin").replace(data=dict(shape=(16, 16)))
+    small, big = epochs_for_budget(probe, 1e-6, n_maps_total=100), epochs_for_budget(probe, 1e4, n_maps_total=100)
     assert small == 1 and big > 10
     for bad in (0.0, -1.0, float("inf"), float("nan")):
         with pytest.raises(ValueError, match="seconds"):
