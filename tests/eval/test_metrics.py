@@ -438,8 +438,9 @@ def _random_paths(rng, occ, n_paths, kind):
 
 def _random_batch(nd, kind, movement):
     """24 random problems and paths of one kind (seeded by the kind), as ``(occupancy, starts,
-    goals, paths, visited)``: 24 problems on 12 x 12 maps like the shared-map test below, so
-    both compile the optimum, clearance and metric kernels once."""
+    goals, paths, visited)``, on 12 x 12 maps (2D) or 6 x 6 x 6 (3D). The shared-map test below
+    uses the same 2D batch size and map shape, so its copied batch reuses the optimum,
+    clearance and flat-kernel compiles of these."""
     rng = np.random.default_rng(10 + nd + (kind == "cont") + 2 * (kind == "mixed"))
     shape = (12, 12) if nd == 2 else (6, 6, 6)
     n = 24
