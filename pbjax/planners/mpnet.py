@@ -541,32 +541,17 @@ class MPNetPlanner:
         return {"trace_points": jnp.asarray(pts), "trace_len": jnp.asarray(tl), "trace_parent": jnp.asarray(par)}
 
 
-def _load(name, checkpoint, init_seed, config):
-    from pbjax.nets import NetworkConfig, build, load_network, model_dir
-    from pbjax.nets.mpnet import MPNetConfig
-    from pbjax.planners.learned import shipped_weights
+def _load(checkpoint, init_seed, config):
+    """``(model, NetworkConfig)``: both MPNet planners run the one ``mpnet`` network."""
+    from pbjax.planners.learned import load_model
 
-    if checkpoint is None and init_seed is None:
-        checkpoint = shipped_weights("mpnet")
-        if not (checkpoint / "config.json").is_file():
-            raise FileNotFoundError(f"planner {name!r}: no pretrained weights in {str(checkpoint)!r}; train a model "
-                                    "(pbjax.train.mpnet_data.train_mpnet) and pass checkpoint=FOLDER, or init_seed=0 for an untrained network")
-    if checkpoint is not None:
-        path = model_dir(checkpoint)
-        model, net, _ = load_network(path)
-        if net.model.name != "mpnet":
-            raise ValueError(f"checkpoint: {str(path)!r} holds a {net.model.name!r} model, not 'mpnet'")
-        return model, net
-    cfg = MPNetConfig() if config is None else config
-    if not isinstance(cfg, MPNetConfig):
-        raise TypeError(f"config: expected a pbjax.nets.mpnet.MPNetConfig, got {cfg!r}")
-    return build(cfg, jax.random.key(int(init_seed))), NetworkConfig(cfg)
+    return load_model("mpnet", checkpoint, config, init_seed, train_hint="pbjax.train.mpnet_data.train_mpnet")
 
 
 def _factory(name, hybrid):
     def factory(checkpoint=None, init_seed=None, config=None, steps_factor=0.25, replan_factor=0.125, replan_rounds=20,
                 replan_slots=4, patience=None, n_points=None, dropout=None, chunk=256, trace=False):
-        model, net = _load(name, checkpoint, init_seed, config)
+        model, net = _load(checkpoint, init_seed, config)
         return MPNetPlanner(name, model, net, hybrid=hybrid, steps_factor=steps_factor, replan_factor=replan_factor,
                             replan_rounds=replan_rounds, replan_slots=replan_slots, patience=patience, n_points=n_points, dropout=dropout,
                             chunk=chunk, trace=trace)
