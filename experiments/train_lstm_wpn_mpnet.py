@@ -35,7 +35,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from pbjax.planners.learned import shipped_weights
+from pbjax.planners.learned import ship_weights
 
 FAMILIES = ("uniform", "block", "house")
 TRAIN_SEED = 22  # training maps: fold_in(key(TRAIN_SEED), model offset)
@@ -133,10 +133,7 @@ def _dagger(cfg, ds, workdir: Path, p: dict, progress) -> tuple[Path, list]:
 
 
 def _ship(src: Path, name: str) -> None:
-    dst = shipped_weights(name)
-    if dst.exists():
-        shutil.rmtree(dst)
-    shutil.copytree(src, dst)
+    ship_weights(name, lambda d: shutil.copytree(src, d))
 
 
 def _fit_and_dagger(cfg, ds, t_data: float, name: str, p: dict, out: Path, ship: bool, progress: bool) -> dict:
@@ -238,13 +235,13 @@ def train_bagging_lstm(preset: dict, out: Path, *, ship=False, progress=True) ->
         rec["train_seconds_total"] = rec["train_seconds"] + sum(r["train_seconds"] + r["data_seconds"] for r in rec["dagger"])
         recs.append(rec)
     if ship:
-        dst = shipped_weights("bagging_lstm")
-        if dst.exists():
-            shutil.rmtree(dst)
-        dst.mkdir(parents=True)
-        for k in range(p["kernels"]):
-            shutil.copytree(recs[k]["best"], dst / f"k{k}")
-        (dst / "kernels.json").write_text(json.dumps({"kernels": [f"k{k}" for k in range(p["kernels"])]}, indent=1))
+        def fill(dst: Path) -> None:
+            dst.mkdir(parents=True)
+            for k in range(p["kernels"]):
+                shutil.copytree(recs[k]["best"], dst / f"k{k}")
+            (dst / "kernels.json").write_text(json.dumps({"kernels": [f"k{k}" for k in range(p["kernels"])]}, indent=1))
+
+        ship_weights("bagging_lstm", fill)
     return {"kernels": recs, "train_seconds": sum(r["train_seconds"] for r in recs),
             "train_seconds_total": sum(r["train_seconds_total"] for r in recs),
             "data_seconds": sum(r["data_seconds"] for r in recs)}

@@ -44,7 +44,7 @@ import jax
 
 from pbjax.moves import MovementModel
 from pbjax.nets import GPPNConfig, VINConfig
-from pbjax.planners.learned import LearnedPlanner, shipped_weights
+from pbjax.planners.learned import LearnedPlanner, ship_weights
 from pbjax.train import (DataConfig, OptimConfig, ScheduleConfig, TrainConfig, epochs_for_budget, generate_dataset, load_model,
                          rollout_metrics, train_and_evaluate)
 
@@ -358,12 +358,14 @@ def main(argv=None) -> int:
                              "test_accuracy": out["test"].get("accuracy", float("nan"))})
             (wd / "heldout.json").write_text(json.dumps([r for r in rows if r["setup"] == setup and r["model"] == model], indent=1))
             if a.ship and setup == "64":
-                dst = shipped_weights(model)
-                if dst.exists():
-                    shutil.rmtree(dst)
-                # orbax's commit marker names the training machine's checkpoint path; loading does not need it
-                shutil.copytree(wd / "best", dst, ignore=shutil.ignore_patterns("commit_success.txt"))
-                portable_config(dst / "config.json", heldout=[r for r in rows if r["setup"] == setup and r["model"] == model], init=init_blob)
+                held = [r for r in rows if r["setup"] == setup and r["model"] == model]
+
+                def fill(d, wd=wd, held=held):
+                    # orbax's commit marker names the training machine's checkpoint path; loading does not need it
+                    shutil.copytree(wd / "best", d, ignore=shutil.ignore_patterns("commit_success.txt"))
+                    portable_config(d / "config.json", heldout=held, init=init_blob)
+
+                dst = ship_weights(model, fill)
                 print(f"shipped {wd / 'best'} -> {dst}")
     print(f"\nheld-out rollouts ({rows[0]['n'] if rows else 0} maps per family), total time {time.perf_counter() - t_all:.0f} s")
     print("(success / optimal: one rollout per map from its start; all succ / all opt: from every free cell)")

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from functools import partial
 from pathlib import Path
-from typing import Mapping
+from typing import Callable, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -30,7 +30,7 @@ from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems
 
-__all__ = ["LearnedPlanner", "rollout", "shipped_weights", "load_model", "STOP_GOAL", "STOP_LOOP", "STOP_CAP", "STOP_STUCK"]
+__all__ = ["LearnedPlanner", "rollout", "shipped_weights", "ship_weights", "load_model", "STOP_GOAL", "STOP_LOOP", "STOP_CAP", "STOP_STUCK"]
 
 STOP_GOAL, STOP_LOOP, STOP_CAP, STOP_STUCK = 1, 2, 3, 4
 _WEIGHTS = Path(__file__).resolve().parents[1] / "nets" / "weights"
@@ -39,6 +39,29 @@ _WEIGHTS = Path(__file__).resolve().parents[1] / "nets" / "weights"
 def shipped_weights(name: str) -> Path:
     """Folder of the pretrained weights shipped for planner ``name`` (may not exist)."""
     return _WEIGHTS / name
+
+
+def ship_weights(name: str, fill: Callable[[Path], object]) -> Path:
+    """Replaces the weights shipped for ``name`` with the folder ``fill(path)`` writes at
+    ``path`` (which does not exist yet), e.g. ``lambda d: shutil.copytree(best, d)``.
+
+    The folder is written beside the shipped one and swapped in only once ``fill`` returns, so
+    a failed or interrupted copy leaves the old weights in place. Returns the shipped folder.
+    """
+    import shutil
+
+    dest = shipped_weights(name)
+    staged, old = dest.with_name(dest.name + ".new"), dest.with_name(dest.name + ".old")
+    for d in (staged, old):
+        shutil.rmtree(d, ignore_errors=True)
+    fill(staged)
+    if not staged.is_dir():
+        raise FileNotFoundError(f"fill: wrote no folder at {str(staged)!r}")
+    if dest.exists():
+        dest.rename(old)
+    staged.rename(dest)
+    shutil.rmtree(old, ignore_errors=True)
+    return dest
 
 
 @partial(jax.jit, static_argnames=("max_steps", "movement"))

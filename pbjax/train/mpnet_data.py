@@ -153,13 +153,11 @@ def train_shipped(out_dir, *, preset: str = "cpu", ship: bool = False, log=print
     replaces ``pbjax/nets/weights/mpnet/`` (what ``make("mpnet")`` loads) with it."""
     import shutil
 
-    from pbjax.planners.learned import shipped_weights
+    from pbjax.planners.learned import ship_weights
 
     _, hist = train_mpnet(jax.random.key(SHIPPED_SEED), out_dir, config=shipped_config(), preset=preset, log=log)
     if ship:
-        dest = shipped_weights("mpnet")
-        shutil.rmtree(dest, ignore_errors=True)
-        shutil.copytree(Path(out_dir), dest)
+        dest = ship_weights("mpnet", lambda d: shutil.copytree(Path(out_dir), d))
         log(f"mpnet: shipped {str(dest)!r}")
     return hist
 

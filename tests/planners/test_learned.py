@@ -171,3 +171,30 @@ def test_shipped_weights_name_no_path_of_the_training_machine():
         root = Path(shipped_weights(name))
         assert not list(root.rglob("commit_success.txt")), name
         assert TrainConfig.from_dict(json.loads((root / "config.json").read_text())["config"]).schedule.init_from == ""
+
+
+def test_ship_weights_swaps_the_folder_in_only_when_it_is_complete(tmp_path, monkeypatch):
+    monkeypatch.setattr(learned, "_WEIGHTS", tmp_path)
+    old = tmp_path / "vin"
+    old.mkdir()
+    (old / "config.json").write_text("old")
+
+    def broken(d):
+        d.mkdir()
+        (d / "config.json").write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        learned.ship_weights("vin", broken)
+    assert (old / "config.json").read_text() == "old"  # the shipped weights are untouched
+
+    def good(d):
+        d.mkdir()
+        (d / "config.json").write_text("new")
+
+    assert learned.ship_weights("vin", good) == old
+    assert (old / "config.json").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["vin"]  # no staged or old copy left
+    with pytest.raises(FileNotFoundError, match="fill: wrote no folder"):
+        learned.ship_weights("vin", lambda d: None)
+    assert (old / "config.json").read_text() == "new"
