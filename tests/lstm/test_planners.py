@@ -73,7 +73,7 @@ def test_select_kernel_hand_case():
 def test_bagging_returns_the_best_kernels_rollout(small_problems, plain):
     """Bagging against each kernel rolled out alone and chosen by hand (success by the
     independent path check, length from the path)."""
-    seeds = (0, 1)
+    seeds = (0, 1, 2)
     bag = make("bagging_lstm", init_seeds=seeds, trace=True).plan(jax.random.key(0), small_problems)
     singles = [plain if s == 0 else make("online_lstm", init_seed=s).plan(jax.random.key(0), small_problems) for s in seeds]
     occ = np.asarray(small_problems.occupancy)
