@@ -137,9 +137,11 @@ def _ship(src: Path, name: str) -> None:
 
 
 def _fit_and_dagger(cfg, ds, t_data: float, name: str, p: dict, out: Path, ship: bool, progress: bool) -> dict:
-    """Fits ``cfg`` on ``ds`` in ``out/name``, then its DAgger rounds; ships the best model."""
+    """Fits ``cfg`` on ``ds`` in ``out/name``, then its DAgger rounds; with ``ship``, ships the
+    best model as planner ``name``. The record's ``best`` is that model's folder."""
     rec = {"data_seconds": t_data, **_fit(cfg, ds, out / name, progress)}
     best, rec["dagger"] = _dagger(cfg, ds, out / name, p, progress)
+    rec["best"] = str(best)
     rec["train_seconds_total"] = rec["train_seconds"] + sum(r["train_seconds"] + r["data_seconds"] for r in rec["dagger"])
     if ship:
         _ship(best, name)
@@ -229,11 +231,7 @@ def train_bagging_lstm(preset: dict, out: Path, *, ship=False, progress=True) ->
     for k in range(p["kernels"]):
         ds, t_data = _sequence_data(jax.random.fold_in(jax.random.key(TRAIN_SEED), 100 + k), p["n_maps"])
         cfg = _config({"name": "online_lstm", "hidden": p["hidden"]}, p, 100 + k, p["n_maps"])
-        rec = {"data_seconds": t_data, **_fit(cfg, ds, out / "bagging_lstm" / f"k{k}", progress)}
-        best, rec["dagger"] = _dagger(cfg, ds, out / "bagging_lstm" / f"k{k}", p, progress)
-        rec["best"] = str(best)
-        rec["train_seconds_total"] = rec["train_seconds"] + sum(r["train_seconds"] + r["data_seconds"] for r in rec["dagger"])
-        recs.append(rec)
+        recs.append(_fit_and_dagger(cfg, ds, t_data, f"bagging_lstm/k{k}", p, out, False, progress))  # shipped together below
     if ship:
         def fill(dst: Path) -> None:
             dst.mkdir(parents=True)
