@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import orbax.checkpoint as ocp
 from flax import nnx
 
@@ -77,7 +78,9 @@ def _restore_one(manager: ocp.CheckpointManager, abstract, step: int) -> tuple[d
         raise CheckpointError(manager.directory, describe(e, folder), step) from None
     if not isinstance(out.meta, dict):
         raise CheckpointError(manager.directory, f"meta/metadata holds {type(out.meta).__name__}, not a JSON object", step)
-    return out.state, out.meta
+    # orbax gives committed arrays, for which jitted functions compile again (a fresh state is
+    # uncommitted): through the host once, a resumed run reuses the steps it compiled
+    return jax.tree.map(jnp.asarray, jax.device_get(out.state)), out.meta
 
 
 def _set_aside(directory: Path, step: int) -> Path:

@@ -356,9 +356,6 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
     if resuming:
         state, meta, _ = ckpt.restore_state(manager, state)
-        # orbax restores committed arrays, for which the jitted steps compile again (a fresh
-        # state is uncommitted); through the host, a resumed run reuses the compiled steps
-        state = jax.tree.map(lambda x: jnp.asarray(jax.device_get(x)), state)
         # fields added since the checkpoint was made take their defaults, which keep the old behaviour
         if _saved_config(meta["config"]) != cfg:
             raise ValueError(f"{workdir}: its checkpoints were made with a different config; use a new workdir or resume=False")

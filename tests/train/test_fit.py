@@ -197,7 +197,10 @@ def test_resume_equals_uninterrupted(ds, tmp_path):
     full = fit(cfg, ds, tmp_path / "a", max_steps=6, progress=False, plot=False)  # into epoch 2
     part = fit(cfg, ds, tmp_path / "b", max_steps=2, progress=False, plot=False)  # stops mid epoch 1
     assert part.step == 2 and not part.finished and part.history == []
+    step = _functions(_compile_key(cfg))[3]
+    compiled = step._cache_size()
     rest = fit(cfg, ds, tmp_path / "b", max_steps=6, progress=False, plot=False)
+    assert step._cache_size() == compiled  # the restored state reuses the compiled train step
     assert rest.step == 6 and len(rest.history) == 1
     assert _eq(rest.params, full.params) and _eq(rest.best_params, full.best_params)
     strip = lambda h: [{k: v for k, v in e.items() if k != "seconds"} for e in h]  # noqa: E731
