@@ -79,6 +79,7 @@ from pbjax.types import PlanResult, Problems
 __all__ = ["WPNPlanner", "WPNViewPlanner", "DEFAULT_GLOBAL_KERNEL", "default_global_kernel", "rollout_waypoints"]
 
 _SEGMENT_BYTES = 48 << 20  # memory of one chunk of segments' A* results (paths, visited, trace)
+_WALK_STEPS = 16  # WPN-view: steps per call of the walk before the finished walks are retired
 
 
 #: the global kernel ``make("wpn")`` uses (see ``docs/learned-planners.md`` §6 for the measurements
@@ -558,36 +559,50 @@ def make_wpn(global_kernel=None, global_options=None, every=8, max_rounds=3, mov
 # WPN-view
 
 
-def _rays(shape):
-    """``(dirs int32[8, 2], steps int32[T])``: the ray directions and the steps along them."""
-    from pbjax.grid.rays import ray_directions
+def view_rays(view: int, reach: int) -> np.ndarray:
+    """The WPN-view sensor's rays: ``int32[8 view, reach, 2]`` cell offsets from the agent.
 
-    return jnp.asarray(ray_directions(2), jnp.int32), jnp.arange(1, max(shape) + 1, dtype=jnp.int32)
+    Ray ``k`` points at the ``k``-th cell ``d`` of the square ring at Chebyshev distance
+    ``view`` (``8 view`` cells, clockwise from ``(-view, -view)``); its ``s``-th cell is
+    ``s d / view`` rounded half away from zero, one cell per Chebyshev ring, so each ray is an
+    8-connected digital line. ``view=1`` gives the 8 rays of :func:`pbjax.grid.rays.ray_directions`;
+    with ``view >= reach`` every cell within Chebyshev distance ``reach`` lies on a ray (the
+    rays of two neighbouring ring cells meet every inner ring in the same or adjacent cells).
+    """
+    v = int(view)
+    ring = ([(-v, c) for c in range(-v, v)] + [(r, v) for r in range(-v, v)]
+            + [(v, c) for c in range(v, -v, -1)] + [(r, -v) for r in range(v, -v, -1)])
+    d = np.asarray(ring, np.int64)[:, None, :]
+    s = np.arange(1, int(reach) + 1, dtype=np.int64)[None, :, None]
+    return (np.sign(d) * ((2 * s * np.abs(d) + v) // (2 * v))).astype(np.int32)
 
 
-def _sense(true, known, seen, pos, *, record_seen: bool):
+def _sense(true, known, seen, pos, rays, *, record_seen: bool):
     """What the rays from ``pos`` see: ``(known, seen, ends, ends_in)``.
 
-    Only the cells along the 8 rays up to the first blocked one (or the edge) are read from
-    ``true``; the first blocked cells (``ends: int32[n, 8, 2]``, ``ends_in`` where inside the
-    map) are marked in ``known``, and with ``record_seen`` every ray cell in ``seen``.
+    Only the cells along the rays (``rays``: :func:`view_rays`) up to the first blocked one
+    (or the edge) are read from ``true``; the first blocked cells (``ends: int32[n, R, 2]``,
+    ``ends_in`` where a ray met one inside the map) are marked in ``known``, and with
+    ``record_seen`` every cell the rays reach in ``seen``.
     """
     n = true.shape[0]
     shape = true.shape[1:]
-    dirs, steps = _rays(shape)
+    rays = jnp.asarray(rays)
+    reach = rays.shape[1]
     rows = jnp.arange(n)
-    cells = pos[:, None, None, :] + steps[None, None, :, None] * dirs[None, :, None, :]  # [n, 8, T, 2]
+    cells = pos[:, None, None, :] + rays[None]  # [n, R, S, 2]
     hw = jnp.asarray(shape, jnp.int32)
     inb = jnp.all((cells >= 0) & (cells < hw), -1)
     cl = jnp.clip(cells, 0, hw - 1)
     blk = ~inb | true[rows[:, None, None], cl[..., 0], cl[..., 1]]
-    first = jnp.argmax(blk, -1)  # every ray ends at a blocked cell or the edge within T steps
-    ends = pos[:, None, :] + (first[..., None] + 1) * dirs[None]
-    ends_in = jnp.all((ends >= 0) & (ends < hw), -1)
+    hit = jnp.any(blk, -1)  # a ray shorter than the map may end on a free cell
+    first = jnp.where(hit, jnp.argmax(blk, -1), reach - 1)
+    ends = jnp.take_along_axis(cells, first[..., None, None], 2)[:, :, 0]
+    ends_in = hit & jnp.all((ends >= 0) & (ends < hw), -1)
     r = jnp.where(ends_in, rows[:, None], n)  # out-of-map ends are dropped
     known = known.at[r, ends[..., 0], ends[..., 1]].set(True, mode="drop")
     if record_seen:
-        ok = inb & (steps[None, None, :] <= first[..., None] + 1)
+        ok = inb & (jnp.arange(reach)[None, None, :] <= first[..., None])
         rr = jnp.where(ok, rows[:, None, None], n)
         seen = seen.at[rr, cells[..., 0], cells[..., 1]].set(True, mode="drop")
         seen = seen.at[rows, pos[:, 0], pos[:, 1]].set(True)
@@ -595,19 +610,19 @@ def _sense(true, known, seen, pos, *, record_seen: bool):
 
 
 @partial(jax.jit, static_argnames=("record_seen",))
-def _sense_jit(true, known, seen, pos, *, record_seen: bool):
-    known, seen, _, _ = _sense(true, known, seen, pos, record_seen=record_seen)
+def _sense_jit(true, known, seen, pos, rays, *, record_seen: bool):
+    known, seen, _, _ = _sense(true, known, seen, pos, rays, record_seen=record_seen)
     return known, seen
 
 
-@partial(jax.jit, static_argnames=("record_seen",))
-def _follow(true, known, seen, plan, plan_len, walked, wlen, *, record_seen: bool):
-    """Walks every plan one move per step, looking along the rays at every cell, until the goal,
-    a newly seen blocked cell on the rest of the plan (status 2: replan) or a full ``walked``
-    buffer (status 3). ``true`` is read only through :func:`_sense`.
+@partial(jax.jit, static_argnames=("steps", "record_seen"))
+def _follow(true, known, seen, plan, plan_len, at, walked, wlen, rays, *, steps: int, record_seen: bool):
+    """Walks every plan from its index ``at`` one move per step, looking along the rays at every
+    cell, for at most ``steps`` steps or until the goal (status 1), a newly seen blocked cell on
+    the rest of the plan (status 2: replan) or a full ``walked`` buffer (status 3); status 0:
+    still walking. ``true`` is read only through :func:`_sense`.
 
-    Returns ``(known, seen, walked, wlen, status, i)``; status 1 = at the goal; ``i`` the plan
-    index each walk stopped at.
+    Returns ``(known, seen, walked, wlen, status, at)``, ``at`` the plan index each walk is at.
     """
     n, L = plan.shape[:2]
     h, w = true.shape[1:]
@@ -621,12 +636,12 @@ def _follow(true, known, seen, plan, plan_len, walked, wlen, *, record_seen: boo
         mask = mask.at[rr, a[..., 0], b[..., 1]].set(True, mode="drop")
 
     def cond(c):
-        return jnp.any(c[-1] == 0)
+        return jnp.any(c[-1] == 0) & (c[0] < steps)
 
     def body(c):
-        i, known, seen, walked, wlen, status = c
+        t, i, known, seen, walked, wlen, status = c
         pos = plan[rows, i]
-        known, seen, ends, ends_in = _sense(true, known, seen, pos, record_seen=record_seen)
+        known, seen, ends, ends_in = _sense(true, known, seen, pos, rays, record_seen=record_seen)
         hit = jnp.any(ends_in & mask[rows[:, None], jnp.clip(ends[..., 0], 0, h - 1), jnp.clip(ends[..., 1], 0, w - 1)], -1)
         now = jnp.where(i >= plan_len - 1, 1, jnp.where(hit, 2, jnp.where(wlen >= walked.shape[1], 3, 0)))
         status = jnp.where(status == 0, now, status)
@@ -634,11 +649,11 @@ def _follow(true, known, seen, plan, plan_len, walked, wlen, *, record_seen: boo
         i2 = i + move.astype(i.dtype)
         dst = jnp.where(move, wlen, walked.shape[1])
         walked = walked.at[rows, dst].set(plan[rows, i2], mode="drop")
-        return i2, known, seen, walked, wlen + move.astype(wlen.dtype), status
+        return t + 1, i2, known, seen, walked, wlen + move.astype(wlen.dtype), status
 
     status0 = jnp.where(plan_len > 0, 0, 2).astype(jnp.int32)
-    c0 = (jnp.zeros(n, jnp.int32), known, seen, walked, wlen, status0)
-    i, known, seen, walked, wlen, status = jax.lax.while_loop(cond, body, c0)
+    c0 = (jnp.int32(0), at, known, seen, walked, wlen, status0)
+    _, i, known, seen, walked, wlen, status = jax.lax.while_loop(cond, body, c0)
     return known, seen, walked, wlen, status, i
 
 
@@ -655,7 +670,13 @@ class WPNViewPlanner:
     """
 
     def __init__(self, name="wpn_view", global_kernel=None, global_options=None, every=8, max_rounds=3,
-                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=4):
+                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=None, view=16, reach=32):
+        if isinstance(view, bool) or not isinstance(view, (int, np.integer)) or view < 1:
+            raise ValueError(f"view: must be an integer >= 1 (8 view rays), got {view!r}")
+        if reach is not None and (isinstance(reach, bool) or not isinstance(reach, (int, np.integer)) or reach < 1):
+            raise ValueError(f"reach: must be an integer >= 1 (cells along each ray) or None, got {reach!r}")
+        self.view = int(view)
+        self.reach = None if reach is None else int(reach)
         if global_every is not None and (isinstance(global_every, bool) or not isinstance(global_every, (int, np.integer))
                                          or global_every < 1):
             raise ValueError(f"global_every: must be an integer >= 1 or None, got {global_every!r}")
@@ -674,26 +695,35 @@ class WPNViewPlanner:
         return (f"{type(self).__name__}({self.name!r}, global_kernel={self.global_name!r}, every={self.inner.every}, "
                 f"max_replans={self.max_replans}, movement={self.movement!r})")
 
-    @staticmethod
-    def _reuse(idx, pos, known, prev_wp, prev_n, prev_idx, stopped_at):
-        """Candidates for a round without the global kernel: the agent's cell, then the previous
-        round's waypoints beyond where the walk stopped that are not seen blocked (the goal last)."""
-        width = prev_wp.shape[1]
-        cand = np.zeros((len(idx), width, 2), np.int32)
-        count = np.zeros(len(idx), np.int32)
-        for k, i in enumerate(idx):
-            n = int(prev_n[i])
-            wps = prev_wp[i, :n]
-            ahead = prev_idx[i, :n] > stopped_at[i]
-            ahead &= ~known[i, wps[:, 0], wps[:, 1]]
-            ahead[n - 1] = True  # the goal
-            pts = np.concatenate([pos[k : k + 1], wps[ahead]])
-            if np.array_equal(pts[0], pts[-1]):
-                pts = pts[:1]
-            cand[k, : len(pts)] = pts
-            cand[k, len(pts) :] = pts[-1]
-            count[k] = len(pts)
-        return cand, count
+    def _walk(self, true, known, seen, walked, wlen, act, plan, plen, rays, b):
+        """Walks the plans of the problems ``act`` (updating the host arrays in place) in calls of
+        :data:`_WALK_STEPS` steps, each on the problems still walking (padded to a bucket).
+        Returns the problems' statuses (1 goal, 2 replan, 3 out of path buffer)."""
+        m = len(act)
+        st = np.zeros(m, np.int32)
+        at = np.zeros(m, np.int32)
+        live = np.arange(m)
+        while len(live):
+            n = _bucket(len(live), b)
+            sel = np.concatenate([live, np.full(n - len(live), live[0])])
+            rows = act[sel]
+            pl = np.where(np.arange(n) < len(live), plen[sel], 0)  # the padding does not walk
+            kk, ss, wk, wl, s2, a2 = _follow(
+                true[jnp.asarray(rows)], jnp.asarray(known[rows]), jnp.asarray(seen[rows]), jnp.asarray(plan[sel]),
+                jnp.asarray(pl), jnp.asarray(at[sel]), jnp.asarray(walked[rows]), jnp.asarray(wlen[rows]), rays,
+                steps=_WALK_STEPS, record_seen=self.trace)
+            k = len(live)
+            r = rows[:k]
+            known[r] = np.asarray(kk)[:k]
+            if self.trace:
+                seen[r] = np.asarray(ss)[:k]
+            walked[r] = np.asarray(wk)[:k]
+            wlen[r] = np.asarray(wl)[:k]
+            s2 = np.asarray(s2)[:k]
+            at[live] = np.asarray(a2)[:k]
+            st[live] = s2
+            live = live[s2 == 0]
+        return st
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
         """Plans every problem seeing the map only along the rays from the cells walked."""
@@ -710,7 +740,8 @@ class WPNViewPlanner:
         goal = np.asarray(problems.goal, np.int32)
         known = np.zeros((b,) + shape, bool)
         seen = np.zeros((b,) + shape, bool)
-        k, s = _sense_jit(true, jnp.asarray(known), jnp.asarray(seen), jnp.asarray(start), record_seen=self.trace)
+        rays = jnp.asarray(view_rays(self.view, self.reach or max(shape)))
+        k, s = _sense_jit(true, jnp.asarray(known), jnp.asarray(seen), jnp.asarray(start), rays, record_seen=self.trace)
         known, seen = np.array(k), np.array(s)
         walked = np.repeat(start[:, None], L, 1)
         wlen = np.ones(b, np.int32)
@@ -720,8 +751,6 @@ class WPNViewPlanner:
         expansions = np.zeros(b, np.int64)
         visited = jnp.zeros((b,) + shape, bool)
         rounds = 0
-        stopped_at = np.zeros(b, np.int64)
-        prev_wp = prev_n = prev_idx = None
         for r in range(rounds_cap + 1):
             act = np.nonzero(stop == 0)[0]
             if not len(act):
@@ -741,16 +770,8 @@ class WPNViewPlanner:
                 map_id=jnp.zeros((n,), jnp.int32), family_id=jnp.zeros((n,), jnp.int32),
             )
             fresh = r == 0 or (self.global_every is not None and r % self.global_every == 0)
-            props = None if fresh else self._reuse(idx, pos, known, prev_wp, prev_n, prev_idx, stopped_at)
+            props = None if fresh else (np.stack([pos, goal[idx]], 1), np.full(n, 2, np.int32))  # A* alone
             out = self.inner._plan_arrays(jax.random.fold_in(key, r), sub, props, toward_goal=True)
-            if r == 0:
-                width = out["waypoints"].shape[1]
-                prev_wp = np.zeros((b, width, 2), np.int32)
-                prev_n = np.zeros(b, np.int32)
-                prev_idx = np.zeros((b, width), np.int64)
-            prev_wp[act] = out["waypoints"][:m]
-            prev_n[act] = out["num_waypoints"][:m]
-            prev_idx[act] = out["wp_index"][:m]
             dest = np.concatenate([act, np.full(n - m, b)]).astype(np.int32)
             visited = _or_into(visited, jnp.asarray(dest), out["visited"])
             expansions[act] += out["expansions"][:m]
@@ -758,15 +779,7 @@ class WPNViewPlanner:
             plan, plen = out["path"], out["path_len"].copy()
             nopath = out["failed"][:m] | out["truncated"][:m]
             plen[:m][nopath] = 0
-            kk, ss, wk, wl, st, at = _follow(true[jnp.asarray(idx)], jnp.asarray(known[idx]), jnp.asarray(seen[idx]),
-                                         jnp.asarray(plan), jnp.asarray(plen), jnp.asarray(walked[idx]),
-                                         jnp.asarray(wlen[idx]), record_seen=self.trace)
-            known[act] = np.asarray(kk)[:m]
-            seen[act] = np.asarray(ss)[:m]
-            walked[act] = np.asarray(wk)[:m]
-            wlen[act] = np.asarray(wl)[:m]
-            st = np.asarray(st)[:m]
-            stopped_at[act] = np.asarray(at)[:m]
+            st = self._walk(true, known, seen, walked, wlen, act, plan[:m], plen[:m], rays, b)
             st = np.where(nopath, 2, st)
             stop[act] = np.where(nopath, 2, np.where(st == 1, 1, np.where(st == 3, 3, 0)))
             replans[act] += (st == 2) & ~nopath
@@ -787,7 +800,7 @@ class WPNViewPlanner:
 
 @register("wpn_view", family="learned", backend="jax", dims=(2,))
 def make_wpn_view(global_kernel=None, global_options=None, every=8, max_rounds=3, max_replans=None, movement=None,
-                  max_path_len=None, trace=False, global_every=4):
+                  max_path_len=None, trace=False, global_every=None, view=16, reach=32):
     """WPN-view: WPN on the map its 8 rays have revealed, replanning when its path is seen blocked."""
     return WPNViewPlanner("wpn_view", global_kernel, global_options, every, max_rounds, max_replans, movement,
-                          max_path_len, trace, global_every)
+                          max_path_len, trace, global_every, view, reach)

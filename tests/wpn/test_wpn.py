@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from fractions import Fraction
 
 import jax
 import jax.numpy as jnp
@@ -77,18 +78,26 @@ def dijkstra(occ, s):
     return dist
 
 
-def rays_seen(occ, cells):
-    """Every cell the 8 rays from ``cells`` reach, up to and including the first blocked one."""
+def rays_seen(occ, cells, view=16, reach=32):
+    """Every cell the WPN-view rays from ``cells`` reach, up to and including the first blocked
+    one: ray ``d`` (a cell at Chebyshev distance ``view``) visits ``round(s d / view)``, ``s = 1 ..
+    reach``, rounded half away from zero (exact fractions)."""
+
+    def rnd(x):
+        return int(math.copysign(math.floor(abs(x) + Fraction(1, 2)), x))
+
+    ring = [(dr, dc) for dr in range(-view, view + 1) for dc in range(-view, view + 1) if max(abs(dr), abs(dc)) == view]
     seen = np.zeros(occ.shape, bool)
     for c in cells:
         seen[c[0], c[1]] = True
-        for d in MOVES:
-            q = (c[0] + d[0], c[1] + d[1])
-            while 0 <= q[0] < occ.shape[0] and 0 <= q[1] < occ.shape[1]:
+        for dr, dc in ring:
+            for s in range(1, reach + 1):
+                q = (c[0] + rnd(Fraction(s * dr, view)), c[1] + rnd(Fraction(s * dc, view)))
+                if not (0 <= q[0] < occ.shape[0] and 0 <= q[1] < occ.shape[1]):
+                    break
                 seen[q] = True
                 if occ[q]:
                     break
-                q = (q[0] + d[0], q[1] + d[1])
     return seen
 
 
@@ -281,14 +290,21 @@ def test_bad_options_are_named():
         make("wpn", global_kernel="no_such_planner")
     with pytest.raises(ValueError, match="max_replans"):
         make("wpn_view", global_kernel="wpn_test_line", max_replans=0)
+    with pytest.raises(ValueError, match="view"):
+        make("wpn_view", global_kernel="wpn_test_line", view=0)
+    with pytest.raises(ValueError, match="reach"):
+        make("wpn_view", global_kernel="wpn_test_line", reach=0)
 
 
 # ---------------------------------------------------------------------------------------------
 # WPN-view
 
 
-def test_wpn_view_solves_with_legal_walks(maps, optimal):
-    res = make("wpn_view", global_kernel="wpn_test_random", every=3, trace=True).plan(jax.random.key(0), maps)
+@pytest.mark.parametrize("view,reach", [(16, 32), (1, 20), (3, 5)])
+def test_wpn_view_solves_with_legal_walks(maps, optimal, view, reach):
+    planner = make("wpn_view", global_kernel="wpn_test_random", every=3, trace=True, view=view, reach=reach,
+                   global_every=2)
+    res = planner.plan(jax.random.key(0), maps)
     _check_solved(maps, res, optimal)
     occ = np.asarray(maps.occupancy)
     path, plen, seen = np.asarray(res.path).astype(int), np.asarray(res.path_len), np.asarray(res.extras["seen"])
@@ -296,7 +312,7 @@ def test_wpn_view_solves_with_legal_walks(maps, optimal):
     np.testing.assert_array_equal(np.asarray(res.extras["trace_len"]), plen)
     assert seen.shape == (maps.batch_size,) + maps.shape and seen.dtype == bool
     for i in range(maps.batch_size):  # what it reports seen is exactly what the rays from its walk reach
-        np.testing.assert_array_equal(seen[i], rays_seen(occ[i], path[i, : plen[i]]), err_msg=f"problem {i}")
+        np.testing.assert_array_equal(seen[i], rays_seen(occ[i], path[i, : plen[i]], view, reach), err_msg=f"problem {i}")
 
 
 def _hidden_room_pair():
@@ -327,17 +343,19 @@ def test_wpn_view_never_reads_a_cell_it_has_not_seen(kernel):
 
 def test_wpn_view_replans_when_a_wall_comes_into_view():
     wall = np.zeros((16, 16), bool)
-    wall[3:14, 8] = True  # seen from the start only at (8, 8), on its east ray
+    wall[7:10, 3] = True  # in view from the start: the plan goes round it
+    wall[5:12, 9] = True  # in its shadow: seen only once the agent has walked round it
     start, goal = np.asarray([8, 1]), np.asarray([8, 14])
-    assert not rays_seen(wall, [start])[[3, 4, 5, 6, 7, 9, 10, 11, 12, 13], 8].any()
+    assert not rays_seen(wall, [start])[5:12, 9].any()
     empty = np.zeros_like(wall)
     p = pbjax.make_problems(np.stack([wall, empty]), np.stack([start, start]), np.stack([goal, goal]))
-    res = make("wpn_view", global_kernel="wpn_test_line").plan(jax.random.key(0), p)
-    replans = np.asarray(res.extras["replans"])
-    assert replans[0] >= 1 and replans[1] == 0
-    path, plen = np.asarray(res.path), np.asarray(res.path_len)
-    assert legal(wall, path[0], plen[0], start, goal) and legal(empty, path[1], plen[1], start, goal)
-    assert cost(path[1], plen[1]) == pytest.approx(13.0)  # the empty map: straight to the goal
+    for kernel in ("wpn_test_line", "vin"):
+        res = make("wpn_view", global_kernel=kernel).plan(jax.random.key(0), p)
+        replans = np.asarray(res.extras["replans"])
+        assert replans[0] >= 1 and replans[1] == 0, kernel
+        path, plen = np.asarray(res.path), np.asarray(res.path_len)
+        assert legal(wall, path[0], plen[0], start, goal) and legal(empty, path[1], plen[1], start, goal)
+        assert cost(path[1], plen[1]) == pytest.approx(13.0)  # the empty map: straight to the goal
 
 
 def test_toward_goal_keeps_only_approaching_waypoints(maps, optimal):
