@@ -50,9 +50,10 @@ from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems
 
 __all__ = ["rollout", "select_kernel", "LSTMPlanner", "BaggingLSTMPlanner", "STOP_GOAL", "STOP_CAP", "STOP_STUCK", "STOP_REVISIT",
-           "CELL_BUDGET"]
+           "STOP_PRUNED", "CELL_BUDGET", "BAGGING_STEPS_FACTOR", "BAGGING_STUCK_VISITS"]
 
-STOP_GOAL, STOP_CAP, STOP_STUCK, STOP_REVISIT = 1, 3, 4, 5
+STOP_GOAL, STOP_CAP, STOP_STUCK, STOP_REVISIT, STOP_PRUNED = 1, 3, 4, 5, 6
+SQRT2 = math.sqrt(2.0)
 #: map cells (problems x H x W) per compiled rollout call: bounds the per-map tables' memory
 CELL_BUDGET = 1 << 24
 
@@ -111,12 +112,6 @@ def _one_kernel(graphdef, state, occ, rays, legal, start, goal, *, max_steps, mo
     return path, n, vis > 0, t, stop
 
 
-def _path_length(path, n):
-    seg = jnp.linalg.norm(jnp.diff(path.astype(jnp.float32), axis=-2), axis=-1)
-    valid = jnp.arange(seg.shape[-1]) < (n[..., None] - 1)
-    return jnp.sum(jnp.where(valid, seg, 0.0), -1)
-
-
 def select_kernel(reached, length, dist_left) -> jax.Array:
     """Bagging's choice per problem: among the kernels that ``reached`` the goal the shortest
     ``length``; when none did, the smallest ``dist_left`` (the last cell's straight-line
@@ -134,19 +129,131 @@ def select_kernel(reached, length, dist_left) -> jax.Array:
     return jnp.where(jnp.any(reached, 0), best_reached, best_close).astype(jnp.int32)
 
 
-@partial(jax.jit, static_argnames=("max_steps", "movement", "ray_clip", "avoid_visited", "stuck_visits", "stacked"))
-def _rollout(graphdef, state, occ, start, goal, *, max_steps, movement, ray_clip, avoid_visited, stuck_visits, stacked):
+@partial(jax.jit, static_argnames=("max_steps", "movement", "ray_clip", "avoid_visited", "stuck_visits"))
+def _rollout(graphdef, state, occ, start, goal, *, max_steps, movement, ray_clip, avoid_visited, stuck_visits):
     rays, legal = _tables(occ, movement, ray_clip)
-    run = partial(_one_kernel, max_steps=max_steps, movement=movement, ray_clip=ray_clip, avoid_visited=avoid_visited,
-                  stuck_visits=stuck_visits)
-    if not stacked:
-        return run(graphdef, state, occ, rays, legal, start, goal)
-    path, n, vis, t, stop = jax.vmap(run, in_axes=(None, 0, None, None, None, None, None))(graphdef, state, occ, rays, legal, start, goal)
-    rows = jnp.arange(occ.shape[0])
-    last = jnp.take_along_axis(path, (n - 1)[..., None, None], axis=2)[:, :, 0]  # [K, B, 2]
-    k = select_kernel(stop == STOP_GOAL, _path_length(path, n), jnp.linalg.norm((last - goal[None]).astype(jnp.float32), axis=-1))
-    pick = lambda a: a[k, rows]  # noqa: E731
-    return pick(path), pick(n), jnp.any(vis, 0), jnp.sum(t, 0), pick(stop), k
+    return _one_kernel(graphdef, state, occ, rays, legal, start, goal, max_steps=max_steps, movement=movement, ray_clip=ray_clip,
+                       avoid_visited=avoid_visited, stuck_visits=stuck_visits)
+
+
+def _kernel_groups(models, configs):
+    """Bagging's kernels grouped by architecture: ``(graphdefs, stacked states, ray clips,
+    order)``; ``order`` lists the original kernel index of every internal (grouped) slot."""
+    groups: dict = {}
+    for i, (m, c) in enumerate(zip(models, configs)):
+        graphdef, state = nnx.split(m)
+        key = (json.dumps(c.model.architecture(), sort_keys=True), float(c.model.ray_clip))
+        groups.setdefault(key, (graphdef, [], []))[1].append(state)
+        groups[key][2].append(i)
+    graphdefs = tuple(g for g, _, _ in groups.values())
+    states = tuple(jax.tree.map(lambda *a: jnp.stack(a), *s) for _, s, _ in groups.values())
+    clips = tuple(k[1] for k in groups)
+    order = tuple(i for _, _, idx in groups.values() for i in idx)
+    return graphdefs, states, clips, order
+
+
+def _group_sizes(states):
+    return tuple(int(jax.tree.leaves(s)[0].shape[0]) for s in states)
+
+
+@partial(jax.jit, static_argnames=("max_steps",))
+def _bag_init(graphdefs, states, start, goal, occ, *, max_steps):
+    """The joint rollout state of every problem and kernel at step 0 (problems first)."""
+    b, h, w = occ.shape
+    k = sum(_group_sizes(states))
+    rows = jnp.arange(b)
+    hs = tuple(jnp.moveaxis(jax.vmap(lambda st, g=g: nnx.merge(g, st).initial_state(b))(s), 0, 1) for g, s in zip(graphdefs, states))
+    pos = jnp.broadcast_to(start[:, None], (b, k, 2))
+    vis = jnp.zeros((b, k, h, w), jnp.uint8).at[rows, :, start[:, 0], start[:, 1]].set(1)
+    stop = jnp.broadcast_to(jnp.where(jnp.all(start == goal, -1), STOP_GOAL, 0)[:, None], (b, k)).astype(jnp.int32)
+    return {"pos": pos, "hs": hs, "path": jnp.broadcast_to(start[:, None, None].astype(jnp.int16), (b, k, max_steps + 1, 2)),
+            "vis": vis, "stop": stop, "t": jnp.zeros((b, k), jnp.int32), "diag": jnp.zeros((b, k), jnp.int32)}
+
+
+def _bag_length(c):
+    """Path lengths ``float32[B, K]`` from the straight and diagonal move counts (exact ties)."""
+    return (c["t"] - c["diag"]).astype(jnp.float32) + SQRT2 * c["diag"].astype(jnp.float32)
+
+
+@partial(jax.jit, static_argnames=("clips", "max_steps", "movement", "avoid_visited", "stuck_visits"))
+def _bag_advance(graphdefs, states, carry, occ, start, goal, until, *, clips, max_steps, movement, avoid_visited, stuck_visits):
+    """Advances the joint rollout until every kernel stopped or step ``until``. After each step
+    a kernel that has not reached the goal and whose path is already as long as the shortest
+    one that reached it stops (``STOP_PRUNED``): it can no longer be chosen."""
+    del start
+    rays, legal = _tables(occ, movement, max(clips))
+    mv = jnp.asarray(movement.moves(2), jnp.int32)
+    diag_move = jnp.sum(jnp.abs(mv), -1) == 2
+    neg = jnp.finfo(jnp.float32).min
+    b, h, w = occ.shape
+    sizes = _group_sizes(states)
+    k = sum(sizes)
+    bi, ki = jnp.arange(b)[:, None], jnp.arange(k)[None, :]
+    lim = jnp.asarray([h - 1, w - 1], jnp.int32)
+    nets = [partial(lambda g, st: nnx.merge(g, st), g) for g in graphdefs]
+    ctx = tuple(jnp.moveaxis(jax.vmap(lambda st, f=f: f(st).context(occ))(s), 0, 1) for f, s in zip(nets, states))
+    offs = np.cumsum((0,) + sizes)
+
+    def cond(c):
+        return jnp.any((c["stop"] == 0) & (c["t"] < until))
+
+    def body(c):
+        pos, stop, t = c["pos"], c["stop"], c["t"]
+        live = stop == 0
+        lg = legal[bi, pos[..., 0], pos[..., 1]]  # [B, K, M]
+        ry = rays[bi, pos[..., 0], pos[..., 1]].astype(jnp.float32)
+        logits, hs = [], []
+        for j, (f, st) in enumerate(zip(nets, states)):
+            sl = slice(int(offs[j]), int(offs[j + 1]))
+            x = sequence_feature_vector(ry[:, sl], lg[:, sl], pos[:, sl], goal[:, None], (h, w), ray_clip=clips[j])
+            step = jax.vmap(lambda s_, hs_, x_, c_, f=f: f(s_).step(hs_, x_, c_), in_axes=(0, 1, 1, 1), out_axes=(1, 1))
+            hs2, lo = step(st, c["hs"][j], x, ctx[j])
+            hs.append(hs2)  # a stopped kernel's state is never read again
+            logits.append(lo)
+        score = jnp.concatenate(logits, 1)
+        if avoid_visited:
+            nb = jnp.clip(pos[:, :, None, :] + mv[None, None], 0, lim)
+            score = score - 1e4 * c["vis"][bi[..., None], ki[..., None], nb[..., 0], nb[..., 1]].astype(jnp.float32)
+        a = jnp.argmax(jnp.where(lg, score, neg), -1)
+        stuck = ~jnp.any(lg, -1)
+        move = live & ~stuck
+        pos2 = jnp.where(move[..., None], jnp.clip(pos + mv[a], 0, lim), pos)
+        t2 = t + move.astype(jnp.int32)
+        diag = c["diag"] + (move & diag_move[a]).astype(jnp.int32)
+        path = c["path"].at[bi, ki, t2].set(pos2.astype(jnp.int16))
+        old = c["vis"][bi, ki, pos2[..., 0], pos2[..., 1]]
+        vis = c["vis"].at[bi, ki, pos2[..., 0], pos2[..., 1]].set(
+            jnp.where(move, jnp.minimum(old.astype(jnp.int32) + 1, 255), old).astype(jnp.uint8))
+        revisit = move & (old.astype(jnp.int32) + 1 >= stuck_visits)
+        now = jnp.where(stuck, STOP_STUCK, jnp.where(jnp.all(pos2 == goal[:, None], -1), STOP_GOAL,
+                                                      jnp.where(revisit, STOP_REVISIT, jnp.where(t2 >= max_steps, STOP_CAP, 0))))
+        stop2 = jnp.where(live, now, stop)
+        out = {"pos": pos2, "hs": tuple(hs), "path": path, "vis": vis, "stop": stop2, "t": t2, "diag": diag}
+        length = _bag_length(out)
+        best = jnp.min(jnp.where(stop2 == STOP_GOAL, length, jnp.inf), 1, keepdims=True)
+        out["stop"] = jnp.where((stop2 == 0) & (length >= best), STOP_PRUNED, stop2)
+        return out
+
+    return jax.lax.while_loop(cond, body, carry)
+
+
+@partial(jax.jit, static_argnames=("order",))
+def _bag_finish(carry, goal, *, order):
+    """Bagging's choice (:func:`select_kernel`, over the kernels in their given order) and
+    the chosen kernel's rollout: ``(path, path_len, visited, steps, stop, kernel)``."""
+    inv = np.argsort(np.asarray(order))  # given kernel i sits in internal slot inv[i]
+    b = goal.shape[0]
+    rows = jnp.arange(b)
+    t, stop = carry["t"], carry["stop"]
+    last = carry["path"][rows[:, None], jnp.arange(t.shape[1])[None], t].astype(jnp.int32)  # [B, K, 2]
+    left = jnp.linalg.norm((last - goal[:, None]).astype(jnp.float32), axis=-1)
+    length = _bag_length(carry)
+    k = select_kernel((stop == STOP_GOAL).T[inv], length.T[inv], left.T[inv])
+    slot = jnp.asarray(inv)[k]
+    n = t[rows, slot] + 1
+    path = carry["path"][rows, slot].astype(jnp.int32)
+    path = jnp.where((jnp.arange(path.shape[1]) < n[:, None])[..., None], path, path[rows, n - 1][:, None])
+    return path, n, jnp.any(carry["vis"] > 0, 1), jnp.sum(t, 1), stop[rows, slot], k
 
 
 def rollout(model, occupancy, start, goal, *, movement: MovementModel, max_steps: int, ray_clip: float = 16.0,
@@ -170,7 +277,7 @@ def rollout(model, occupancy, start, goal, *, movement: MovementModel, max_steps
     graphdef, state = nnx.split(model)
     return _rollout(graphdef, state, jnp.asarray(occupancy, bool), jnp.asarray(start, jnp.int32), jnp.asarray(goal, jnp.int32),
                     max_steps=int(max_steps), movement=as_movement(movement).resolve(2), ray_clip=float(ray_clip),
-                    avoid_visited=bool(avoid_visited), stuck_visits=int(stuck_visits), stacked=False)
+                    avoid_visited=bool(avoid_visited), stuck_visits=int(stuck_visits))
 
 
 class LSTMPlanner:
@@ -178,41 +285,52 @@ class LSTMPlanner:
 
     Args:
       name: planner name.
-      models: one model, or a list of same-architecture models (bagging kernels).
-      config: the :class:`pbjax.nets.NetworkConfig` of the (first) model.
-      max_steps: fixed step cap; default ``ceil(config.max_steps_factor * (H + W))``.
+      models: one model, or a list of models (bagging kernels; architectures may differ, the
+        movement model may not).
+      config: the :class:`pbjax.nets.NetworkConfig` of the model, or for a list of models
+        one config or a list of one per model.
+      max_steps: fixed step cap; default ``ceil(max_steps_factor * (H + W))``.
+      max_steps_factor: default the (first) config's ``max_steps_factor``.
       batch_size: most problems per compiled call (also bounded by :data:`CELL_BUDGET` cells).
       avoid_visited, stuck_visits: see :func:`rollout`.
       trace: record the rollout in extras.
     """
 
-    def __init__(self, name, models, config, *, max_steps=None, batch_size: int = 1024, avoid_visited: bool = True,
-                 stuck_visits: int = 5, trace: bool = False):
+    def __init__(self, name, models, config, *, max_steps=None, max_steps_factor=None, batch_size: int = 1024,
+                 avoid_visited: bool = True, stuck_visits: int = 5, trace: bool = False):
         from pbjax.nets import NetworkConfig
 
-        if not isinstance(config, NetworkConfig):
-            raise TypeError(f"config: expected a pbjax.nets.NetworkConfig, got {type(config).__name__}")
+        self.stacked = isinstance(models, (list, tuple))
+        configs = list(config) if isinstance(config, (list, tuple)) else [config] * (len(models) if self.stacked else 1)
+        for c in configs:
+            if not isinstance(c, NetworkConfig):
+                raise TypeError(f"config: expected a pbjax.nets.NetworkConfig, got {type(c).__name__}")
         if max_steps is not None and int(max_steps) < 1:
             raise ValueError(f"max_steps: must be >= 1, got {max_steps}")
+        if max_steps_factor is not None and not float(max_steps_factor) > 0:
+            raise ValueError(f"max_steps_factor: must be > 0, got {max_steps_factor}")
         if int(batch_size) < 1:
             raise ValueError(f"batch_size: must be >= 1, got {batch_size}")
         if int(stuck_visits) < 2 or int(stuck_visits) > 255:
             raise ValueError(f"stuck_visits: must be in 2..255, got {stuck_visits}")
         self.name = name
-        self.config = config
-        self.movement = config.movement
+        self.config = configs[0] if configs else config
+        self.movement = self.config.movement if configs else None
         self.max_steps = None if max_steps is None else int(max_steps)
+        self.max_steps_factor = float(self.config.max_steps_factor if max_steps_factor is None else max_steps_factor)
         self.batch_size = int(batch_size)
         self.avoid_visited = bool(avoid_visited)
         self.stuck_visits = int(stuck_visits)
         self.trace = bool(trace_option(trace))
-        self.stacked = isinstance(models, (list, tuple))
         if self.stacked:
             if not models:
                 raise ValueError("models: bagging needs at least one kernel")
-            splits = [nnx.split(m) for m in models]
-            self._graphdef = splits[0][0]
-            self._state = jax.tree.map(lambda *a: jnp.stack(a), *[s for _, s in splits])
+            if len(configs) != len(models):
+                raise ValueError(f"config: {len(configs)} configs for {len(models)} models")
+            moves = {c.movement for c in configs}
+            if len(moves) > 1:
+                raise ValueError(f"config: bagging kernels must share one movement model, got {sorted(map(str, moves))}")
+            self._graphdefs, self._states, self._clips, self._order = _kernel_groups(models, configs)
             self.n_kernels = len(models)
         else:
             self._graphdef, self._state = nnx.split(models)
@@ -220,7 +338,19 @@ class LSTMPlanner:
 
     def cap(self, shape) -> int:
         """The step cap for maps of spatial ``shape``."""
-        return self.max_steps if self.max_steps is not None else int(math.ceil(self.config.max_steps_factor * sum(shape)))
+        return self.max_steps if self.max_steps is not None else int(math.ceil(self.max_steps_factor * sum(shape)))
+
+    def stages(self, shape, batch: int) -> tuple[list, list]:
+        """Bagging's rollout schedule: ``(ends, sizes)``. Stage ``i`` advances the problems
+        still running until step ``ends[i]``, ``sizes[i]`` problems per compiled call:
+        the whole batch first (in chunks of ``batch``), then the few problems left, gathered
+        into ever smaller calls (a call's cost is its batch's, however few still run)."""
+        cap, span = self.cap(shape), int(sum(shape))
+        sizes = [batch]
+        while len(sizes) < 4 and sizes[-1] // 4 >= 1:
+            sizes.append(sizes[-1] // 4)
+        ends = [e for e in (2 * span, 4 * span, 8 * span) if e < cap][: len(sizes) - 1] + [cap]
+        return ends, sizes[: len(ends)]
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
         """Rolls the policy out for every problem (``key`` is unused: greedy)."""
@@ -228,20 +358,8 @@ class LSTMPlanner:
         if problems.ndim != 2:
             raise ValueError(f"problems: planner {self.name!r} handles 2D maps only, got {problems.ndim}D")
         b = problems.batch_size
-        bs = max(1, min(self.batch_size, b, CELL_BUDGET // max(1, math.prod(problems.shape))))
-        opts = dict(max_steps=self.cap(problems.shape), movement=self.movement, ray_clip=float(self.config.model.ray_clip),
-                    avoid_visited=self.avoid_visited, stuck_visits=self.stuck_visits, stacked=self.stacked)
-        outs = []
-        for lo in range(0, b, bs):
-            chunk = problems[lo : lo + bs]
-            occ, start, goal = chunk.occupancy, chunk.start, chunk.goal
-            n = occ.shape[0]
-            if n < bs:  # pad the last chunk so one compile serves the whole batch
-                pad = lambda a: jnp.concatenate([a, jnp.repeat(a[:1], bs - n, 0)])  # noqa: E731
-                occ, start, goal = pad(occ), pad(start), pad(goal)
-            out = _rollout(self._graphdef, self._state, occ, start, goal, **opts)
-            outs.append([o[:n] for o in out])
-        cat = [jnp.concatenate([o[i] for o in outs]) for i in range(len(outs[0]))]
+        bs = max(1, min(self.batch_size, b, CELL_BUDGET // max(1, math.prod(problems.shape) * self.n_kernels)))
+        cat = self._bagging(problems, bs) if self.stacked else self._single(problems, bs)
         path, n, vis, steps, stop = cat[:5]
         extras = {"stop": stop.astype(jnp.int32)}
         if self.stacked:
@@ -250,6 +368,51 @@ class LSTMPlanner:
             extras |= {"trace_points": path.astype(jnp.float32), "trace_len": n.astype(jnp.int32)}
         return PlanResult(path=path.astype(jnp.float32), path_len=n.astype(jnp.int32), visited=vis,
                           expansions=steps.astype(jnp.int32), extras=extras)
+
+    def _single(self, problems, bs):
+        opts = dict(max_steps=self.cap(problems.shape), movement=self.movement, ray_clip=float(self.config.model.ray_clip),
+                    avoid_visited=self.avoid_visited, stuck_visits=self.stuck_visits)
+        outs = []
+        for lo in range(0, problems.batch_size, bs):
+            idx = _padded(np.arange(lo, min(lo + bs, problems.batch_size)), bs)  # one compile serves the whole batch
+            out = _rollout(self._graphdef, self._state, problems.occupancy[idx], problems.start[idx], problems.goal[idx], **opts)
+            outs.append([o[: min(bs, problems.batch_size - lo)] for o in out])
+        return [jnp.concatenate([o[i] for o in outs]) for i in range(len(outs[0]))]
+
+    def _bagging(self, problems, bs):
+        b = problems.batch_size
+        occ, start, goal = problems.occupancy, problems.start, problems.goal
+        cap = self.cap(problems.shape)
+        ends, sizes = self.stages(problems.shape, bs)
+        opts = dict(clips=self._clips, max_steps=cap, movement=self.movement, avoid_visited=self.avoid_visited,
+                    stuck_visits=self.stuck_visits)
+        gd, st = self._graphdefs, self._states
+        parts = []
+        for lo in range(0, b, bs):
+            idx = _padded(np.arange(lo, min(lo + bs, b)), bs)
+            c = _bag_init(gd, st, start[idx], goal[idx], occ[idx], max_steps=cap)
+            c = _bag_advance(gd, st, c, occ[idx], start[idx], goal[idx], jnp.int32(ends[0]), **opts)
+            parts.append(jax.tree.map(lambda a, m=min(bs, b - lo): a[:m], c))
+        carry = parts[0] if len(parts) == 1 else jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
+        for end, size in zip(ends[1:], sizes[1:]):
+            live = np.flatnonzero(np.asarray(jnp.any(carry["stop"] == 0, 1)))
+            for lo in range(0, len(live), size):
+                sel = live[lo : lo + size]
+                idx = _padded(sel, size)
+                sub = _bag_advance(gd, st, jax.tree.map(lambda a: a[idx], carry), occ[idx], start[idx], goal[idx], jnp.int32(end),
+                                   **opts)
+                carry = jax.tree.map(lambda a, s: a.at[sel].set(s[: len(sel)]), carry, sub)
+        outs = []
+        for lo in range(0, b, bs):
+            idx = _padded(np.arange(lo, min(lo + bs, b)), bs)
+            out = _bag_finish(jax.tree.map(lambda a: a[idx], carry), goal[idx], order=self._order)
+            outs.append([o[: min(bs, b - lo)] for o in out])
+        return [jnp.concatenate([o[i] for o in outs]) for i in range(len(outs[0]))]
+
+
+def _padded(idx, size):
+    """``idx`` padded to ``size`` entries by repeating its first (a padded call's shape is the batch's)."""
+    return np.concatenate([idx, np.repeat(idx[:1], size - len(idx))])
 
 
 BaggingLSTMPlanner = LSTMPlanner  # the same class, made with a list of kernels
@@ -292,16 +455,36 @@ def _kernel_paths(folder: Path) -> list:
     return [folder / k for k in names]
 
 
+#: bagging's step cap per ``H + W`` and revisit limit (see the module docstring)
+BAGGING_STEPS_FACTOR, BAGGING_STUCK_VISITS = 16.0, 10
+
+
+def _kernel_name(checkpoint) -> str:
+    """The model name saved with a kernel (``online_lstm`` or ``cae_lstm``)."""
+    from pbjax.nets import model_dir
+
+    spec = Path(model_dir(checkpoint)) / "config.json"
+    try:
+        name = json.loads(spec.read_text())["config"]["model"]["name"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"checkpoints: {str(spec)!r} is no saved model ({e})") from None
+    if name not in ("online_lstm", "cae_lstm"):
+        raise ValueError(f"checkpoints: {str(spec)!r} holds a {name!r} model; bagging kernels are online_lstm or cae_lstm")
+    return name
+
+
 @register("bagging_lstm", family="learned", backend="jax", dims=(2,))
-def make_bagging_lstm(checkpoints=None, init_seeds=None, max_steps=None, batch_size=1024, movement=None, avoid_visited=True,
-                      stuck_visits=5, trace=False):
-    """PathBench's Bagging LSTM: several Online LSTM kernels rolled out together; per problem
-    the shortest path among those that reached the goal, else the one ending closest to it.
+def make_bagging_lstm(checkpoints=None, init_seeds=None, max_steps=None, max_steps_factor=BAGGING_STEPS_FACTOR, batch_size=1024,
+                      movement=None, avoid_visited=True, stuck_visits=BAGGING_STUCK_VISITS, trace=False):
+    """PathBench's Bagging LSTM: several LSTM kernels rolled out together; per problem the
+    shortest path among those that reached the goal, else the one ending closest to it.
 
     Args:
-      checkpoints: saved ``online_lstm`` models (folders or training workdirs), or a folder with
-        a ``kernels.json`` listing them; default the shipped kernels.
-      init_seeds: untrained kernels from these seeds instead (tests).
+      checkpoints: saved ``online_lstm`` / ``cae_lstm`` models (folders or training workdirs),
+        or a folder with a ``kernels.json`` listing them; default the shipped kernels.
+      init_seeds: untrained Online LSTM kernels from these seeds instead (tests).
+      max_steps_factor: the step cap per ``H + W`` (default 16: a lost kernel keeps exploring).
+      stuck_visits: stop a kernel when it enters a cell this many times (default 10).
     """
     if init_seeds is not None:
         loaded = [_load("online_lstm", None, None, int(s), movement) for s in init_seeds]
@@ -310,9 +493,7 @@ def make_bagging_lstm(checkpoints=None, init_seeds=None, max_steps=None, batch_s
             checkpoints = shipped_weights("bagging_lstm")
         if isinstance(checkpoints, (str, Path)):
             checkpoints = _kernel_paths(Path(checkpoints))
-        loaded = [_load("online_lstm", c, None, None, movement) for c in checkpoints]
-    nets = {json.dumps(n.model.architecture(), sort_keys=True) for _, n in loaded}
-    if len(nets) > 1:
-        raise ValueError(f"checkpoints: bagging kernels must share one architecture, got {sorted(nets)}")
-    return LSTMPlanner("bagging_lstm", [m for m, _ in loaded], loaded[0][1], max_steps=max_steps, batch_size=batch_size,
-                       avoid_visited=avoid_visited, stuck_visits=stuck_visits, trace=trace)
+        loaded = [_load(_kernel_name(c), c, None, None, movement) for c in checkpoints]
+    return LSTMPlanner("bagging_lstm", [m for m, _ in loaded], [n for _, n in loaded], max_steps=max_steps,
+                       max_steps_factor=max_steps_factor, batch_size=batch_size, avoid_visited=avoid_visited,
+                       stuck_visits=stuck_visits, trace=trace)

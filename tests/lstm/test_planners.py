@@ -70,12 +70,29 @@ def test_select_kernel_hand_case():
     assert P.select_kernel(reached, length, left).tolist() == [1, 0, 1]
 
 
+def _exact_length(path) -> float:
+    """Grid path length from its move counts (straight + sqrt(2) diagonal): equal-length paths tie exactly."""
+    d = np.abs(np.diff(np.asarray(path, np.int64), axis=0)).sum(1)
+    return float((d == 1).sum() + np.sqrt(2.0) * (d == 2).sum())
+
+
 def test_bagging_returns_the_best_kernels_rollout(small_problems, plain):
-    """Bagging against each kernel rolled out alone and chosen by hand (success by the
-    independent path check, length from the path)."""
-    seeds = (0, 1, 2)
-    bag = make("bagging_lstm", init_seeds=seeds, trace=True).plan(jax.random.key(0), small_problems)
-    singles = [plain if s == 0 else make("online_lstm", init_seed=s).plan(jax.random.key(0), small_problems) for s in seeds]
+    """Bagging of three kernels, two architectures, against each kernel rolled out alone and
+    chosen by hand (success by the independent path check, length from the path's moves,
+    ties to the lower index). The batch runs in two stages (6 problems, then one at a time)."""
+    from pbjax.nets import OnlineLSTMConfig
+    from pbjax.planners.learned import load_model
+
+    single = make("online_lstm", init_seed=0)
+    factor, stuck = single.max_steps_factor, single.stuck_visits  # the rollout settings of `plain`
+    other = OnlineLSTMConfig(hidden=16)
+    loaded = [load_model("online_lstm", None, None, 0), load_model("online_lstm", None, other, 2), load_model("online_lstm", None, None, 1)]
+    bag_planner = P.LSTMPlanner("bagging_lstm", [m for m, _ in loaded], [c for _, c in loaded], max_steps_factor=factor,
+                                stuck_visits=stuck, trace=True)
+    assert bag_planner.stages((16, 16), 6) == ([64, 256], [6, 1])  # 2 (H + W) steps for all, then the rest one by one
+    bag = bag_planner.plan(jax.random.key(0), small_problems)
+    singles = [plain, make("online_lstm", config=other, init_seed=2, stuck_visits=stuck).plan(jax.random.key(0), small_problems),
+               make("online_lstm", init_seed=1, stuck_visits=stuck).plan(jax.random.key(0), small_problems)]
     occ = np.asarray(small_problems.occupancy)
     goal = np.asarray(small_problems.goal)
     for b in range(len(occ)):
@@ -86,14 +103,23 @@ def test_bagging_returns_the_best_kernels_rollout(small_problems, plain):
             ok, _ = legal_path_oracle(occ[b], np.asarray(small_problems.start[b]), None, path, n)
             assert ok
             reached = tuple(path[-1].astype(int)) == tuple(goal[b])
-            length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-            cands.append((0 if reached else 1, length if reached else float(np.linalg.norm(path[-1] - goal[b])), k))
+            cands.append((0 if reached else 1, _exact_length(path) if reached else float(np.linalg.norm(path[-1] - goal[b])), k))
         best = min(cands)[2]
         assert int(bag.extras["kernel"][b]) == best
         n = int(bag.path_len[b])
         assert n == int(singles[best].path_len[b])
-        np.testing.assert_array_equal(np.asarray(bag.path[b, :n]), np.asarray(singles[best].path[b, :n]))
+        np.testing.assert_array_equal(np.asarray(bag.path[b]), np.asarray(singles[best].path[b]))
+        assert int(bag.extras["stop"][b]) == int(singles[best].extras["stop"][b])
     assert bag.extras["trace_points"].shape == bag.path.shape
+
+
+def test_bagging_schedule_and_defaults():
+    p = make("bagging_lstm", init_seeds=(0, 1))
+    assert (p.max_steps_factor, p.stuck_visits) == (P.BAGGING_STEPS_FACTOR, P.BAGGING_STUCK_VISITS) == (16.0, 10)
+    assert p.cap((64, 64)) == 2048
+    assert p.stages((64, 64), 1024) == ([256, 512, 1024, 2048], [1024, 256, 64, 16])
+    assert p.stages((512, 512), 21) == ([2048, 4096, 16384], [21, 5, 1])
+    assert p.stages((8, 8), 3) == ([256], [3])
 
 
 def test_bad_options_name_the_argument():
