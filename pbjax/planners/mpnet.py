@@ -87,14 +87,94 @@ def bad_segments(t, path, n, *, cap: int) -> jax.Array:
     return blocked & (jnp.arange(L - 1) < n - 1)
 
 
-def _compact(path, n, keep):
-    """The points of ``path`` where ``keep`` (and ``< n``), in order, padded by the last one."""
+def _compact(path, n, keep, flags=None):
+    """The points of ``path`` where ``keep`` (and ``< n``), in order, padded by the last one;
+    ``flags`` (``bool[L]``, optional) are moved along with their points (padded by False)."""
     L = path.shape[0]
     keep = keep & (jnp.arange(L) < n)
     idx = jnp.where(keep, jnp.cumsum(keep) - 1, L)
     out = jnp.zeros_like(path).at[idx].set(path, mode="drop")
     m = jnp.sum(keep).astype(jnp.int32)
-    return jnp.where((jnp.arange(L) < m)[:, None], out, out[jnp.maximum(m - 1, 0)]), m
+    out = jnp.where((jnp.arange(L) < m)[:, None], out, out[jnp.maximum(m - 1, 0)])
+    if flags is None:
+        return out, m
+    return out, m, jnp.zeros_like(flags).at[idx].set(flags, mode="drop")
+
+
+def _select_map(fn, mask, batch: int, like):
+    """``fn(q)`` on the flat indices ``q`` where ``mask: bool[N]``, ``batch`` indices per call
+    (the last call padded with index ``N - 1``, its results dropped); ``like`` (arrays with a
+    leading axis ``N``) holds the results elsewhere. The calls run in a loop that stops after
+    the last selected index, so the cost follows the number selected, not ``N``."""
+    N = mask.shape[0]
+    nb = -(-N // batch)
+    order = jnp.nonzero(mask, size=nb * batch, fill_value=N)[0]
+    count = jnp.sum(mask)
+
+    def body(c):
+        lo, out = c
+        q = jax.lax.dynamic_slice(order, (lo,), (batch,))
+        val = fn(jnp.minimum(q, N - 1))
+        return lo + batch, jax.tree.map(lambda o, v: o.at[q].set(v, mode="drop"), out, val)
+
+    return jax.lax.while_loop(lambda c: c[0] < count, body, (jnp.int32(0), like))[1]
+
+
+def _blocked_rows(tabs, rows, a, b, cap):
+    """``bool[G]``: whether the segments ``a[g] -> b[g]`` touch a blocked cell of map ``rows[g]``
+    (``tabs``: the tables of a chunk of maps)."""
+    return jax.vmap(lambda r, a, b: segment_blocked(tabs, a, b, cap=cap, row=r))(rows, a, b)
+
+
+def bad_segments_batch(tabs, path, n, *, cap: int, batch: int, valid=None) -> jax.Array:
+    """``bool[C, L - 1]``: :func:`bad_segments` of a chunk of paths (``tabs``: the chunk's
+    tables), checking only real segments (of the ``valid`` rows), ``batch`` at a time."""
+    C, L = path.shape[:2]
+    sel = jnp.arange(L - 1)[None, :] < n[:, None] - 1
+    if valid is not None:
+        sel = sel & valid[:, None]
+    rows = jnp.repeat(jnp.arange(C, dtype=jnp.int32), L - 1)
+    a, b = path[:, :-1].reshape(-1, 2), path[:, 1:].reshape(-1, 2)
+    bad = _select_map(lambda q: _blocked_rows(tabs, rows[q], a[q], b[q], cap), sel.reshape(-1), batch,
+                      jnp.zeros(C * (L - 1), bool))
+    return bad.reshape(C, L - 1)
+
+
+def contract_batch(tabs, path, n, dirty=None, *, cap: int, batch: int, max_passes: int | None = None):
+    """:func:`contract` of a chunk of paths (``tabs``: the chunk's tables), rechecking only what
+    can change.
+
+    A vertex's droppability depends on its two neighbours only, so a pass checks only the
+    ``dirty`` vertices: all of them in the first pass (default; or those given, when every
+    other vertex is known not to be droppable, as in an already contracted path), then those
+    next to a vertex the previous pass dropped (any other vertex kept its neighbours, and a
+    droppable vertex that was not dropped is next to one that was). The passes, and so the
+    result, are those of :func:`contract`; the checks run ``batch`` at a time over the whole
+    chunk. Returns ``(path, n)``.
+    """
+    C, L = path.shape[:2]
+    i = jnp.arange(L)
+    rows = jnp.repeat(jnp.arange(C, dtype=jnp.int32), L)
+    max_passes = 2 * L if max_passes is None else int(max_passes)
+    dirty = jnp.ones((C, L), bool) if dirty is None else dirty
+
+    def body(c):
+        path, n, dirty, k, _ = c
+        sel = dirty & (i >= 1) & (i < n[:, None] - 1)
+        prev = path[:, jnp.maximum(i - 1, 0)].reshape(-1, 2)
+        nxt = path[:, jnp.minimum(i + 1, L - 1)].reshape(-1, 2)
+        free = _select_map(lambda q: ~_blocked_rows(tabs, rows[q], prev[q], nxt[q], cap), sel.reshape(-1), batch,
+                           jnp.zeros(C * L, bool))
+        r = free.reshape(C, L)
+        run_start = jax.lax.cummax(jnp.where(~r, i, -1), axis=1)
+        drop = r & ((i - run_start - 1) % 2 == 0)
+        near = jnp.pad(drop[:, :-1], ((0, 0), (1, 0))) | jnp.pad(drop[:, 1:], ((0, 0), (0, 1)))
+        path, n, dirty = jax.vmap(_compact)(path, n, ~drop, near & ~drop)
+        return path, n, dirty, k + 1, jnp.any(drop)
+
+    c = (path, n, dirty, jnp.int32(0), jnp.bool_(True))
+    path, n, _, _, _ = jax.lax.while_loop(lambda c: c[4] & (c[3] < max_passes), body, c)
+    return path, n
 
 
 def contract(t, path, n, *, cap: int, max_passes: int | None = None):
@@ -144,32 +224,41 @@ def connect(step, t, z, a, b, key, *, n_steps: int, cap: int):
       proposals in order with the index of the point each grew from (0 = ``a``, 1 = ``b``,
       ``2 + j`` = proposal ``j``), how many were added and the network calls made (equal here).
     """
-    S = n_steps
+    free = lambda p, q: _free(t, p, q, cap)  # noqa: E731
+    c = _grow_init(free, a, b, n_steps)
+    c = jax.lax.while_loop(lambda c: ~c[-1] & (c[0] < n_steps), lambda c: _grow_step(partial(step, z), free, c, key), c)
+    return _grow_result(c, b, n_steps)
+
+
+def _grow_init(free, a, b, S):
+    """:func:`connect`'s state before its first proposal (``free(p, q)``: the segment check)."""
     fa = jnp.zeros((S + 1, 2), jnp.float32).at[0].set(a)
     fb = jnp.zeros((S + 1, 2), jnp.float32).at[0].set(b)
-    props = jnp.zeros((S, 2), jnp.float32)
-    parent = jnp.full((S,), -1, jnp.int32)
-    met0 = _free(t, a, b, cap)
-
-    def body(c):
-        k, fa, na, fb, nb, ia, ib, props, parent, met = c
-        fwd = k % 2 == 0
-        end_a, end_b = fa[na - 1], fb[nb - 1]
-        x = jnp.where(fwd, end_a, end_b)
-        g = jnp.where(fwd, end_b, end_a)
-        new = step(z, x, g, jax.random.fold_in(key, k))
-        fa = jnp.where(fwd, fa.at[na].set(new), fa)
-        fb = jnp.where(fwd, fb, fb.at[nb].set(new))
-        props = props.at[k].set(new)
-        parent = parent.at[k].set(jnp.where(fwd, ia, ib))
-        ia, ib = jnp.where(fwd, 2 + k, ia), jnp.where(fwd, ib, 2 + k)
-        na, nb = na + fwd, nb + ~fwd
-        met = _free(t, new, g, cap)
-        return k + 1, fa, na, fb, nb, ia, ib, props, parent, met
-
     one = jnp.int32(1)
-    c = (jnp.int32(0), fa, one, fb, one, jnp.int32(0), jnp.int32(1), props, parent, met0)
-    k, fa, na, fb, nb, _, _, props, parent, met = jax.lax.while_loop(lambda c: ~c[-1] & (c[0] < S), body, c)
+    return (jnp.int32(0), fa, one, fb, one, jnp.int32(0), jnp.int32(1), jnp.zeros((S, 2), jnp.float32),
+            jnp.full((S,), -1, jnp.int32), free(a, b))
+
+
+def _grow_step(step, free, c, key):
+    """One proposal of :func:`connect` (``step(x, goal, key)``: the network)."""
+    k, fa, na, fb, nb, ia, ib, props, parent, met = c
+    fwd = k % 2 == 0
+    end_a, end_b = fa[na - 1], fb[nb - 1]
+    x = jnp.where(fwd, end_a, end_b)
+    g = jnp.where(fwd, end_b, end_a)
+    new = step(x, g, jax.random.fold_in(key, k))
+    fa = jnp.where(fwd, fa.at[na].set(new), fa)
+    fb = jnp.where(fwd, fb, fb.at[nb].set(new))
+    props = props.at[k].set(new)
+    parent = parent.at[k].set(jnp.where(fwd, ia, ib))
+    ia, ib = jnp.where(fwd, 2 + k, ia), jnp.where(fwd, ib, 2 + k)
+    na, nb = na + fwd, nb + ~fwd
+    return k + 1, fa, na, fb, nb, ia, ib, props, parent, free(new, g)
+
+
+def _grow_result(c, b, S):
+    """:func:`connect`'s return value from its final state."""
+    k, fa, na, fb, nb, _, _, props, parent, met = c
     j = jnp.arange(S + 2)
     n = na + nb
     path = jnp.where((j < na)[:, None], fa[jnp.minimum(j, S)], fb[jnp.clip(n - 1 - j, 0, S)])
@@ -177,17 +266,56 @@ def connect(step, t, z, a, b, key, *, n_steps: int, cap: int):
     return path, n, met, props, parent, k, k
 
 
-def clean(t, path, n):
-    """Drops interior points that touch a blocked cell (the end points always stay)."""
+def _grow_pool(step, free, a, b, keys, active, *, n_steps: int, lanes: int):
+    """:func:`connect` for every task ``q`` where ``active: bool[T]`` (``a, b: float32[T, 2]``,
+    ``keys[T]``), ``lanes`` tasks at a time: each lane takes the next task as soon as its own
+    growth ends, so the cost follows the proposals made, not ``T`` times the longest growth.
+    ``step(q, x, goal, key)`` and ``free(q, p, p2)`` are the network and the segment check of
+    task ``q``'s map. Returns :func:`connect`'s values stacked over the ``T`` tasks (zeros,
+    parents -1, where not active)."""
+    T, S, G = a.shape[0], n_steps, lanes
+    order = jnp.nonzero(active, size=T + G, fill_value=T)[0]
+    at = lambda q: jnp.minimum(q, T - 1)  # noqa: E731
+    load = jax.vmap(lambda q: _grow_init(partial(free, at(q)), a[at(q)], b[at(q)], S))
+    advance = jax.vmap(lambda q, c: _grow_step(partial(step, at(q)), partial(free, at(q)), c, keys[at(q)]))
+    result = jax.vmap(lambda q, c: _grow_result(c, b[at(q)], S))
+    out = (jnp.zeros((T, S + 2, 2), jnp.float32), jnp.zeros(T, jnp.int32), jnp.zeros(T, bool), jnp.zeros((T, S, 2), jnp.float32),
+           jnp.full((T, S), -1, jnp.int32), jnp.zeros(T, jnp.int32), jnp.zeros(T, jnp.int32))
+
+    def pick(mask, new, old):
+        return jax.tree.map(lambda x, y: jnp.where(mask.reshape(-1, *[1] * (x.ndim - 1)), x, y), new, old)
+
+    def body(c):
+        q, lane, nxt, out = c
+        live = (q < T) & ~lane[-1] & (lane[0] < S)
+        lane = pick(live, advance(q, lane), lane)
+        done = (q < T) & (lane[-1] | (lane[0] >= S))
+        res = result(q, lane)
+        out = jax.tree.map(lambda o, r: o.at[jnp.where(done, q, T)].set(r, mode="drop"), out, res)
+        new_q = jnp.where(done, order[jnp.minimum(nxt + jnp.cumsum(done) - 1, T + G - 1)], q)
+        lane = pick(done, load(new_q), lane)
+        return new_q, lane, nxt + jnp.sum(done), out
+
+    q0 = order[:G]
+    c = (q0, load(q0), jnp.int32(G), out)
+    return jax.lax.while_loop(lambda c: jnp.any(c[0] < T), body, c)[3]
+
+
+def clean(t, path, n, flags=None):
+    """Drops interior points that touch a blocked cell (the end points always stay); ``flags``
+    (optional, ``bool[L]``) move with their points."""
     L = path.shape[0]
     i = jnp.arange(L)
     blocked = jax.vmap(lambda p: point_blocked(t, p))(path)
-    return _compact(path, n, ~blocked | (i == 0) | (i == n - 1))
+    return _compact(path, n, ~blocked | (i == 0) | (i == n - 1), flags)
 
 
 def _splice(path, n, seg, local, m, L2):
     """``path`` with the interior points of ``local[k]`` (``m[k]`` points, ends included)
-    inserted after vertex ``seg[k]`` (``-1``: slot unused), in a buffer of ``L2`` points."""
+    inserted after vertex ``seg[k]`` (``-1``: slot unused), in a buffer of ``L2`` points.
+
+    Returns ``(path, n, overflow, changed)``: ``changed`` marks the points whose neighbours
+    may differ from before (the inserted ones and the two ends of each replanned segment)."""
     L = path.shape[0]
     K, M = local.shape[:2]
     i = jnp.arange(L)
@@ -198,13 +326,16 @@ def _splice(path, n, seg, local, m, L2):
     cnt = jnp.where(has, m[slot] - 2, 0)
     cand = jnp.concatenate([path[:, None], inner], 1)  # [L, M - 1, 2]
     ok = jnp.concatenate([(i < n)[:, None], (jnp.arange(M - 2)[None, :] < cnt[:, None]) & (i < n)[:, None]], 1)
-    cand, ok = cand.reshape(-1, 2), ok.reshape(-1)
+    after = jnp.any(jnp.where(seg >= 0, seg + 1, -1)[None, :] == i[:, None], 1)  # the far end of a replanned segment
+    chg = jnp.concatenate([(has | after)[:, None], jnp.ones((L, M - 2), bool)], 1)
+    cand, ok, chg = cand.reshape(-1, 2), ok.reshape(-1), chg.reshape(-1)
     idx = jnp.where(ok, jnp.cumsum(ok) - 1, L2)
     out = jnp.zeros((L2, 2), jnp.float32).at[idx].set(cand, mode="drop")
+    changed = jnp.zeros((L2,), bool).at[idx].set(chg, mode="drop")
     total = jnp.sum(ok).astype(jnp.int32)
     m_out = jnp.minimum(total, L2)
     out = jnp.where((jnp.arange(L2) < m_out)[:, None], out, out[jnp.maximum(m_out - 1, 0)])
-    return out, m_out, total > L2
+    return out, m_out, total > L2, changed
 
 
 def _fit(path, n, L):
@@ -222,89 +353,104 @@ def _network(graphdef, state):
     return nnx.merge(graphdef, state)
 
 
-def _stepper(net, occ):
-    """``step(z, x, g, key)`` of ``net`` on the map ``occ: bool[H, W]`` (its local windows
-    when it has them)."""
-    if not net.patch:
-        return net.step
-    padded = net.pad_map(occ)
-    return lambda z, x, g, key: net.step(z, x, g, key, net.window(padded, x))
+def _task_fns(net, occ, tabs, z, rows, cap):
+    """``(step, free)`` for :func:`_grow_pool`: the network and the segment check on the map
+    ``rows[q]`` of a chunk (``occ``, its tables ``tabs``, codes ``z``) for task ``q``."""
+    padded = net.pad_map(occ) if net.patch else None
+
+    def step(q, x, g, key):
+        r = rows[q]
+        return net.step(z[r], x, g, key, net.window(padded[r], x) if net.patch else None)
+
+    def free(q, a, b):
+        return ~segment_blocked(tabs, a, b, cap=cap, row=rows[q])
+
+    return step, free
 
 
-@partial(jax.jit, static_argnames=("graphdef", "n_points", "n_steps", "cap", "L"))
-def _initial_kernel(state, occ, start, goal, keys, *, graphdef, n_points, n_steps, cap, L):
-    """Codes, first growth, cleaning and contraction of a chunk of problems."""
+@partial(jax.jit, static_argnames=("graphdef", "n_points", "n_steps", "cap", "L", "batch", "lanes"))
+def _initial_kernel(state, occ, start, goal, keys, valid, *, graphdef, n_points, n_steps, cap, L, batch, lanes):
+    """Codes, first growth, cleaning and contraction of a chunk of problems (rows not
+    ``valid`` are padding: grown, not contracted)."""
     from pbjax.maps.pointcloud import to_point_cloud
 
     net = _network(graphdef, state)
     kp = jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys)
     kg = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
     pts = jax.vmap(lambda k, o: to_point_cloud(k, o[None], n_points)[0])(kp, occ)
-    z = net.encode(pts)
+    z = jax.lax.map(net.encode, pts, batch_size=4)  # a few maps at a time: the per-point features stay in cache
     tabs = jax.vmap(segment_tables)(occ)
     s, g = start.astype(jnp.float32), goal.astype(jnp.float32)
-
-    def one(t, o, z, a, b, k):
-        path, n, _, props, parent, n_props, calls = connect(_stepper(net, o), t, z, a, b, k, n_steps=n_steps, cap=cap)
-        path, n = clean(t, path, n)
-        path, n = contract(t, path, n, cap=cap)
-        path, n, _ = _fit(path, n, L)
-        return path, n, jnp.any(bad_segments(t, path, n, cap=cap)), props, parent, n_props, calls
-
-    return (z, *jax.vmap(one)(tabs, occ, z, s, g, kg))
+    step, free = _task_fns(net, occ, tabs, z, jnp.arange(occ.shape[0]), cap)
+    path, n, _, props, parent, n_props, calls = _grow_pool(step, free, s, g, kg, valid, n_steps=n_steps, lanes=lanes)
+    path, n = jax.vmap(clean)(tabs, path, n)
+    path, n = contract_batch(tabs, path, n, jnp.broadcast_to(valid[:, None], path.shape[:2]), cap=cap, batch=batch)
+    path, n, _ = jax.vmap(lambda p, m: _fit(p, m, L))(path, n)
+    bad = jnp.any(bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid), 1)
+    return z, path, n, bad, props, parent, n_props, calls
 
 
-@partial(jax.jit, static_argnames=("graphdef", "n_steps", "cap", "slots"))
-def _replan_kernel(state, occ, z, path, n, keys, rnd, *, graphdef, n_steps, cap, slots):
-    """One replanning round of a chunk of unfinished problems."""
+@partial(jax.jit, static_argnames=("graphdef", "n_steps", "cap", "slots", "batch", "lanes"))
+def _replan_kernel(state, occ, z, path, n, keys, rnd, valid, *, graphdef, n_steps, cap, slots, batch, lanes):
+    """One replanning round of a chunk of unfinished problems (rows not ``valid`` are padding,
+    left as they are). Only the used slots grow (:func:`_grow_pool`, over the chunk), and
+    the contraction rechecks only around the spliced segments (the rest of each path was
+    contracted before)."""
     net = _network(graphdef, state)
     tabs = jax.vmap(segment_tables)(occ)
-    L = path.shape[1]
-    L2 = L + slots * n_steps
+    C, L = path.shape[:2]
+    K = slots
+    L2 = L + K * n_steps
 
-    def one(t, o, z, path, n, key):
-        bad = bad_segments(t, path, n, cap=cap)
-        rank = jnp.cumsum(bad) - 1
-        j = jnp.arange(L - 1)
-        seg = jnp.stack([jnp.max(jnp.where(bad & (rank == s), j, -1)) for s in range(slots)])
-        a, b = path[jnp.maximum(seg, 0)], path[jnp.maximum(seg, 0) + 1]
-        kr = jax.random.fold_in(jax.random.fold_in(key, 2), rnd)
-        ks = jax.vmap(lambda s: jax.random.fold_in(kr, s))(jnp.arange(slots))
-        step = _stepper(net, o)
-        grow = jax.vmap(lambda a, b, k: connect(step, t, z, a, b, k, n_steps=n_steps, cap=cap))
-        local, m, _, props, parent, n_props, calls = grow(a, b, ks)
-        n_props, calls = jnp.where(seg >= 0, n_props, 0), jnp.where(seg >= 0, calls, 0)
-        new, m2, over = _splice(path, n, seg, local, m, L2)
-        new, m2 = clean(t, new, m2)
-        new, m2 = contract(t, new, m2, cap=cap)
-        new, m2, fits = _fit(new, m2, L)
-        keep_old = over | ~fits
-        path = jnp.where(keep_old, path, new)
-        n = jnp.where(keep_old, n, m2)
-        return path, n, jnp.sum(bad_segments(t, path, n, cap=cap)), a, b, seg, props, parent, n_props, calls
+    bad = bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid)
+    rank = jnp.cumsum(bad, 1) - 1
+    j = jnp.arange(L - 1)
+    seg = jnp.stack([jnp.max(jnp.where(bad & (rank == s), j, -1), 1) for s in range(K)], 1)  # [C, K]
+    s0 = jnp.maximum(seg, 0)
+    a = jnp.take_along_axis(path, s0[..., None], 1)
+    b = jnp.take_along_axis(path, s0[..., None] + 1, 1)
+    kr = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, 2), rnd))(keys)
+    ks = jax.vmap(lambda k: jax.vmap(lambda s: jax.random.fold_in(k, s))(jnp.arange(K)))(kr)  # [C, K]
 
-    return jax.vmap(one)(tabs, occ, z, path, n, keys)
+    step, free = _task_fns(net, occ, tabs, z, jnp.arange(C * K) // K, cap)  # task q: slot q % K of problem q // K
+    grown = _grow_pool(step, free, a.reshape(-1, 2), b.reshape(-1, 2), ks.reshape(-1), (seg >= 0).reshape(-1), n_steps=n_steps,
+                       lanes=lanes)
+    local, m, _, props, parent, n_props, calls = jax.tree.map(lambda x: x.reshape(C, K, *x.shape[1:]), grown)
+
+    def splice(t, path, n, seg, local, m):
+        new, m2, over, changed = _splice(path, n, seg, local, m, L2)
+        new, m2, changed = clean(t, new, m2, changed)
+        return new, m2, over, changed
+
+    new, m2, over, changed = jax.vmap(splice)(tabs, path, n, seg, local, m)
+    new, m2 = contract_batch(tabs, new, m2, changed, cap=cap, batch=batch)
+    new, m2, fits = jax.vmap(lambda p, k: _fit(p, k, L))(new, m2)
+    keep_old = over | ~fits
+    path = jnp.where(keep_old[:, None, None], path, new)
+    n = jnp.where(keep_old, n, m2)
+    nbad = jnp.sum(bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid), 1)
+    return path, n, nbad, a, b, seg, props, parent, n_props, calls
 
 
-@partial(jax.jit, static_argnames=("cap",))
-def _finish_kernel(occ, path, n, *, cap):
+@partial(jax.jit, static_argnames=("cap", "batch"))
+def _finish_kernel(occ, path, n, valid, *, cap, batch):
     """Contraction, then the legal prefix of each path (up to its first infeasible segment)."""
     tabs = jax.vmap(segment_tables)(occ)
+    path, n = contract_batch(tabs, path, n, jnp.broadcast_to(valid[:, None], path.shape[:2]), cap=cap, batch=batch)
+    bad = bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid)
 
-    def one(t, path, n):
-        path, n = contract(t, path, n, cap=cap)
-        bad = bad_segments(t, path, n, cap=cap)
+    def one(path, n, bad):
         first = jnp.min(jnp.where(bad, jnp.arange(bad.shape[0]), n - 1))
         m = jnp.minimum(n, first + 1)
         return jnp.where((jnp.arange(path.shape[0]) < m)[:, None], path, path[m - 1]), m
 
-    return jax.vmap(one)(tabs, path, n)
+    return jax.vmap(one)(path, n, bad)
 
 
-@partial(jax.jit, static_argnames=("cap",))
-def _bad_kernel(occ, path, n, *, cap):
+@partial(jax.jit, static_argnames=("cap", "batch"))
+def _bad_kernel(occ, path, n, valid, *, cap, batch):
     """``bool[C, L - 1]``: the infeasible segments of a chunk of paths."""
-    return jax.vmap(lambda o, p, m: bad_segments(segment_tables(o), p, m, cap=cap))(occ, path, n)
+    return bad_segments_batch(jax.vmap(segment_tables)(occ), path, n, cap=cap, batch=batch, valid=valid)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -363,6 +509,7 @@ class MPNetPlanner:
         self.hybrid = hybrid
         self.steps_factor, self.replan_factor = float(steps_factor), float(replan_factor)
         self.replan_rounds, self.replan_slots, self.chunk = int(replan_rounds), int(replan_slots), int(chunk)
+        self.lanes = max(1, self.chunk // 2)  # growths run at once in a chunk's kernels (_grow_pool)
         self.n_points = int(config.model.n_points if n_points is None else n_points)
         if self.n_points < 1:
             raise ValueError(f"n_points: expected an int >= 1, got {n_points!r}")
@@ -380,10 +527,16 @@ class MPNetPlanner:
                     cap=crossing_cap(math.hypot(h, w)))
 
     def _chunks(self, idx: np.ndarray):
+        """``(part, idx, valid)``: ``chunk`` problems at a time, the last chunk padded by
+        repeating its last problem (``valid`` False there)."""
         c = self.chunk
         for lo in range(0, len(idx), c):
             part = idx[lo : lo + c]
-            yield part, np.concatenate([part, np.repeat(part[-1:], c - len(part))])
+            yield part, np.concatenate([part, np.repeat(part[-1:], c - len(part))]), jnp.asarray(np.arange(c) < len(part))
+
+    def _check_batch(self, L: int) -> int:
+        """Segment checks per call in a chunk's kernels: an eighth of a chunk's vertices."""
+        return max(1, self.chunk * L // 8)
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
         """Plans every problem (module docstring); ``key`` seeds the point clouds and dropout."""
@@ -403,10 +556,10 @@ class MPNetPlanner:
         expans = np.zeros(B, np.int32)
         rounds = np.zeros(B, np.int32)
         traces = [[] for _ in range(B)] if self.trace else None
-        opts = dict(graphdef=self._graphdef, cap=cap)
-        for part, idx in self._chunks(np.arange(B)):
-            out = _initial_kernel(self._state, maps[rows[idx]], start[idx], goal[idx], keys[idx], n_points=self.n_points,
-                                  n_steps=S, L=L, **opts)
+        opts = dict(graphdef=self._graphdef, cap=cap, batch=self._check_batch(L))
+        for part, idx, valid in self._chunks(np.arange(B)):
+            out = _initial_kernel(self._state, maps[rows[idx]], start[idx], goal[idx], keys[idx], valid, n_points=self.n_points,
+                                  n_steps=S, L=L, lanes=self.lanes, **opts)
             z, p, n, bd, props, parent, used, calls = jax.device_get(out)
             k = len(part)
             Z[part], path[part], plen[part], bad[part], expans[part] = z[:k], p[:k], n[:k], bd[:k], calls[:k]
@@ -420,9 +573,9 @@ class MPNetPlanner:
             live = np.flatnonzero(bad & (stall < self.patience))
             if live.size == 0:
                 break
-            for part, idx in self._chunks(live):
+            for part, idx, valid in self._chunks(live):
                 out = _replan_kernel(self._state, maps[rows[idx]], jnp.asarray(Z[idx]), jnp.asarray(path[idx]), jnp.asarray(plen[idx]),
-                                     keys[idx], jnp.int32(r), n_steps=R, slots=K, **opts)
+                                     keys[idx], jnp.int32(r), valid, n_steps=R, slots=K, lanes=self.lanes, **opts)
                 p, n, nbad, a, b, seg, props, parent, used, calls = jax.device_get(out)
                 k = len(part)
                 path[part], plen[part], bad[part] = p[:k], n[:k], nbad[:k] > 0
@@ -444,8 +597,9 @@ class MPNetPlanner:
             extras["astar_segments"] = jnp.asarray(filled)
         out_p = np.empty((B, Lout, 2), np.float32)
         out_n = np.empty(B, np.int32)
-        for part, idx in self._chunks(np.arange(B)):
-            p, n = jax.device_get(_finish_kernel(maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]), cap=cap))
+        for part, idx, valid in self._chunks(np.arange(B)):
+            p, n = jax.device_get(_finish_kernel(maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]), valid, cap=cap,
+                                                 batch=self._check_batch(Lout)))
             out_p[part], out_n[part] = p[: len(part)], n[: len(part)]
         if traces is not None:
             extras.update(self._trace_arrays(traces, sz))
@@ -468,8 +622,9 @@ class MPNetPlanner:
         maps = np.asarray(problems.maps)
         cap = self.sizes(problems.shape)["cap"]
         segbad = np.zeros((B, path.shape[1] - 1), bool)
-        for part, idx in self._chunks(live):
-            sb = _bad_kernel(problems.maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]), cap=cap)
+        for part, idx, valid in self._chunks(live):
+            sb = _bad_kernel(problems.maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]), valid, cap=cap,
+                             batch=self._check_batch(path.shape[1]))
             segbad[part] = np.asarray(sb)[: len(part)]
         segs = []  # (problem, segment index, start cell, goal cell)
         for i in live:
