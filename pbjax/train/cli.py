@@ -1,4 +1,8 @@
-"""``pbjax train MODEL --config FILE``: train a learned planner, then report test results."""
+"""``pbjax train MODEL --config FILE``: train a network, then report test results.
+
+Every network whose training task :mod:`pbjax.train.fit` has a recipe for trains here: the
+dense planners (VIN, GPPN), the sequence planners (Online LSTM, CAE-LSTM) and the CAE.
+"""
 
 from __future__ import annotations
 
@@ -40,10 +44,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
     p = subparsers.add_parser(
         "train",
-        help="train a learned planner (vin, gppn) and report test-set results",
-        description="Generates or loads a labelled dataset, trains MODEL with the config's optimiser, keeps the best "
+        help="train a learned planner (vin, gppn, online_lstm, cae_lstm) or the CAE and report test-set results",
+        description="Generates or loads a dataset labelled for MODEL's task (dense labels; optimal trajectories with "
+        "masks for the sequence models; maps for the CAE), trains MODEL with the config's optimiser, keeps the best "
         "validation model in WORKDIR/best (load it with pbjax.planners.make(MODEL, checkpoint=WORKDIR)), and prints "
-        "the test results. An interrupted run resumes from WORKDIR/checkpoints.",
+        "the test results: per family, the rollouts' success and deviation. An interrupted run resumes from "
+        "WORKDIR/checkpoints. cae_lstm starts from a trained CAE: --set schedule.init_from=CAE_WORKDIR.",
     )
     p.add_argument("model", choices=model_names(), help="network to train")
     p.add_argument("--config", default=None,
@@ -67,11 +73,12 @@ def run(args) -> int:
 
     from pbjax.train.checkpoint import CheckpointWarning
     from pbjax.train.config import TrainConfig, load_config
-    from pbjax.train.fit import train_and_evaluate
+    from pbjax.train.fit import check_trainable, train_and_evaluate
 
     overrides = [*args.sets, ("model.name", args.model)]
     try:
         cfg = load_config(args.config, **dict(overrides)) if args.config else TrainConfig.from_dict(overrides, source="--set")
+        check_trainable(cfg)
     except (ValueError, TypeError, FileNotFoundError) as e:
         print(f"pbjax train: {e}", file=sys.stderr)
         return 2
@@ -103,10 +110,13 @@ def run(args) -> int:
     print(f"trained {cfg.model.name} for {out['steps']} steps in {out['train_seconds']:.1f} s "
           f"(data {out['data_seconds']:.1f} s); best epoch {out['best_epoch']}")
     if out["test"]:
-        print(f"test per-cell: loss {out['test']['loss']:.4f}, accuracy {out['test']['accuracy']:.4f}")
-    print(f"{'family':<10} {'n':>6} {'success':>8} {'optimal':>8} {'dev %':>7}")
-    for fam, m in out["rollout"].items():
-        print(f"{fam:<10} {m['n']:>6} {m['success']:>8.3f} {m['optimal']:>8.3f} {m['deviation']:>7.2f}")
+        print(f"test {out.get('test_unit', 'per-cell')}: loss {out['test']['loss']:.4f}, accuracy {out['test']['accuracy']:.4f}")
+    if out["rollout"]:
+        print(f"{'family':<10} {'n':>6} {'success':>8} {'optimal':>8} {'dev %':>7}")
+        for fam, m in out["rollout"].items():
+            print(f"{fam:<10} {m['n']:>6} {m['success']:>8.3f} {m['optimal']:>8.3f} {m['deviation']:>7.2f}")
+    elif out.get("note"):
+        print(out["note"])
     best = workdir / "best"
     if (best / "config.json").is_file():
         print(f"results: {workdir / 'results.json'}; model: {best}")

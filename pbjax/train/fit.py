@@ -1,4 +1,4 @@
-"""The optax training loop for dense-label grid planners (VIN, GPPN, ...).
+"""The optax training loop of every registered network (VIN, GPPN, the sequence models, the CAE).
 
 The network sees a map and its goal and outputs move logits at every cell; the loss at
 each labelled cell is ``-log P(optimal set)`` = ``logsumexp(legal logits) - logsumexp(optimal
@@ -8,7 +8,10 @@ averaged over the labelled cells of the batch. Accuracy = the arg-max legal move
 :func:`fit` runs epochs of a jitted train step over a seeded 60/20/20 split, validates every
 epoch, keeps the best parameters by the validation metric, checkpoints with orbax (parameters,
 optimiser state, config, history) and resumes an interrupted run exactly: the batch order is
-a function of (seed, epoch) and the checkpoint holds everything else.
+a function of (seed, epoch) and the checkpoint holds everything else. Networks of other tasks
+(:mod:`pbjax.train.tasks`: the sequence models' masked per-step loss, the autoencoder's
+reconstruction loss) train through the same loop. :func:`train_and_evaluate` (``pbjax
+train``) adds the dataset and the test results, per task (:data:`RECIPES`).
 """
 
 from __future__ import annotations
@@ -48,6 +51,9 @@ __all__ = [
     "FitResult",
     "rollout_metrics",
     "train_and_evaluate",
+    "check_trainable",
+    "Recipe",
+    "RECIPES",
 ]
 
 log = logging.getLogger("pbjax.train")
@@ -268,6 +274,39 @@ def _functions(cfg: TrainConfig):
     return apply, init, tx, make_train_step(apply, tx, cfg), make_eval_step(apply, cfg)
 
 
+def _start_params(path, cfg: TrainConfig, params: dict) -> tuple[dict, str | None]:
+    """The starting parameters that ``schedule.init_from`` names, and the part they fill.
+
+    A saved model of this architecture gives all of them (part None). A saved model of
+    another network whose parameters have the names and shapes of one top-level part of
+    ``params`` fills that part, the rest keeps ``params`` (CAE-LSTM's encoder from a trained
+    CAE: part ``"cae"``).
+    """
+    from pbjax.nets import load_network, model_dir
+
+    try:
+        return ckpt.load_init_params(path, cfg), None
+    except ValueError as err:
+        model, net, _ = load_network(model_dir(path))
+        if net.model.name == cfg.model.name:
+            raise
+        sub = nnx.to_pure_dict(nnx.state(model, nnx.Param))
+
+        def layout(tree):
+            return jax.tree.structure(tree), [tuple(getattr(a, "shape", np.shape(a))) for a in jax.tree.leaves(tree)]
+
+        parts = [k for k, v in params.items() if isinstance(v, dict) and layout(v) == layout(sub)]
+        if len(parts) != 1:
+            own = [k for k, v in params.items() if isinstance(v, dict)]
+            fields = [f for f in cfg.model.field_names() if any(f.startswith(f"{k}_") for k in own)]
+            hint = f"; set {', '.join('model.' + f for f in fields)} to match it" if fields else ""
+            theirs = ", ".join(f"{k}={v}" for k, v in net.model.to_dict().items() if k != "name")
+            raise ValueError(f"config field 'schedule.init_from': {str(model_dir(path))!r} holds a {net.model.name!r} model "
+                             f"({theirs}), whose parameters are neither a {cfg.model.name!r} model's nor those of one of its "
+                             f"parts {own}{hint}") from None
+        return {**params, parts[0]: sub}, parts[0]
+
+
 def _saved_config(d: dict) -> TrainConfig | None:
     """The config a checkpoint recorded (None when it no longer parses)."""
     try:
@@ -349,9 +388,9 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     resuming = resume and manager.latest_step() is not None
     params = init_fn(k_init)
     if sched.init_from and not resuming:  # a resumed run restores its own parameters
-        start = ckpt.load_init_params(sched.init_from, cfg)
+        start, part = _start_params(sched.init_from, cfg, params)
         params = jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), params, start)
-        log.info("parameters from %s", sched.init_from)
+        log.info("parameters%s from %s", f" of part {part!r}" if part else "", sched.init_from)
     state = {"params": params, "opt_state": tx.init(params), "best_params": params, "step": jnp.asarray(0, jnp.int32)}
     meta = {"config": cfg.to_dict(), "history": [], "best": None, "running": [0.0, 0.0, 0]}
     if resuming:
@@ -428,7 +467,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
     return FitResult(params, best_params, history, step, step >= total, (train_idx, val_idx, test_idx), apply, workdir)
 
 
-def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_states: bool = False) -> dict:
+def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_states: bool = False, groups=None) -> dict:
     """Success and optimality of a planner's rollouts on dataset maps (needs ``cost_to_go``),
     judged by :func:`pbjax.eval.metrics` under the dataset's movement model.
 
@@ -440,11 +479,15 @@ def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_st
     ``all_states`` (a learned planner's dense policy): also the GPPN paper's rates from every
     free cell (:func:`pbjax.train.diagnose.all_states_metrics`), from the same forward pass.
 
+    ``groups``: ``{name: positions in idx}``; the rates of each group of maps instead, from one
+    rollout of all of ``idx`` (one compile of the planner and of the metrics for every group).
+
     Returns:
       dict with ``n``, ``success``, ``optimal`` (rates in [0, 1]), ``deviation`` (mean % excess
       cost over successes), ``solvable`` (rate of maps with a finite optimum), ``seconds``
-      (of the forward pass and the rollouts), and with ``all_states`` ``all_success`` and
-      ``all_optimal``.
+      (of the forward pass and the rollouts; with ``groups``, of all of ``idx``), and with
+      ``all_states`` ``all_success`` and ``all_optimal``; with ``groups``, one such dict per
+      group (groups without maps left out).
     """
     from pbjax.eval.metrics import metrics
 
@@ -462,34 +505,157 @@ def rollout_metrics(planner, ds: Dataset, idx=None, *, tol: float = 1e-3, all_st
     start, goal = sub["start"], sub["goal"]
     opt = sub["cost_to_go"][np.arange(len(idx)), start[:, 0], start[:, 1]]
     m = jax.device_get(metrics(problems, res, movement=ds.movement, optimal=opt))
-    succ = np.asarray(m["success"], bool)
-    dev = np.where(succ, np.asarray(m["path_deviation"], np.float64), np.nan)
-    solvable = np.isfinite(opt)
-    out = {
-        "n": int(len(idx)),
-        "success": float(succ.mean()) if len(idx) else float("nan"),
-        "optimal": float((succ & (dev <= tol * 100.0)).mean()) if len(idx) else float("nan"),
-        "deviation": float(np.nanmean(dev)) if succ.any() else float("nan"),
-        "solvable": float(solvable.mean()) if len(idx) else float("nan"),
-        "seconds": seconds,
-    }
+    succ_all = np.asarray(m["success"], bool)
+    dev_all = np.where(succ_all, np.asarray(m["path_deviation"], np.float64), np.nan)
+    every = None
     if all_states:
-        from pbjax.train.diagnose import all_states_metrics, policy_path_costs
+        from pbjax.train.diagnose import policy_path_costs
 
-        pc = policy_path_costs(np.asarray(policy[0]), np.asarray(policy[1]), goal, movement=ds.movement)
-        every = all_states_metrics(pc, sub["cost_to_go"], goal, tol=tol)
-        out.update(all_success=every["success"], all_optimal=every["optimal"])
-    return out
+        every = policy_path_costs(np.asarray(policy[0]), np.asarray(policy[1]), goal, movement=ds.movement)
+
+    def summary(sel):
+        succ, dev, n = succ_all[sel], dev_all[sel], int(len(succ_all[sel]))
+        out = {
+            "n": n,
+            "success": float(succ.mean()) if n else float("nan"),
+            "optimal": float((succ & (dev <= tol * 100.0)).mean()) if n else float("nan"),
+            "deviation": float(np.nanmean(dev)) if succ.any() else float("nan"),
+            "solvable": float(np.isfinite(opt[sel]).mean()) if n else float("nan"),
+            "seconds": seconds,
+        }
+        if every is not None:
+            from pbjax.train.diagnose import all_states_metrics
+
+            a = all_states_metrics(every[sel], sub["cost_to_go"][sel], goal[sel], tol=tol)
+            out.update(all_success=a["success"], all_optimal=a["optimal"])
+        return out
+
+    if groups is None:
+        return summary(np.arange(len(idx)))
+    return {name: summary(np.asarray(sel)) for name, sel in groups.items() if len(sel)}
+
+
+def _task_name(model_config) -> str:
+    return getattr(type(model_config), "task", "dense")
+
+
+def _dense_prepare(ds: Dataset, cfg: TrainConfig) -> Dataset:
+    from pbjax.train.data import augment
+
+    return ds if "labels" in ds else augment(ds, ["labels"])
+
+
+def _sequence_prepare(ds: Dataset, cfg: TrainConfig) -> Dataset:
+    from pbjax.train.data import augment
+    from pbjax.train.seq import add_sequence_labels
+
+    if "step_labels" not in ds:
+        ds = add_sequence_labels(ds)
+    return ds if "cost_to_go" in ds else augment(ds, ["cost_to_go"])  # the test rollouts' optimum
+
+
+def _dense_planner(cfg: TrainConfig, model):
+    from pbjax.planners.learned import LearnedPlanner
+
+    return LearnedPlanner(cfg.model.name, model, cfg.network, batch_size=cfg.schedule.batch_size)
+
+
+def _sequence_planner(cfg: TrainConfig, model):
+    from pbjax.planners.lstm import LSTMPlanner
+
+    return LSTMPlanner(cfg.model.name, model, cfg.network)
+
+
+@dataclasses.dataclass(frozen=True)
+class Recipe:
+    """How :func:`train_and_evaluate` runs the networks of one training task.
+
+    Attributes:
+      fields: the label fields (:data:`pbjax.train.data.FIELDS`) generated with the maps.
+      prepare: ``prepare(dataset, cfg) -> dataset`` adds the arrays the task trains and is
+        scored on (a loaded dataset may lack them).
+      planner: ``planner(cfg, model)`` the planner of a trained network, rolled out on the
+        test maps; None for a network that is no planner (the results say ``note``).
+      note: printed instead of the rollout table when ``planner`` is None.
+      unit: what the test loss and accuracy are averaged over.
+    """
+
+    fields: tuple
+    prepare: Callable
+    planner: Callable | None = None
+    note: str = ""
+    unit: str = "per-cell"
+
+
+#: The recipe of each training task (:mod:`pbjax.train.tasks`; ``"dense"``: VIN, GPPN).
+RECIPES = {
+    "dense": Recipe(("labels",), _dense_prepare, _dense_planner),
+    "sequence": Recipe(("cost_to_go",), _sequence_prepare, _sequence_planner, unit="per-step"),
+    "reconstruction": Recipe((), lambda ds, cfg: ds, None,
+                             "an autoencoder is no planner: no test rollouts. Its encoder starts a CAE-LSTM: "
+                             "pbjax train cae_lstm --set schedule.init_from=WORKDIR", unit="per-cell reconstruction"),
+}
+
+
+def check_trainable(cfg: TrainConfig) -> None:
+    """Raises a ``ValueError`` naming the config field when :func:`train_and_evaluate` cannot
+    train ``cfg``'s network, before any data is made.
+
+    - its task has no recipe (:data:`RECIPES`), or a network without a task of its own is not
+      a dense one (``model(occupancy, goal) -> logits[B, H, W, K]``);
+    - a frozen encoder (``model.freeze_encoder``) that no ``schedule.init_from`` fills with
+      trained weights;
+    - ``schedule.init_from`` names no saved model.
+    """
+    from pbjax.nets import model_dir
+
+    m, name = cfg.model, _task_name(cfg.model)
+    if name not in RECIPES:
+        raise ValueError(f"config field 'model.name': {m.name!r} trains on the task {name!r}, which pbjax.train does not "
+                         f"run (tasks: {', '.join(RECIPES)}); it has a training recipe of its own")
+    if name == "dense":
+        h, w = cfg.data.shape
+        try:
+            model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))
+            apply, params = pure_apply(model)
+            out = jax.eval_shape(apply, params, jax.ShapeDtypeStruct((1, h, w), jnp.bool_),
+                                 jax.ShapeDtypeStruct((1, 2), jnp.int32))
+            dense = getattr(out, "shape", ())[:3] == (1, h, w)
+        except Exception:  # noqa: BLE001  (any failure of the forward pass: not a dense network)
+            dense = False
+        if not dense:
+            raise ValueError(f"config field 'model.name': {m.name!r} is not a dense-label network (model(occupancy, goal) -> "
+                             f"move logits at every cell) and its config names no other training task "
+                             f"(pbjax.train.tasks); it has a training recipe of its own (for mpnet: "
+                             f"pbjax.train.mpnet_data.train_mpnet, or python experiments/train_lstm_wpn_mpnet.py --models mpnet)")
+    init = cfg.schedule.init_from
+    if getattr(m, "freeze_encoder", False) and not init:
+        raise ValueError(f"config field 'schedule.init_from': model {m.name!r} trains with its encoder frozen "
+                         f"(model.freeze_encoder=true), so the encoder must come trained: name a trained autoencoder there "
+                         f"(pbjax train cae --workdir DIR, then --set schedule.init_from=DIR), or set "
+                         f"model.freeze_encoder=false to train it with the rest")
+    if init:
+        if not (model_dir(init) / "config.json").is_file():
+            raise ValueError(f"config field 'schedule.init_from': {init!r} holds no saved model (a model folder or a "
+                             f"training workdir with best/)")
+        like = nnx.to_pure_dict(nnx.state(nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))))
+        _start_params(init, cfg, like)  # raises for a model that fits neither the network nor one of its parts
 
 
 def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = None, max_steps: int | None = None,
                        resume: bool = True, progress: bool = True, key: jax.Array | None = None) -> dict:
     """Dataset (load, or generate and save), :func:`fit`, then test-split results.
 
+    What the dataset holds and how the test split is scored depends on the network's task
+    (:data:`RECIPES`): dense labels and the dense planner's rollouts (VIN, GPPN); optimal
+    trajectories with masks and the sequence planner's rollouts (Online LSTM, CAE-LSTM); the
+    maps alone and the reconstruction loss (the CAE, no rollouts).
+
     Args:
-      cfg: the config; ``cfg.data.dataset`` names a saved dataset, else ``data.n_maps`` maps of
-        each of ``data.families`` at ``data.shape`` are generated under ``cfg.movement`` (and
-        saved as ``workdir/dataset.npz``, reused by a resumed run).
+      cfg: the config (:func:`check_trainable` passes); ``cfg.data.dataset`` names a saved
+        dataset (labelled for the task here when it lacks the task's arrays), else
+        ``data.n_maps`` maps of each of ``data.families`` at ``data.shape`` are generated under
+        ``cfg.movement`` (and saved as ``workdir/dataset.npz``, reused by a resumed run).
       workdir: the run folder (see :func:`fit`); ``results.json`` is written there.
       dataset: use this dataset instead.
       key: generation key; default ``fold_in(key(schedule.seed), 1)``.
@@ -498,15 +664,16 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
       dict with ``config``, ``train_seconds`` (the recorded seconds of the run's epochs,
       whichever call trained them, so a resumed run counts the epochs trained before it
       stopped and not the time the resume took; the fit call's wall time when no epoch
-      finished), ``history``, ``test`` (per-cell loss/accuracy of
-      the best model), ``rollout`` (per family: success, optimal, deviation, n) and
-      ``best_epoch``.
+      finished), ``history``, ``test`` (per-cell or per-step loss/accuracy of the best
+      model), ``rollout`` (per family: success, optimal, deviation, n; empty for a network
+      that is no planner, ``note`` says why) and ``best_epoch``.
     """
     import json
 
-    from pbjax.planners.learned import LearnedPlanner
-    from pbjax.train.data import augment, generate_dataset, load_dataset, save_dataset
+    from pbjax.train.data import generate_dataset, load_dataset, save_dataset
 
+    check_trainable(cfg)
+    recipe = RECIPES[_task_name(cfg.model)]
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -520,31 +687,31 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
         else:
             gkey = jax.random.fold_in(jax.random.key(cfg.schedule.seed), 1) if key is None else key
             dataset = generate_dataset(gkey, families=data.families, n_maps=data.n_maps, shape=data.shape, movement=cfg.movement,
-                                       fields=("labels",))
+                                       fields=recipe.fields)
+            dataset = recipe.prepare(dataset, cfg)
             save_dataset(saved, dataset)
-    if "labels" not in dataset:
-        dataset = augment(dataset, ["labels"])
+    dataset = recipe.prepare(dataset, cfg)
     t_data = time.perf_counter() - t0
     t1 = time.perf_counter()
     r = fit(cfg, dataset, workdir, max_steps=max_steps, resume=resume, progress=progress)
     t_train = time.perf_counter() - t1
     _, _, test_idx = r.split
     _, _, _, _, eval_fn = _functions(_compile_key(cfg))
-    test = evaluate(eval_fn, r.best_params, dataset, test_idx, bs) if len(test_idx) else {}
-    model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))
-    state = nnx.state(model, nnx.Param)
-    nnx.replace_by_pure_dict(state, r.best_params)
-    nnx.update(model, state)
-    planner = LearnedPlanner(cfg.model.name, model, cfg.network, batch_size=bs)
-    fams = dataset.meta.get("families") or ["all"]
+    test = evaluate(eval_fn, r.best_params, dataset, test_idx, bs, keys=batch_keys(cfg.model)) if len(test_idx) else {}
     rollout = {}
-    for f, name in enumerate(fams):
-        idx = test_idx[dataset["family_id"][test_idx] == f] if dataset.meta.get("families") else test_idx
-        if len(idx):
-            rollout[name] = rollout_metrics(planner, dataset, idx)
+    if recipe.planner is not None:
+        model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))
+        state = nnx.state(model, nnx.Param)
+        nnx.replace_by_pure_dict(state, r.best_params)
+        nnx.update(model, state)
+        planner = recipe.planner(cfg, model)
+        fams, fid = dataset.meta.get("families"), dataset["family_id"][test_idx]
+        groups = {name: np.nonzero(fid == f)[0] for f, name in enumerate(fams)} if fams else {"all": np.arange(len(test_idx))}
+        rollout = rollout_metrics(planner, dataset, test_idx, groups=groups) if len(test_idx) else {}
     vm = cfg.schedule.val_metric
     out = {
         "config": cfg.to_dict(),
+        "task": _task_name(cfg.model),
         "data_seconds": t_data,
         "train_seconds": sum(h["seconds"] for h in r.history) if r.history else t_train,
         "steps": r.step,
@@ -552,7 +719,9 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
         "history": r.history,
         "best_epoch": max(r.history, key=lambda h: h["val_" + vm] * (1 if vm == "accuracy" else -1))["epoch"] if r.history else None,
         "test": test,
+        "test_unit": recipe.unit,
         "rollout": rollout,
+        "note": recipe.note,
     }
     (workdir / "results.json").write_text(json.dumps(out, indent=1))
     return out

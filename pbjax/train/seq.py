@@ -31,7 +31,8 @@ from pbjax.train import label as L
 from pbjax.train.data import PROBLEM_KEYS, Dataset
 from pbjax.types import Problems
 
-__all__ = ["SEQUENCE_KEYS", "sequence_dataset", "generate_sequence_dataset", "rollout_dataset", "concat_datasets"]
+__all__ = ["SEQUENCE_KEYS", "sequence_dataset", "add_sequence_labels", "generate_sequence_dataset", "rollout_dataset",
+           "concat_datasets", "dagger"]
 
 SEQUENCE_KEYS = ("traj_cells", "traj_mask", "traj_length", "traj_reached", "step_labels")
 
@@ -65,6 +66,24 @@ def sequence_dataset(problems: Problems, *, max_len: int | None = None, movement
     meta = {"tol": float(tol), "max_len": max_len, "view": 5, "families": list(problems.families),
             "map_names": list(problems.map_names)}
     return Dataset(arrays, meta, movement)
+
+
+def add_sequence_labels(ds: Dataset, *, max_len: int | None = None, chunk: int = 256) -> Dataset:
+    """``ds`` with the sequence arrays (:data:`SEQUENCE_KEYS`) of its problems, labelled by
+    :func:`sequence_dataset` under ``ds``'s movement model and tolerance.
+
+    Its other arrays are kept (``cost_to_go``, ``labels``), except those of the dense
+    ``trajectories`` and ``features`` fields, which share names with the sequence arrays and
+    would no longer match them; ``meta["max_len"]`` becomes the sequences' pad length.
+    """
+    from pbjax.train.data import _FIELD_KEYS
+
+    tol = float(ds.meta.get("tol", L.DEFAULT_TOL))
+    s = sequence_dataset(ds.problems(), max_len=max_len, movement=ds.movement, tol=tol, chunk=chunk)
+    stale = set(_FIELD_KEYS["trajectories"]) | set(_FIELD_KEYS["features"])
+    arrays = {k: v for k, v in ds.arrays.items() if k not in stale}
+    arrays.update({k: s[k] for k in SEQUENCE_KEYS})
+    return Dataset(arrays, {**ds.meta, "tol": tol, "max_len": s.meta["max_len"]}, ds.movement)
 
 
 def generate_sequence_dataset(key: jax.Array, *, families: Sequence[str], n_maps: int, shape=(64, 64),
@@ -137,3 +156,46 @@ def concat_datasets(a: Dataset, b: Dataset) -> Dataset:
     if list(a.meta.get("families", [])) != list(b.meta.get("families", [])):
         raise ValueError("b: its family table differs from a's")
     return Dataset({k: np.concatenate([a[k], b[k]], 0) for k in a.arrays}, dict(a.meta), a.movement)
+
+
+def dagger(cfg, ds: Dataset, workdir, epochs: Sequence[int], *, learning_rate: float, progress: bool = True) -> tuple:
+    """DAgger rounds after a :func:`pbjax.train.fit` of ``cfg`` on ``ds`` in ``workdir``.
+
+    Round ``r`` rolls the newest model out on ``ds``'s maps as the planner runs it
+    (:func:`rollout_dataset`, trajectories as long as ``ds``'s), adds the labelled rollouts to
+    ``ds`` and fine-tunes from the newest model (``schedule.init_from``) for ``epochs[r]``
+    epochs at ``learning_rate`` (cosine decay over the round), seed ``schedule.seed + 1 + r``,
+    in ``WORKDIR_daggerR`` (``r`` from 1; each round checkpoints and resumes like any fit).
+
+    Returns:
+      ``(best, records)``: the newest model's folder (``workdir/best`` with no rounds) and one
+      dict per round: ``workdir``, ``data_seconds``, ``rollouts_reached`` (fraction of the
+      rollouts that reached the goal), ``train_seconds``, ``val_loss``, ``val_accuracy``.
+    """
+    import time
+    from pathlib import Path
+
+    from pbjax.nets import load_network
+    from pbjax.train.fit import fit
+
+    workdir = Path(workdir)
+    best, recs = workdir / "best", []
+    max_len = int(ds["step_labels"].shape[1])
+    for r, n in enumerate(epochs):
+        t0 = time.perf_counter()
+        model, net, _ = load_network(best)
+        ro = rollout_dataset(ds.problems(), model, max_len=max_len, movement=net.movement, ray_clip=net.model.ray_clip,
+                             tol=float(ds.meta.get("tol", L.DEFAULT_TOL)))
+        both = concat_datasets(ds, ro)
+        t_data = time.perf_counter() - t0
+        c = cfg.replace(schedule=dict(init_from=str(best), epochs=int(n), seed=cfg.schedule.seed + 1 + r),
+                        optim=dict(learning_rate=learning_rate)).with_cosine_decay(n_maps_total=len(both))
+        wd = workdir.parent / f"{workdir.name}_dagger{r + 1}"
+        t1 = time.perf_counter()
+        res = fit(c, both, wd, progress=progress)
+        last = res.history[-1] if res.history else {}
+        recs.append({"workdir": str(wd), "data_seconds": t_data, "rollouts_reached": float(ro["traj_reached"].mean()),
+                     "train_seconds": sum(h["seconds"] for h in res.history) if res.history else time.perf_counter() - t1,
+                     "val_loss": last.get("val_loss"), "val_accuracy": last.get("val_accuracy")})
+        best = wd / "best"
+    return best, recs

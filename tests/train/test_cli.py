@@ -63,3 +63,33 @@ def test_a_run_stopped_before_any_epoch_names_no_missing_model(tmp_path, capsys,
     assert cli.run(_parse(["train", "vin", "--max-steps", "1", "--workdir", str(tmp_path / "w")])) == 0
     out = capsys.readouterr().out
     assert "no model saved yet: stopped at step 1" in out and "model: " not in out
+
+
+def test_untrainable_settings_are_exit_2_naming_the_field(tmp_path, capsys):
+    """Checked before any data is made: nothing is written to the workdir."""
+    w = str(tmp_path / "w")
+    cases = [
+        (["cae_lstm"], ["'schedule.init_from'", "freeze_encoder", "pbjax train cae"]),  # a frozen encoder nothing trained
+        (["cae_lstm", "--set", "schedule.init_from=" + str(tmp_path / "none")], ["'schedule.init_from'", "no saved model"]),
+        (["mpnet"], ["'model.name'", "mpnet_data.train_mpnet", "--models mpnet"]),  # its own loop, not fit's
+        (["online_lstm", "--set", "model.hidden=0"], ["'model.hidden'"]),
+    ]
+    for argv, words in cases:
+        assert cli.run(_parse(["train", *argv, "--workdir", w])) == 2, argv
+        err = capsys.readouterr().err
+        assert all(wd in err for wd in words), (argv, err)
+    assert not (tmp_path / "w").exists()
+
+
+def test_cae_lstm_from_a_cae_of_another_size_names_the_fields(tmp_path, capsys):
+    from pbjax.train import TrainConfig, build_model, save_model
+    from flax import nnx
+
+    cae = TrainConfig(model={"name": "cae", "size": 16, "channels": [4, 4], "latent": 4})
+    params = jax.jit(lambda k: nnx.to_pure_dict(nnx.state(build_model(cae, k), nnx.Param)))(jax.random.key(0))  # one compile
+    save_model(tmp_path / "cae", params, cae)
+    argv = ["train", "cae_lstm", "--set", f"schedule.init_from={tmp_path / 'cae'}", "--workdir", str(tmp_path / "w")]
+    assert cli.run(_parse(argv)) == 2
+    err = capsys.readouterr().err
+    assert "'schedule.init_from'" in err and "size=16" in err and "model.cae_size, model.cae_channels, model.cae_latent" in err
+    assert not (tmp_path / "w").exists()
