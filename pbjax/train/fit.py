@@ -597,10 +597,13 @@ RECIPES = {
 }
 
 
-def check_trainable(cfg: TrainConfig) -> None:
+def check_trainable(cfg: TrainConfig, n_maps_total: int | None = None) -> None:
     """Raises a ``ValueError`` naming the config field when :func:`train_and_evaluate` cannot
     train ``cfg``'s network, before any data is made.
 
+    - fewer training maps than ``schedule.batch_size`` in a dataset of ``n_maps_total`` maps
+      (default: the generated one, ``data.n_maps`` per family; not checked for a
+      ``data.dataset`` file, which is not read here);
     - its task has no recipe (:data:`RECIPES`), or a network without a task of its own is not
       a dense one (``model(occupancy, goal) -> logits[B, H, W, K]``);
     - a frozen encoder (``model.freeze_encoder``) that no ``schedule.init_from`` fills with
@@ -628,6 +631,18 @@ def check_trainable(cfg: TrainConfig) -> None:
                              f"move logits at every cell) and its config names no other training task "
                              f"(pbjax.train.tasks); it has a training recipe of its own (for mpnet: "
                              f"pbjax.train.mpnet_data.train_mpnet, or python experiments/train_lstm_wpn_mpnet.py --models mpnet)")
+    d, bs = cfg.data, cfg.schedule.batch_size
+    if n_maps_total is not None:
+        n_train = int(round(d.split[0] * n_maps_total))
+        if n_train < bs:
+            raise ValueError(f"config field 'schedule.batch_size': {bs} exceeds the {n_train} training maps of the dataset "
+                             f"({n_maps_total} maps x split {d.split[0]})")
+    elif not d.dataset:
+        n_train = int(round(d.split[0] * d.n_maps * len(d.families)))
+        if n_train < bs:
+            raise ValueError(f"config field 'schedule.batch_size': {bs} exceeds the {n_train} training maps of data.n_maps="
+                             f"{d.n_maps} per family x {len(d.families)} famil{'y' if len(d.families) == 1 else 'ies'} x "
+                             f"split {d.split[0]}; lower it or raise data.n_maps")
     init = cfg.schedule.init_from
     if getattr(m, "freeze_encoder", False) and not init:
         raise ValueError(f"config field 'schedule.init_from': model {m.name!r} trains with its encoder frozen "
@@ -672,7 +687,7 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
 
     from pbjax.train.data import generate_dataset, load_dataset, save_dataset
 
-    check_trainable(cfg)
+    check_trainable(cfg, None if dataset is None else len(dataset))
     recipe = RECIPES[_task_name(cfg.model)]
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
