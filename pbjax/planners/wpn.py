@@ -169,12 +169,12 @@ def _octile(a, b) -> float:
 
 def _bucket(n: int, b: int) -> int:
     """The batch size a round of ``n`` of ``b`` problems is padded to: ``b`` up to 64, else the
-    smallest of ``8, 16, ..., b`` that holds ``n`` (a few compiles per shape, never one per round)."""
+    smallest of ``8, 32, 128, ..., b`` that holds ``n`` (a few compiles per shape, never one per round)."""
     if b <= 64:
         return b
     s = 8
     while s < n:
-        s *= 2
+        s *= 4
     return min(s, b)
 
 
@@ -577,32 +577,37 @@ def view_rays(view: int, reach: int) -> np.ndarray:
     return (np.sign(d) * ((2 * s * np.abs(d) + v) // (2 * v))).astype(np.int32)
 
 
-def _sense(true, known, seen, pos, rays, *, record_seen: bool):
+def _padded(true, reach: int):
+    """``bool[n, (H + 2 reach) (W + 2 reach)]``: the maps in a blocked frame ``reach`` wide, flat
+    (every ray cell of an agent inside the map lies in it, so the rays need no bounds checks)."""
+    return jnp.pad(true, ((0, 0), (reach, reach), (reach, reach)), constant_values=True).reshape(true.shape[0], -1)
+
+
+def _sense(framed, known, seen, pos, rays, *, record_seen: bool):
     """What the rays from ``pos`` see: ``(known, seen, ends, ends_in)``.
 
-    Only the cells along the rays (``rays``: :func:`view_rays`) up to the first blocked one
-    (or the edge) are read from ``true``; the first blocked cells (``ends: int32[n, R, 2]``,
-    ``ends_in`` where a ray met one inside the map) are marked in ``known``, and with
-    ``record_seen`` every cell the rays reach in ``seen``.
+    ``framed``: the true maps through :func:`_padded`. Only the cells along the rays (``rays``:
+    :func:`view_rays`) up to the first blocked one (or the edge) are read from it; the first
+    blocked cells (``ends: int32[n, R, 2]``, ``ends_in`` where a ray met one inside the map) are
+    marked in ``known``, and with ``record_seen`` every cell the rays reach in ``seen``.
     """
-    n = true.shape[0]
-    shape = true.shape[1:]
-    rays = jnp.asarray(rays)
-    reach = rays.shape[1]
+    n, h, w = known.shape
+    R, reach = rays.shape[:2]
+    wf = w + 2 * reach
     rows = jnp.arange(n)
-    cells = pos[:, None, None, :] + rays[None]  # [n, R, S, 2]
-    hw = jnp.asarray(shape, jnp.int32)
-    inb = jnp.all((cells >= 0) & (cells < hw), -1)
-    cl = jnp.clip(cells, 0, hw - 1)
-    blk = ~inb | true[rows[:, None, None], cl[..., 0], cl[..., 1]]
+    flat = (pos[:, 0] + reach) * wf + pos[:, 1] + reach
+    idx = flat[:, None] + (rays[..., 0] * wf + rays[..., 1]).reshape(1, -1)
+    blk = jnp.take_along_axis(framed, idx, 1).reshape(n, R, reach)
     hit = jnp.any(blk, -1)  # a ray shorter than the map may end on a free cell
     first = jnp.where(hit, jnp.argmax(blk, -1), reach - 1)
-    ends = jnp.take_along_axis(cells, first[..., None, None], 2)[:, :, 0]
+    ends = pos[:, None, :] + rays[jnp.arange(R)[None], first]
+    hw = jnp.asarray((h, w), jnp.int32)
     ends_in = hit & jnp.all((ends >= 0) & (ends < hw), -1)
     r = jnp.where(ends_in, rows[:, None], n)  # out-of-map ends are dropped
     known = known.at[r, ends[..., 0], ends[..., 1]].set(True, mode="drop")
     if record_seen:
-        ok = inb & (jnp.arange(reach)[None, None, :] <= first[..., None])
+        cells = pos[:, None, None, :] + rays[None]
+        ok = jnp.all((cells >= 0) & (cells < hw), -1) & (jnp.arange(reach)[None, None, :] <= first[..., None])
         rr = jnp.where(ok, rows[:, None, None], n)
         seen = seen.at[rr, cells[..., 0], cells[..., 1]].set(True, mode="drop")
         seen = seen.at[rows, pos[:, 0], pos[:, 1]].set(True)
@@ -611,50 +616,45 @@ def _sense(true, known, seen, pos, rays, *, record_seen: bool):
 
 @partial(jax.jit, static_argnames=("record_seen",))
 def _sense_jit(true, known, seen, pos, rays, *, record_seen: bool):
-    known, seen, _, _ = _sense(true, known, seen, pos, rays, record_seen=record_seen)
+    known, seen, _, _ = _sense(_padded(true, rays.shape[1]), known, seen, pos, rays, record_seen=record_seen)
     return known, seen
 
 
-@partial(jax.jit, static_argnames=("steps", "record_seen"))
-def _follow(true, known, seen, plan, plan_len, at, walked, wlen, rays, *, steps: int, record_seen: bool):
-    """Walks every plan from its index ``at`` one move per step, looking along the rays at every
-    cell, for at most ``steps`` steps or until the goal (status 1), a newly seen blocked cell on
-    the rest of the plan (status 2: replan) or a full ``walked`` buffer (status 3); status 0:
+@partial(jax.jit, static_argnames=("record_seen",))
+def _follow(true, known, seen, mask, window, left, room, rays, *, record_seen: bool):
+    """Walks ``window[:, 0] -> window[:, 1] -> ...`` (the next cells of each plan) one move per
+    step, looking along the rays at every cell, until the end of the window, the goal (status 1,
+    ``left`` moves of the plan were left), a newly seen blocked cell the rest of the plan passes
+    (``mask``; status 2: replan) or ``room`` moves (status 3: the path buffer is full); status 0:
     still walking. ``true`` is read only through :func:`_sense`.
 
-    Returns ``(known, seen, walked, wlen, status, at)``, ``at`` the plan index each walk is at.
+    Returns ``(known, seen, status, moved)``.
     """
-    n, L = plan.shape[:2]
+    n, steps = window.shape[0], window.shape[1] - 1
     h, w = true.shape[1:]
     rows = jnp.arange(n)
-    # the cells the plan passes: the cells entered and the corner cells of its diagonal moves
-    valid = jnp.arange(L)[None] < plan_len[:, None]
-    nxt = jnp.concatenate([plan[:, 1:], plan[:, -1:]], 1)
-    rr = jnp.where(valid, rows[:, None], n)
-    mask = jnp.zeros((n, h, w), bool)
-    for a, b in ((plan, plan), (plan, nxt), (nxt, plan)):  # (r, c), (r, c') and (r', c): corners of a diagonal
-        mask = mask.at[rr, a[..., 0], b[..., 1]].set(True, mode="drop")
-
-    def cond(c):
-        return jnp.any(c[-1] == 0) & (c[0] < steps)
+    framed = _padded(true, rays.shape[1])
 
     def body(c):
-        t, i, known, seen, walked, wlen, status = c
-        pos = plan[rows, i]
-        known, seen, ends, ends_in = _sense(true, known, seen, pos, rays, record_seen=record_seen)
+        t, known, seen, status, moved = c
+        pos = window[rows, moved]  # a stopped walk stays (and looks again) where it stopped
+        known, seen, ends, ends_in = _sense(framed, known, seen, pos, rays, record_seen=record_seen)
         hit = jnp.any(ends_in & mask[rows[:, None], jnp.clip(ends[..., 0], 0, h - 1), jnp.clip(ends[..., 1], 0, w - 1)], -1)
-        now = jnp.where(i >= plan_len - 1, 1, jnp.where(hit, 2, jnp.where(wlen >= walked.shape[1], 3, 0)))
+        now = jnp.where(t >= left, 1, jnp.where(hit, 2, jnp.where(t >= room, 3, 0)))
         status = jnp.where(status == 0, now, status)
-        move = status == 0
-        i2 = i + move.astype(i.dtype)
-        dst = jnp.where(move, wlen, walked.shape[1])
-        walked = walked.at[rows, dst].set(plan[rows, i2], mode="drop")
-        return t + 1, i2, known, seen, walked, wlen + move.astype(wlen.dtype), status
+        return t + 1, known, seen, status, moved + (status == 0).astype(moved.dtype)
 
-    status0 = jnp.where(plan_len > 0, 0, 2).astype(jnp.int32)
-    c0 = (jnp.int32(0), at, known, seen, walked, wlen, status0)
-    _, i, known, seen, walked, wlen, status = jax.lax.while_loop(cond, body, c0)
-    return known, seen, walked, wlen, status, i
+    c0 = (jnp.int32(0), known, seen, jnp.zeros(n, jnp.int32), jnp.zeros(n, jnp.int32))
+    _, known, seen, status, moved = jax.lax.while_loop(lambda c: jnp.any(c[3] == 0) & (c[0] < steps), body, c0)
+    return known, seen, status, moved
+
+
+def _walk_chunk(shape) -> int:
+    """Problems per call of the walk (static: the map shape only, so it compiles once per shape)."""
+    c = 512
+    while c > 8 and c * int(np.prod(shape)) > (16 << 20):
+        c //= 2
+    return c
 
 
 class WPNViewPlanner:
@@ -695,34 +695,51 @@ class WPNViewPlanner:
         return (f"{type(self).__name__}({self.name!r}, global_kernel={self.global_name!r}, every={self.inner.every}, "
                 f"max_replans={self.max_replans}, movement={self.movement!r})")
 
-    def _walk(self, true, known, seen, walked, wlen, act, plan, plen, rays, b):
-        """Walks the plans of the problems ``act`` (updating the host arrays in place) in calls of
-        :data:`_WALK_STEPS` steps, each on the problems still walking (padded to a bucket).
-        Returns the problems' statuses (1 goal, 2 replan, 3 out of path buffer)."""
+    def _walk(self, true, known, seen, walked, wlen, act, plan, plen, rays):
+        """Walks the plans of the problems ``act`` (updating the host arrays in place): calls of
+        :data:`_WALK_STEPS` moves on chunks of the problems still walking. Returns their
+        statuses (1 goal, 2 replan, 3 path buffer full)."""
         m = len(act)
+        shape = known.shape[1:]
+        L = walked.shape[1]
+        c = _walk_chunk(shape)
         st = np.zeros(m, np.int32)
-        at = np.zeros(m, np.int32)
-        live = np.arange(m)
+        at = np.zeros(m, np.int64)
+        # the cells each plan passes: the cells entered and the corner cells of its diagonal moves
+        mask = np.zeros((m,) + shape, bool)
+        k, j = np.nonzero(np.arange(plan.shape[1])[None] < plen[:, None])
+        nxt = np.minimum(j + 1, np.maximum(plen[k] - 1, 0))
+        for a, b in ((plan[k, j], plan[k, j]), (plan[k, j], plan[k, nxt]), (plan[k, nxt], plan[k, j])):
+            mask[k, a[:, 0], b[:, 1]] = True
+        st[plen == 0] = 2
+        live = np.nonzero(plen > 0)[0]
+        ar = np.arange(_WALK_STEPS + 1)
         while len(live):
-            n = _bucket(len(live), b)
-            sel = np.concatenate([live, np.full(n - len(live), live[0])])
-            rows = act[sel]
-            pl = np.where(np.arange(n) < len(live), plen[sel], 0)  # the padding does not walk
-            kk, ss, wk, wl, s2, a2 = _follow(
-                true[jnp.asarray(rows)], jnp.asarray(known[rows]), jnp.asarray(seen[rows]), jnp.asarray(plan[sel]),
-                jnp.asarray(pl), jnp.asarray(at[sel]), jnp.asarray(walked[rows]), jnp.asarray(wlen[rows]), rays,
-                steps=_WALK_STEPS, record_seen=self.trace)
-            k = len(live)
-            r = rows[:k]
-            known[r] = np.asarray(kk)[:k]
-            if self.trace:
-                seen[r] = np.asarray(ss)[:k]
-            walked[r] = np.asarray(wk)[:k]
-            wlen[r] = np.asarray(wl)[:k]
-            s2 = np.asarray(s2)[:k]
-            at[live] = np.asarray(a2)[:k]
-            st[live] = s2
-            live = live[s2 == 0]
+            for lo in range(0, len(live), c):
+                part = live[lo : lo + c]
+                n = next(s for s in (8, 32, 128, c) if s >= len(part) or s >= c)  # a few compiles per shape
+                sel = np.concatenate([part, np.full(n - len(part), part[0])])
+                rows = act[sel]
+                win = plan[sel[:, None], np.minimum(at[sel, None] + ar, np.maximum(plen[sel, None] - 1, 0))]
+                left = np.where(np.arange(n) < len(part), plen[sel] - 1 - at[sel], 0)  # the padding stops at once
+                room = L - wlen[rows]
+                kk, ss, s2, mv = _follow(true[jnp.asarray(rows)], jnp.asarray(known[rows]),
+                                         jnp.asarray(seen[rows]) if self.trace else jnp.zeros((n, 1, 1), bool),
+                                         jnp.asarray(mask[sel]),
+                                         jnp.asarray(win), jnp.asarray(left, jnp.int32), jnp.asarray(room, jnp.int32),
+                                         rays, record_seen=self.trace)
+                q = len(part)
+                r = rows[:q]
+                known[r] = np.asarray(kk)[:q]
+                if self.trace:
+                    seen[r] = np.asarray(ss)[:q]
+                mv = np.asarray(mv)[:q].astype(np.int64)
+                ok = ar[None, :-1] < mv[:, None]  # the moves made: to win[:, 1], win[:, 2], ...
+                walked[np.broadcast_to(r[:, None], ok.shape)[ok], (wlen[r][:, None] + ar[None, :-1])[ok]] = win[:q, 1:][ok]
+                wlen[r] += mv.astype(wlen.dtype)
+                at[part] += mv
+                st[part] = np.asarray(s2)[:q]
+            live = live[st[live] == 0]
         return st
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
@@ -763,14 +780,15 @@ class WPNViewPlanner:
             n = _bucket(m, b)
             idx = np.concatenate([act, np.full(n - len(act), act[0])])
             pos = walked[idx, wlen[idx] - 1]
-            sub = Problems(
-                maps=jnp.asarray(known[idx]), start=jnp.asarray(pos), goal=jnp.asarray(goal[idx]),
+            fresh = r == 0 or (self.global_every is not None and r % self.global_every == 0)
+            props = None if fresh else (np.stack([pos, goal[idx]], 1), np.full(n, 2, np.int32))  # A* alone
+            sub = Problems(  # A* alone reads the whole seen-map table (one compile, whatever n)
+                maps=jnp.asarray(known[idx] if fresh else known), start=jnp.asarray(pos), goal=jnp.asarray(goal[idx]),
                 extent=jnp.broadcast_to(jnp.asarray(shape, jnp.int32), (n, 2)),
                 optimal=jnp.full((n,), jnp.nan, jnp.float32), resolution=jnp.ones((n,), jnp.float32),
                 map_id=jnp.zeros((n,), jnp.int32), family_id=jnp.zeros((n,), jnp.int32),
+                map_index=None if fresh else jnp.asarray(idx, jnp.int32),
             )
-            fresh = r == 0 or (self.global_every is not None and r % self.global_every == 0)
-            props = None if fresh else (np.stack([pos, goal[idx]], 1), np.full(n, 2, np.int32))  # A* alone
             out = self.inner._plan_arrays(jax.random.fold_in(key, r), sub, props, toward_goal=True)
             dest = np.concatenate([act, np.full(n - m, b)]).astype(np.int32)
             visited = _or_into(visited, jnp.asarray(dest), out["visited"])
@@ -779,7 +797,7 @@ class WPNViewPlanner:
             plan, plen = out["path"], out["path_len"].copy()
             nopath = out["failed"][:m] | out["truncated"][:m]
             plen[:m][nopath] = 0
-            st = self._walk(true, known, seen, walked, wlen, act, plan[:m], plen[:m], rays, b)
+            st = self._walk(true, known, seen, walked, wlen, act, plan[:m], plen[:m], rays)
             st = np.where(nopath, 2, st)
             stop[act] = np.where(nopath, 2, np.where(st == 1, 1, np.where(st == 3, 3, 0)))
             replans[act] += (st == 2) & ~nopath
