@@ -17,12 +17,20 @@ LSTM state in the carry); ray distances and legal moves are computed once per ma
 per step. :func:`rollout` is the public kernel: the path of every problem, successful or not,
 with ``stop`` (1 goal, 3 cap, 4 no legal move, 5 a cell entered ``stuck_visits`` times).
 
-``bagging_lstm`` rolls several Online LSTM kernels (trained on other data or seeds) out
-together, in the same compiled call (the kernels' parameters stacked and ``vmap``-ed), and
-returns for each problem, among the kernels whose rollout reached the goal, the one with the
-shortest path; when none reached it, the one whose last cell is closest to the goal (straight
-line). Reaching the goal, path length and the distance to the goal are what the agent itself
-observes (it knows where the goal is), so the choice uses no oracle.
+``bagging_lstm`` rolls several kernels (Online or CAE-LSTMs trained on other data or seeds)
+out together, in one joint ``while_loop`` (same-architecture kernels' parameters stacked and
+``vmap``-ed), and returns for each problem, among the kernels whose rollout reached the goal,
+the one with the shortest path (ties: the lower kernel index); when none reached it, the one
+whose last cell is closest to the goal (straight line). Reaching the goal, path length and the
+distance to the goal are what the agent itself observes (it knows where the goal is), so the
+choice uses no oracle. Its rollouts run longer than a single LSTM's (cap ``16 (H + W)``,
+``stuck_visits=10``: a lost kernel keeps exploring, and is chosen only when no other reached
+the goal) and cost little more: a kernel that has not reached the goal and whose path is
+already as long as the shortest one that did stops (``stop`` 6: it can no longer be chosen),
+and the problems still running after ``2, 4, 8 (H + W)`` steps are gathered into calls of 1/4,
+1/16, 1/64 of the batch (:meth:`LSTMPlanner.stages`), since a call costs its whole batch's
+steps however few problems still run. Every problem's result is the one of its kernels rolled
+out alone.
 
 Trace (``trace=True``): ``trace_points`` / ``trace_len`` in extras, the rollout's cells in
 order (the chosen kernel's for bagging).
@@ -49,7 +57,7 @@ from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems
 
-__all__ = ["rollout", "select_kernel", "LSTMPlanner", "BaggingLSTMPlanner", "STOP_GOAL", "STOP_CAP", "STOP_STUCK", "STOP_REVISIT",
+__all__ = ["rollout", "select_kernel", "erase_loops", "LSTMPlanner", "BaggingLSTMPlanner", "STOP_GOAL", "STOP_CAP", "STOP_STUCK", "STOP_REVISIT",
            "STOP_PRUNED", "CELL_BUDGET", "BAGGING_STEPS_FACTOR", "BAGGING_STUCK_VISITS"]
 
 STOP_GOAL, STOP_CAP, STOP_STUCK, STOP_REVISIT, STOP_PRUNED = 1, 3, 4, 5, 6
@@ -256,6 +264,42 @@ def _bag_finish(carry, goal, *, order):
     return path, n, jnp.any(carry["vis"] > 0, 1), jnp.sum(t, 1), stop[rows, slot], k
 
 
+@partial(jax.jit, static_argnames=("shape",))
+def erase_loops(path, path_len, *, shape):
+    """Chronological loop erasure of grid paths: each cycle the path closes (a cell entered
+    again) is cut out, so every cell appears once. The result goes from the first to the last
+    cell by moves of the path itself (each cell's last visit is followed by the move the path
+    made from there).
+
+    Args:
+      path: ``int32[B, T, 2]`` cells (rows, cols) of maps of spatial ``shape``; path_len:
+        ``int32[B]`` cells used.
+
+    Returns:
+      ``(path int32[B, T, 2], path_len int32[B])``, padded with the last cell.
+    """
+    b, t = path.shape[:2]
+    rows = jnp.arange(b)
+    cell = path[..., 0] * shape[1] + path[..., 1]
+    used = jnp.arange(t)[None] < path_len[:, None]
+    last = jnp.full((b, shape[0] * shape[1]), -1, jnp.int32).at[rows[:, None], jnp.where(used, cell, shape[0] * shape[1])].max(
+        jnp.broadcast_to(jnp.arange(t, dtype=jnp.int32), (b, t)), mode="drop")
+    i0 = last[rows, cell[:, 0]]
+
+    def cond(c):
+        return jnp.any(c[0] < path_len - 1)
+
+    def body(c):
+        i, k, out = c
+        go = i < path_len - 1
+        j = jnp.where(go, last[rows, cell[rows, jnp.minimum(i + 1, t - 1)]], i)
+        k2 = k + go.astype(jnp.int32)
+        return j, k2, out.at[rows, k2].set(path[rows, j])
+
+    _, k, out = jax.lax.while_loop(cond, body, (i0, jnp.zeros(b, jnp.int32), jnp.broadcast_to(path[:, :1], path.shape)))
+    return jnp.where((jnp.arange(t) <= k[:, None])[..., None], out, out[rows, k][:, None]), k + 1
+
+
 def rollout(model, occupancy, start, goal, *, movement: MovementModel, max_steps: int, ray_clip: float = 16.0,
             avoid_visited: bool = True, stuck_visits: int = 5):
     """Batched rollout of a sequence policy (one compiled ``while_loop`` for the batch).
@@ -293,11 +337,13 @@ class LSTMPlanner:
       max_steps_factor: default the (first) config's ``max_steps_factor``.
       batch_size: most problems per compiled call (also bounded by :data:`CELL_BUDGET` cells).
       avoid_visited, stuck_visits: see :func:`rollout`.
+      erase_loops: return the rollout's path with its loops cut out (:func:`erase_loops`);
+        ``visited``, ``expansions`` and the trace stay the rollout's.
       trace: record the rollout in extras.
     """
 
     def __init__(self, name, models, config, *, max_steps=None, max_steps_factor=None, batch_size: int = 1024,
-                 avoid_visited: bool = True, stuck_visits: int = 5, trace: bool = False):
+                 avoid_visited: bool = True, stuck_visits: int = 5, erase_loops: bool = False, trace: bool = False):
         from pbjax.nets import NetworkConfig
 
         self.stacked = isinstance(models, (list, tuple))
@@ -321,6 +367,7 @@ class LSTMPlanner:
         self.batch_size = int(batch_size)
         self.avoid_visited = bool(avoid_visited)
         self.stuck_visits = int(stuck_visits)
+        self.erase_loops = bool(erase_loops)
         self.trace = bool(trace_option(trace))
         if self.stacked:
             if not models:
@@ -359,6 +406,7 @@ class LSTMPlanner:
             raise ValueError(f"problems: planner {self.name!r} handles 2D maps only, got {problems.ndim}D")
         b = problems.batch_size
         bs = max(1, min(self.batch_size, b, CELL_BUDGET // max(1, math.prod(problems.shape) * self.n_kernels)))
+        bs = -(-b // -(-b // bs))  # equal chunks: 1026 problems are 2 x 513, not 1024 + 2 padded to 1024
         cat = self._bagging(problems, bs) if self.stacked else self._single(problems, bs)
         path, n, vis, steps, stop = cat[:5]
         extras = {"stop": stop.astype(jnp.int32)}
@@ -366,6 +414,8 @@ class LSTMPlanner:
             extras["kernel"] = cat[5]
         if self.trace:
             extras |= {"trace_points": path.astype(jnp.float32), "trace_len": n.astype(jnp.int32)}
+        if self.erase_loops:
+            path, n = erase_loops(path.astype(jnp.int32), n.astype(jnp.int32), shape=tuple(problems.shape))
         return PlanResult(path=path.astype(jnp.float32), path_len=n.astype(jnp.int32), visited=vis,
                           expansions=steps.astype(jnp.int32), extras=extras)
 
@@ -475,7 +525,7 @@ def _kernel_name(checkpoint) -> str:
 
 @register("bagging_lstm", family="learned", backend="jax", dims=(2,))
 def make_bagging_lstm(checkpoints=None, init_seeds=None, max_steps=None, max_steps_factor=BAGGING_STEPS_FACTOR, batch_size=1024,
-                      movement=None, avoid_visited=True, stuck_visits=BAGGING_STUCK_VISITS, trace=False):
+                      movement=None, avoid_visited=True, stuck_visits=BAGGING_STUCK_VISITS, erase_loops=True, trace=False):
     """PathBench's Bagging LSTM: several LSTM kernels rolled out together; per problem the
     shortest path among those that reached the goal, else the one ending closest to it.
 
@@ -485,6 +535,8 @@ def make_bagging_lstm(checkpoints=None, init_seeds=None, max_steps=None, max_ste
       init_seeds: untrained Online LSTM kernels from these seeds instead (tests).
       max_steps_factor: the step cap per ``H + W`` (default 16: a lost kernel keeps exploring).
       stuck_visits: stop a kernel when it enters a cell this many times (default 10).
+      erase_loops: return the chosen rollout with its loops cut out (default; the trace is the
+        rollout itself).
     """
     if init_seeds is not None:
         loaded = [_load("online_lstm", None, None, int(s), movement) for s in init_seeds]
@@ -496,4 +548,4 @@ def make_bagging_lstm(checkpoints=None, init_seeds=None, max_steps=None, max_ste
         loaded = [_load(_kernel_name(c), c, None, None, movement) for c in checkpoints]
     return LSTMPlanner("bagging_lstm", [m for m, _ in loaded], [n for _, n in loaded], max_steps=max_steps,
                        max_steps_factor=max_steps_factor, batch_size=batch_size, avoid_visited=avoid_visited,
-                       stuck_visits=stuck_visits, trace=trace)
+                       stuck_visits=stuck_visits, erase_loops=erase_loops, trace=trace)

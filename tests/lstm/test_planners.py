@@ -88,7 +88,7 @@ def test_bagging_returns_the_best_kernels_rollout(small_problems, plain):
     other = OnlineLSTMConfig(hidden=16)
     loaded = [load_model("online_lstm", None, None, 0), load_model("online_lstm", None, other, 2), load_model("online_lstm", None, None, 1)]
     bag_planner = P.LSTMPlanner("bagging_lstm", [m for m, _ in loaded], [c for _, c in loaded], max_steps_factor=factor,
-                                stuck_visits=stuck, trace=True)
+                                stuck_visits=stuck, erase_loops=True, trace=True)
     assert bag_planner.stages((16, 16), 6) == ([64, 256], [6, 1])  # 2 (H + W) steps for all, then the rest one by one
     bag = bag_planner.plan(jax.random.key(0), small_problems)
     singles = [plain, make("online_lstm", config=other, init_seed=2, stuck_visits=stuck).plan(jax.random.key(0), small_problems),
@@ -106,16 +106,53 @@ def test_bagging_returns_the_best_kernels_rollout(small_problems, plain):
             cands.append((0 if reached else 1, _exact_length(path) if reached else float(np.linalg.norm(path[-1] - goal[b])), k))
         best = min(cands)[2]
         assert int(bag.extras["kernel"][b]) == best
-        n = int(bag.path_len[b])
+        n = int(bag.extras["trace_len"][b])  # the trace is the chosen kernel's rollout, the path its loop erasure
         assert n == int(singles[best].path_len[b])
-        np.testing.assert_array_equal(np.asarray(bag.path[b]), np.asarray(singles[best].path[b]))
+        np.testing.assert_array_equal(np.asarray(bag.extras["trace_points"][b]), np.asarray(singles[best].path[b]))
         assert int(bag.extras["stop"][b]) == int(singles[best].extras["stop"][b])
+        erased = _np_erase_loops(np.asarray(singles[best].path[b, :n]))
+        assert int(bag.path_len[b]) == len(erased)
+        np.testing.assert_array_equal(np.asarray(bag.path[b, : len(erased)]), erased)
     assert bag.extras["trace_points"].shape == bag.path.shape
+
+
+def _np_erase_loops(cells) -> np.ndarray:
+    """Chronological loop erasure, step by step: a cell already on the kept path cuts it back to there."""
+    out: list = []
+    for c in map(tuple, np.asarray(cells).astype(int)):
+        if c in out:
+            del out[out.index(c) + 1 :]
+        else:
+            out.append(c)
+    return np.asarray(out, float)
+
+
+def test_erase_loops_hand_case_and_random_walks():
+    # (0,0) (0,1) (1,1) (1,0) (0,1) (0,2) (1,2) (1,1) (2,2): the loop (0,1) .. (0,1) goes; (1,1), cut out
+    # with it, is entered again later and stays
+    p = np.asarray([[0, 0], [0, 1], [1, 1], [1, 0], [0, 1], [0, 2], [1, 2], [1, 1], [2, 2]])
+    rng = np.random.default_rng(0)
+    walks = [p]
+    for _ in range(5):  # random king-move walks on a 5x5 grid
+        w = [rng.integers(0, 5, 2)]
+        for _ in range(int(rng.integers(1, 40))):
+            w.append(np.clip(w[-1] + rng.integers(-1, 2, 2), 0, 4))
+        walks.append(np.asarray(w))
+    t = 48
+    path = np.stack([np.concatenate([w, np.repeat(w[-1:], t - len(w), 0)]) for w in walks]).astype(np.int32)
+    out, n = P.erase_loops(jnp.asarray(path), jnp.asarray([len(w) for w in walks], jnp.int32), shape=(5, 5))
+    assert int(n[0]) == 6 and np.asarray(out[0, :6]).tolist() == [[0, 0], [0, 1], [0, 2], [1, 2], [1, 1], [2, 2]]
+    for b, w in enumerate(walks):
+        e = _np_erase_loops(w)
+        assert int(n[b]) == len(e)
+        np.testing.assert_array_equal(np.asarray(out[b, : len(e)]), e)
+        np.testing.assert_array_equal(np.asarray(out[b, len(e) :]), np.broadcast_to(e[-1], (t - len(e), 2)))  # padding
 
 
 def test_bagging_schedule_and_defaults():
     p = make("bagging_lstm", init_seeds=(0, 1))
     assert (p.max_steps_factor, p.stuck_visits) == (P.BAGGING_STEPS_FACTOR, P.BAGGING_STUCK_VISITS) == (16.0, 10)
+    assert p.erase_loops and not make("online_lstm", init_seed=0).erase_loops
     assert p.cap((64, 64)) == 2048
     assert p.stages((64, 64), 1024) == ([256, 512, 1024, 2048], [1024, 256, 64, 16])
     assert p.stages((512, 512), 21) == ([2048, 4096, 16384], [21, 5, 1])
