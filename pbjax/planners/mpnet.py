@@ -386,14 +386,14 @@ def _initial_kernel(state, occ, start, goal, keys, valid, *, graphdef, n_points,
     path, n = jax.vmap(clean)(tabs, path, n)
     path, n = contract_batch(tabs, path, n, jnp.broadcast_to(valid[:, None], path.shape[:2]), cap=cap, batch=batch)
     path, n, _ = jax.vmap(lambda p, m: _fit(p, m, L))(path, n)
-    bad = jnp.any(bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid), 1)
+    bad = bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid)
     return z, path, n, bad, props, parent, n_props, calls
 
 
 @partial(jax.jit, static_argnames=("graphdef", "n_steps", "cap", "slots", "batch", "lanes"))
-def _replan_kernel(state, occ, z, path, n, keys, rnd, valid, *, graphdef, n_steps, cap, slots, batch, lanes):
-    """One replanning round of a chunk of unfinished problems (rows not ``valid`` are padding,
-    left as they are). Only the used slots grow (:func:`_grow_pool`, over the chunk), and
+def _replan_kernel(state, occ, z, path, n, bad, keys, rnd, valid, *, graphdef, n_steps, cap, slots, batch, lanes):
+    """One replanning round of a chunk of unfinished problems (``bad``: their infeasible
+    segments, from the previous kernel; rows not ``valid`` are padding, left as they are). Only the used slots grow (:func:`_grow_pool`, over the chunk), and
     the contraction rechecks only around the spliced segments (the rest of each path was
     contracted before)."""
     net = _network(graphdef, state)
@@ -402,7 +402,7 @@ def _replan_kernel(state, occ, z, path, n, keys, rnd, valid, *, graphdef, n_step
     K = slots
     L2 = L + K * n_steps
 
-    bad = bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid)
+    bad = bad & valid[:, None]
     rank = jnp.cumsum(bad, 1) - 1
     j = jnp.arange(L - 1)
     seg = jnp.stack([jnp.max(jnp.where(bad & (rank == s), j, -1), 1) for s in range(K)], 1)  # [C, K]
@@ -428,16 +428,18 @@ def _replan_kernel(state, occ, z, path, n, keys, rnd, valid, *, graphdef, n_step
     keep_old = over | ~fits
     path = jnp.where(keep_old[:, None, None], path, new)
     n = jnp.where(keep_old, n, m2)
-    nbad = jnp.sum(bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid), 1)
-    return path, n, nbad, a, b, seg, props, parent, n_props, calls
+    bad = bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid)
+    return path, n, bad, a, b, seg, props, parent, n_props, calls
 
 
 @partial(jax.jit, static_argnames=("cap", "batch"))
-def _finish_kernel(occ, path, n, valid, *, cap, batch):
-    """Contraction, then the legal prefix of each path (up to its first infeasible segment)."""
+def _finish_kernel(occ, path, n, bad, redo, *, cap, batch):
+    """Contraction of the ``redo`` rows (their infeasible segments found again; the others
+    are contracted already, with infeasible segments ``bad``), then the legal prefix of each
+    path (up to its first infeasible segment)."""
     tabs = jax.vmap(segment_tables)(occ)
-    path, n = contract_batch(tabs, path, n, jnp.broadcast_to(valid[:, None], path.shape[:2]), cap=cap, batch=batch)
-    bad = bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=valid)
+    path, n = contract_batch(tabs, path, n, jnp.broadcast_to(redo[:, None], path.shape[:2]), cap=cap, batch=batch)
+    bad = jnp.where(redo[:, None], bad_segments_batch(tabs, path, n, cap=cap, batch=batch, valid=redo), bad)
 
     def one(path, n, bad):
         first = jnp.min(jnp.where(bad, jnp.arange(bad.shape[0]), n - 1))
@@ -445,12 +447,6 @@ def _finish_kernel(occ, path, n, valid, *, cap, batch):
         return jnp.where((jnp.arange(path.shape[0]) < m)[:, None], path, path[m - 1]), m
 
     return jax.vmap(one)(path, n, bad)
-
-
-@partial(jax.jit, static_argnames=("cap", "batch"))
-def _bad_kernel(occ, path, n, valid, *, cap, batch):
-    """``bool[C, L - 1]``: the infeasible segments of a chunk of paths."""
-    return bad_segments_batch(jax.vmap(segment_tables)(occ), path, n, cap=cap, batch=batch, valid=valid)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -552,7 +548,7 @@ class MPNetPlanner:
         Z = np.zeros((B, self.config.model.latent), np.float32)
         path = np.zeros((B, L, 2), np.float32)
         plen = np.zeros(B, np.int32)
-        bad = np.zeros(B, bool)
+        segbad = np.zeros((B, L - 1), bool)
         expans = np.zeros(B, np.int32)
         rounds = np.zeros(B, np.int32)
         traces = [[] for _ in range(B)] if self.trace else None
@@ -562,11 +558,12 @@ class MPNetPlanner:
                                   n_steps=S, L=L, lanes=self.lanes, **opts)
             z, p, n, bd, props, parent, used, calls = jax.device_get(out)
             k = len(part)
-            Z[part], path[part], plen[part], bad[part], expans[part] = z[:k], p[:k], n[:k], bd[:k], calls[:k]
+            Z[part], path[part], plen[part], segbad[part], expans[part] = z[:k], p[:k], n[:k], bd[:k], calls[:k]
             if traces is not None:
                 s, g = np.asarray(start[idx], np.float32), np.asarray(goal[idx], np.float32)
                 for j, i in enumerate(part):
                     traces[i].append((s[j], g[j], props[j, : used[j]], parent[j, : used[j]]))
+        bad = segbad.any(1)
         best = np.full(B, np.iinfo(np.int32).max, np.int64)
         stall = np.zeros(B, np.int32)
         for r in range(self.replan_rounds):
@@ -575,10 +572,11 @@ class MPNetPlanner:
                 break
             for part, idx, valid in self._chunks(live):
                 out = _replan_kernel(self._state, maps[rows[idx]], jnp.asarray(Z[idx]), jnp.asarray(path[idx]), jnp.asarray(plen[idx]),
-                                     keys[idx], jnp.int32(r), valid, n_steps=R, slots=K, lanes=self.lanes, **opts)
-                p, n, nbad, a, b, seg, props, parent, used, calls = jax.device_get(out)
+                                     jnp.asarray(segbad[idx]), keys[idx], jnp.int32(r), valid, n_steps=R, slots=K, lanes=self.lanes, **opts)
+                p, n, sb, a, b, seg, props, parent, used, calls = jax.device_get(out)
                 k = len(part)
-                path[part], plen[part], bad[part] = p[:k], n[:k], nbad[:k] > 0
+                nbad = sb.sum(1)
+                path[part], plen[part], segbad[part], bad[part] = p[:k], n[:k], sb[:k], nbad[:k] > 0
                 better = nbad[:k] < best[part]
                 stall[part] = np.where(better, 0, stall[part] + 1)
                 best[part] = np.minimum(best[part], nbad[:k])
@@ -592,22 +590,26 @@ class MPNetPlanner:
         neural_ok = ~bad
         extras = {"rounds": jnp.asarray(rounds), "neural_ok": jnp.asarray(neural_ok)}
         Lout = sz["max_path_len"]
+        redo = np.zeros(B, bool)
         if self.hybrid:
-            path, plen, filled = self._fill(problems, rows, path, plen, bad, Lout)
+            path, plen, filled = self._fill(problems, rows, path, plen, segbad, Lout)
             extras["astar_segments"] = jnp.asarray(filled)
+            redo = filled != 0
+        segbad = np.pad(segbad, ((0, 0), (0, path.shape[1] - 1 - segbad.shape[1])))
         out_p = np.empty((B, Lout, 2), np.float32)
         out_n = np.empty(B, np.int32)
         for part, idx, valid in self._chunks(np.arange(B)):
-            p, n = jax.device_get(_finish_kernel(maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]), valid, cap=cap,
-                                                 batch=self._check_batch(Lout)))
+            p, n = jax.device_get(_finish_kernel(maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]), jnp.asarray(segbad[idx]),
+                                                 jnp.asarray(redo[idx]) & valid, cap=cap, batch=self._check_batch(Lout)))
             out_p[part], out_n[part] = p[: len(part)], n[: len(part)]
         if traces is not None:
             extras.update(self._trace_arrays(traces, sz))
         return PlanResult(path=jnp.asarray(out_p), path_len=jnp.asarray(out_n), visited=None, expansions=jnp.asarray(expans),
                           extras=extras)
 
-    def _fill(self, problems, rows, path, plen, bad, Lout):
-        """The hybrid's A* (module docstring, step 4): paths padded to ``Lout`` points."""
+    def _fill(self, problems, rows, path, plen, segbad, Lout):
+        """The hybrid's A* (module docstring, step 4) on the segments ``segbad`` (``bool[B,
+        L - 1]``, the infeasible ones): paths padded to ``Lout`` points."""
         from pbjax.planners import make
 
         if self._astar is None:
@@ -616,28 +618,19 @@ class MPNetPlanner:
         out = np.repeat(path[:, -1:], Lout, 1)
         out[:, : path.shape[1]] = path
         filled = np.zeros(B, np.int32)
-        live = np.flatnonzero(bad)
+        live = np.flatnonzero(segbad.any(1))
         if live.size == 0:
             return out, plen.copy(), filled
         maps = np.asarray(problems.maps)
-        cap = self.sizes(problems.shape)["cap"]
-        segbad = np.zeros((B, path.shape[1] - 1), bool)
-        for part, idx, valid in self._chunks(live):
-            sb = _bad_kernel(problems.maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]), valid, cap=cap,
-                             batch=self._check_batch(path.shape[1]))
-            segbad[part] = np.asarray(sb)[: len(part)]
         segs = []  # (problem, segment index, start cell, goal cell)
         for i in live:
             p = path[i, : plen[i]]
             for s in range(plen[i] - 1):
                 if segbad[i, s]:
                     segs.append((i, s, np.floor(p[s] + 0.5).astype(np.int32), np.floor(p[s + 1] + 0.5).astype(np.int32)))
-        # whole problems too, for those with a segment A* cannot fill
-        whole = [(i, -1, np.asarray(problems.start[i]), np.asarray(problems.goal[i])) for i in live]
-        allq = segs + whole
-        res = self._run_astar(maps, rows, allq)
-        by_seg = {(q[0], q[1]): r for q, r in zip(allq, res)}
+        by_seg = {(q[0], q[1]): r for q, r in zip(segs, self._run_astar(maps, rows, segs))}
         new_len = plen.copy()
+        whole = []  # problems with a segment A* cannot fill, or too many points: A* from start to goal
         for i in live:
             p = path[i, : plen[i]]
             pts, ok = [p[0]], True
@@ -650,13 +643,19 @@ class MPNetPlanner:
                     pts.extend(_turning_points(cells).astype(np.float32))
                 pts.append(p[s + 1])
             pts = np.asarray(pts, np.float32)
-            filled[i] = sum(1 for q in segs if q[0] == i)
+            filled[i] = segbad[i].sum()
             if not ok or len(pts) > Lout:
-                cells = by_seg[(i, -1)]
-                filled[i] = -1
-                pts = np.asarray(problems.start[i], np.float32)[None] if cells is None else _turning_points(cells).astype(np.float32)
-                if len(pts) > Lout:  # cannot happen on maps up to (H + W) turns; kept as the legal prefix
-                    pts = pts[:Lout]
+                whole.append(i)
+                continue
+            out[i, : len(pts)] = pts
+            out[i, len(pts) :] = pts[-1]
+            new_len[i] = len(pts)
+        start, goal = np.asarray(problems.start), np.asarray(problems.goal)
+        for i, cells in zip(whole, self._run_astar(maps, rows, [(i, -1, start[i], goal[i]) for i in whole])):
+            filled[i] = -1
+            pts = start[i].astype(np.float32)[None] if cells is None else _turning_points(cells).astype(np.float32)
+            if len(pts) > Lout:  # cannot happen on maps up to (H + W) turns; kept as the legal prefix
+                pts = pts[:Lout]
             out[i, : len(pts)] = pts
             out[i, len(pts) :] = pts[-1]
             new_len[i] = len(pts)
