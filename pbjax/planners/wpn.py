@@ -27,22 +27,23 @@ start, so a solvable problem is always solved, whatever the proposals were; an u
 is a failure with the legal partial path to the last accepted waypoint. The path is the
 concatenation of optimal segments, so its detour comes only from the waypoints' route.
 
-**WPN-view** (``wpn_view``, the map revealed as the agent moves). The agent sees along its 8
-rays (:func:`pbjax.grid.rays.ray_directions`) up to and including the first blocked cell or
-the map's edge; everything it has not seen counts as free. In rounds: the WPN-map planner above
-plans from the agent's cell on the seen map (the global kernel and A* see nothing else), then
-the agent follows the plan one move per step, looking along its rays at every cell; when a
-cell the rest of its plan passes (a cell entered, or a corner cell of a diagonal move) is seen
-blocked it stops there and the next round replans. The true map is read only by the simulated
-rays, at the agent's cells. Every move is checked before it is made: its cells are the agent's
-neighbours, which its rays have just seen, so the walked path is always legal. A problem whose
-seen map already has no path to the goal is unsolvable on the true map too (seen blocked cells
-are blocked) and fails; one still replanning after ``max_replans`` rounds fails. The global
-kernel proposes anew on every ``global_every``-th round (default 4); the rounds between join
-the agent's cell to the earlier proposals still ahead of it and not seen blocked. WPN-view
-keeps only proposals that approach the goal (``toward_goal``), so bad proposals cannot send the
-agent round the map. The follow
-loop is one ``while_loop`` over all still-moving problems, padded to a few fixed batch sizes.
+**WPN-view** (``wpn_view``, the map revealed as the agent moves). The agent's sensor is a fan
+of ``8 view`` rays (:func:`view_rays`; ``view=16``, ``reach=32`` cells by default; ``view=1``
+is the 8 rays of :func:`pbjax.grid.rays.ray_directions`), each seeing up to and including its
+first blocked cell, the map's edge or its ``reach``-th cell; everything not seen counts as
+free. In rounds: a plan from the agent's cell on the seen map, by the WPN-map planner above
+(global kernel and A*) on round 0 and every ``global_every``-th round where set, else by A*
+alone to the goal; then the agent follows it one move per step, looking along its rays at every
+cell, until a cell the rest of its plan passes (a cell entered, or a corner cell of a diagonal
+move) is seen blocked: it stops there and the next round replans. (Seeing only adds blocked
+cells, so a plan none of whose cells is seen blocked stays a shortest path on the seen map.)
+The true map is read only by the simulated rays, at the agent's cells. Every move is checked
+before it is made: its cells are the agent's neighbours, which its rays have just seen, so the
+walked path is always legal. A problem whose seen map already has no path to the goal is
+unsolvable on the true map too (seen blocked cells are blocked) and fails; one still replanning
+after ``max_replans`` rounds fails. WPN-view keeps only proposals that approach the goal
+(``toward_goal``). The walks run in calls of a few moves on chunks of the problems still
+walking (finished ones retired; chunk sizes from a fixed set, so a few compiles per shape).
 
 Search space (``visited``): the union of the cells the local A* expanded for every segment it
 searched (the failed and the unused ones too) and the global kernel's ``visited`` cells (for the
@@ -79,7 +80,7 @@ from pbjax.types import PlanResult, Problems
 __all__ = ["WPNPlanner", "WPNViewPlanner", "DEFAULT_GLOBAL_KERNEL", "default_global_kernel", "rollout_waypoints"]
 
 _SEGMENT_BYTES = 48 << 20  # memory of one chunk of segments' A* results (paths, visited, trace)
-_WALK_STEPS = 16  # WPN-view: steps per call of the walk before the finished walks are retired
+_WALK_STEPS = 8  # WPN-view: steps per call of the walk before the finished walks are retired
 
 
 #: the global kernel ``make("wpn")`` uses (see ``docs/learned-planners.md`` §6 for the measurements
@@ -663,10 +664,11 @@ class WPNViewPlanner:
     Args: those of :class:`WPNPlanner`, and
       max_replans: rounds of planning before a problem still on its way counts as failed
         (default ``H + W``).
-      global_every: the global kernel proposes new waypoints (from the agent's cell, on the seen
-        map) on rounds ``0, global_every, 2 global_every, ...``; on the other rounds A* joins the
-        agent's cell to the previous proposals it has not reached yet (those not seen blocked).
-        None: the global kernel proposes once, from the start.
+      global_every: the global kernel proposes waypoints (from the agent's cell, on the seen
+        map) on rounds ``0, global_every, 2 global_every, ...``; the other rounds plan by A*
+        alone on the seen map. None (default): the global kernel proposes once, from the start.
+      view: the sensor's ``8 view`` rays (:func:`view_rays`; 1 = the 8 compass rays).
+      reach: cells along each ray (default 32).
     """
 
     def __init__(self, name="wpn_view", global_kernel=None, global_options=None, every=8, max_rounds=3,
@@ -694,6 +696,37 @@ class WPNViewPlanner:
     def __repr__(self):
         return (f"{type(self).__name__}({self.name!r}, global_kernel={self.global_name!r}, every={self.inner.every}, "
                 f"max_replans={self.max_replans}, movement={self.movement!r})")
+
+    def _seen_astar(self, known, act, pos, goal, visited):
+        """A* from ``pos`` to ``goal`` on the seen maps of the problems ``act``, in chunks of a
+        size fixed by the map shape: ``(path [m, T, 2], path_len (0: no path), expansions,
+        visited)``, the problems' A* search added to ``visited``."""
+        b, shape = known.shape[0], known.shape[1:]
+        c = self.inner._chunk(shape)
+        table = jnp.asarray(known)
+        m = len(act)
+        paths, plen, exp = [], np.zeros(m, np.int32), np.zeros(m, np.int64)
+        for lo in range(0, m, c):
+            k = min(c, m - lo)
+            sel = np.arange(lo, lo + c) % m if m < c else np.minimum(np.arange(lo, lo + c), m - 1)
+            seg = Problems(
+                maps=table, start=jnp.asarray(pos[sel]), goal=jnp.asarray(np.where((np.arange(c) < k)[:, None],
+                                                                                    goal[sel], pos[sel])),
+                extent=jnp.broadcast_to(jnp.asarray(shape, jnp.int32), (c, 2)),
+                optimal=jnp.full((c,), jnp.nan, jnp.float32), resolution=jnp.ones((c,), jnp.float32),
+                map_id=jnp.zeros((c,), jnp.int32), family_id=jnp.zeros((c,), jnp.int32),
+                map_index=jnp.asarray(act[sel], jnp.int32),
+            )
+            res = self.inner.local.plan(jax.random.key(0), seg)
+            pl = np.asarray(res.path_len)[:k]
+            plen[lo : lo + k] = pl
+            exp[lo : lo + k] = np.asarray(res.expansions)[:k]
+            paths.append(np.asarray(res.path)[:k, : max(int(pl.max()), 1)].astype(np.int32))
+            dest = np.where(np.arange(c) < k, act[sel], b).astype(np.int32)  # the padding is dropped
+            visited = _or_into(visited, jnp.asarray(dest), res.visited)
+        t = max(p.shape[1] for p in paths)
+        path = np.concatenate([np.concatenate([p, np.repeat(p[:, -1:], t - p.shape[1], 1)], 1) for p in paths])
+        return path, plen, exp, visited
 
     def _walk(self, true, known, seen, walked, wlen, act, plan, plen, rays):
         """Walks the plans of the problems ``act`` (updating the host arrays in place): calls of
@@ -777,27 +810,30 @@ class WPNViewPlanner:
                 break
             rounds += 1
             m = len(act)
-            n = _bucket(m, b)
-            idx = np.concatenate([act, np.full(n - len(act), act[0])])
-            pos = walked[idx, wlen[idx] - 1]
             fresh = r == 0 or (self.global_every is not None and r % self.global_every == 0)
-            props = None if fresh else (np.stack([pos, goal[idx]], 1), np.full(n, 2, np.int32))  # A* alone
-            sub = Problems(  # A* alone reads the whole seen-map table (one compile, whatever n)
-                maps=jnp.asarray(known[idx] if fresh else known), start=jnp.asarray(pos), goal=jnp.asarray(goal[idx]),
-                extent=jnp.broadcast_to(jnp.asarray(shape, jnp.int32), (n, 2)),
-                optimal=jnp.full((n,), jnp.nan, jnp.float32), resolution=jnp.ones((n,), jnp.float32),
-                map_id=jnp.zeros((n,), jnp.int32), family_id=jnp.zeros((n,), jnp.int32),
-                map_index=None if fresh else jnp.asarray(idx, jnp.int32),
-            )
-            out = self.inner._plan_arrays(jax.random.fold_in(key, r), sub, props, toward_goal=True)
-            dest = np.concatenate([act, np.full(n - m, b)]).astype(np.int32)
-            visited = _or_into(visited, jnp.asarray(dest), out["visited"])
-            expansions[act] += out["expansions"][:m]
-            segments[act] += out["segments"][:m]
-            plan, plen = out["path"], out["path_len"].copy()
-            nopath = out["failed"][:m] | out["truncated"][:m]
-            plen[:m][nopath] = 0
-            st = self._walk(true, known, seen, walked, wlen, act, plan[:m], plen[:m], rays)
+            if fresh:  # WPN on the seen maps
+                n = _bucket(m, b)
+                idx = np.concatenate([act, np.full(n - len(act), act[0])])
+                sub = Problems(
+                    maps=jnp.asarray(known[idx]), start=jnp.asarray(walked[idx, wlen[idx] - 1]),
+                    goal=jnp.asarray(goal[idx]), extent=jnp.broadcast_to(jnp.asarray(shape, jnp.int32), (n, 2)),
+                    optimal=jnp.full((n,), jnp.nan, jnp.float32), resolution=jnp.ones((n,), jnp.float32),
+                    map_id=jnp.zeros((n,), jnp.int32), family_id=jnp.zeros((n,), jnp.int32),
+                )
+                out = self.inner._plan_arrays(jax.random.fold_in(key, r), sub, None, toward_goal=True)
+                dest = np.concatenate([act, np.full(n - m, b)]).astype(np.int32)
+                visited = _or_into(visited, jnp.asarray(dest), out["visited"])
+                plan, plen = out["path"][:m], out["path_len"][:m].copy()
+                nopath = out["failed"][:m] | out["truncated"][:m]
+                expansions[act] += out["expansions"][:m]
+                segments[act] += out["segments"][:m]
+            else:  # A* alone from the agent's cell to the goal on the seen map
+                plan, plen, exp, visited = self._seen_astar(known, act, walked[act, wlen[act] - 1], goal[act], visited)
+                nopath = plen == 0
+                expansions[act] += exp
+                segments[act] += 1
+            plen[nopath] = 0
+            st = self._walk(true, known, seen, walked, wlen, act, plan, plen, rays)
             st = np.where(nopath, 2, st)
             stop[act] = np.where(nopath, 2, np.where(st == 1, 1, np.where(st == 3, 3, 0)))
             replans[act] += (st == 2) & ~nopath
@@ -819,6 +855,6 @@ class WPNViewPlanner:
 @register("wpn_view", family="learned", backend="jax", dims=(2,))
 def make_wpn_view(global_kernel=None, global_options=None, every=8, max_rounds=3, max_replans=None, movement=None,
                   max_path_len=None, trace=False, global_every=None, view=16, reach=32):
-    """WPN-view: WPN on the map its 8 rays have revealed, replanning when its path is seen blocked."""
+    """WPN-view: WPN on the map its rays have revealed, replanning when its path is seen blocked."""
     return WPNViewPlanner("wpn_view", global_kernel, global_options, every, max_rounds, max_replans, movement,
                           max_path_len, trace, global_every, view, reach)
