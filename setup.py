@@ -1,5 +1,6 @@
 """Builds the compiled CPU kernels (pbjax.planners._astar_ffi: A* and Dijkstra; _sprm_ffi: sPRM's
-roadmap and query), XLA FFI handlers.
+roadmap and query), XLA FFI handlers, and pbjax.planners._segment (the OMPL planners' exact
+segment test, a plain CPython extension without JAX).
 
 Everything else about the package is in pyproject.toml. The kernels are plain C++17 against the
 XLA FFI headers that jaxlib ships (jaxlib is a build requirement, so they are there in an
@@ -47,6 +48,13 @@ setup(
             depends=["pbjax/planners/_csrc/ffi_module.h"],
             language="c++",
             extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=off", "-fvisibility=hidden"],
+            optional=True,
+        ),
+        Extension(  # the OMPL adapter's segment test (pbjax.planners._grid); plain C, no XLA headers
+            "pbjax.planners._segment",
+            sources=["pbjax/planners/_csrc/segment.c"],
+            # -ffp-contract=off: the same roundings as the Python reference, ExactGrid._free2/_free3
+            extra_compile_args=["-O2", "-ffp-contract=off", "-fvisibility=hidden"],
             optional=True,
         ),
     ],

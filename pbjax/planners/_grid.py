@@ -12,15 +12,25 @@ blocked cell counts as touching it. Paths leave the planner as ``float32``, whos
 corner under the reference checker's 1e-9 tolerance; 1e-3 cells covers maps up to ~10^4 cells
 a side and costs nothing measurable in path quality.
 
+:class:`ExactGrid` answers through the compiled walk of :mod:`pbjax.planners._segment` where it
+was built (the same operations in double precision, so the same answers; ``compiled=False``
+keeps the Python walk, which is the reference).
+
 :func:`tree_trace` turns a tree or roadmap into a search trace (:mod:`pbjax.planners.trace`);
 it lives here, with no JAX, because the OMPL workers build theirs.
 """
 
 from __future__ import annotations
 
+from functools import partial
 from math import ceil, floor
 
 import numpy as np
+
+try:  # the compiled walk (setup.py builds it; optional like the other kernels)
+    from pbjax.planners import _segment
+except ImportError:  # pragma: no cover - an install without a C compiler
+    _segment = None
 
 __all__ = ["MARGIN", "ExactGrid", "segment_cells_many", "visited_cells", "tree_trace"]
 
@@ -35,9 +45,11 @@ class ExactGrid:
     Args:
       occupancy: ``bool[*S]`` with ``S = (H, W)`` or ``(D, H, W)``; True = blocked.
       margin: tolerance in cells (see module docstring).
+      compiled: answer segment and point queries with :mod:`pbjax.planners._segment` when it
+        is installed (False: the Python walk; both give the same answers).
     """
 
-    def __init__(self, occupancy: np.ndarray, margin: float = MARGIN):
+    def __init__(self, occupancy: np.ndarray, margin: float = MARGIN, *, compiled: bool = True):
         occ = np.ascontiguousarray(np.asarray(occupancy, dtype=bool))
         if occ.ndim not in (2, 3):
             raise ValueError(f"occupancy: expected bool[H, W] or bool[D, H, W], got shape {occ.shape}")
@@ -51,6 +63,13 @@ class ExactGrid:
         for last in range(occ.ndim):
             perm = tuple(k for k in range(occ.ndim) if k != last) + (last,)
             self._views[last] = (perm, tuple(occ.shape[k] for k in perm), np.ascontiguousarray(occ.transpose(perm)).view(np.uint8).tobytes())
+        self.compiled = bool(compiled) and _segment is not None
+        if self.compiled:  # instance attributes in front of the Python methods below
+            blks = tuple(self._views[k][2] for k in range(occ.ndim))
+            if occ.ndim == 2:
+                self.segment_free2 = partial(_segment.free2, *blks, *self.shape, self.margin)
+            else:
+                self.segment_free3 = partial(_segment.free3, *blks, *self.shape, self.margin)
 
     # ------------------------------------------------------------------ points
     def point_free(self, p) -> bool:
@@ -59,6 +78,15 @@ class ExactGrid:
 
     def state_valid(self, state) -> bool:
         """OMPL state validity callback: the O(1) cell lookup for the point ``state[0..nd-1]``."""
+        if self.compiled:
+            if self.ndim == 2:
+                x0 = state[0]
+                x1 = state[1]
+                return self.segment_free2(x0, x1, x0, x1)
+            x0 = state[0]
+            x1 = state[1]
+            x2 = state[2]
+            return self.segment_free3(x0, x1, x2, x0, x1, x2)
         if self.ndim == 2:
             x0 = state[0]
             x1 = state[1]
