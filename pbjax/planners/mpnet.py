@@ -33,17 +33,25 @@ the rule :mod:`pbjax.eval.metrics` judges continuous paths by), so a path this p
 feasible is one eval calls legal. A path still infeasible after the last round is returned as
 its legal prefix: from the start up to its first infeasible segment.
 
-Batching: problems run in chunks of ``chunk`` (one compiled kernel per stage, a fixed shape);
-a replanning round plans only the chunks of the problems not done yet, gathered together, so
-its cost follows the number of unfinished problems; the rounds stop when every problem is
-done. Step caps and buffer sizes depend on the map size only: ``steps = ceil(steps_factor *
+Batching: problems run in chunks of ``chunk`` (one compiled kernel per stage, a fixed shape,
+the last chunk padded with rows that do no work); a replanning round plans only the chunks of
+the problems not done yet, gathered together, so its cost follows the number of unfinished
+problems; the rounds stop when every problem is done. Inside a chunk the work follows what is
+left to do, with the same results: the growths (every problem's first one, every used slot of
+a round) run in a pool of ``chunk // 2`` lanes, a lane taking the next growth as soon as its
+own ends (:func:`_grow_pool`); a contraction pass checks only the vertices whose neighbours
+changed, so after a splice only the replanned segments' neighbourhoods are checked
+(:func:`contract_batch`); segment checks run over the chunk's real segments only, and each
+round starts from the infeasible segments its previous kernel found. Step caps and buffer
+sizes depend on the map size only: ``steps = ceil(steps_factor *
 (H + W))`` proposals for the first growth, ``replan_steps = ceil(replan_factor * (H + W))``
 per replanned segment, ``max_path_len = steps + 2`` waypoints (``4 * (steps + 2)`` for the
 hybrid). The optimal path is never read.
 
 Randomness: problem ``i`` draws from ``fold_in(key, i)`` (its point cloud, every dropout mask),
 so the same key and ``chunk`` give the same paths (another chunk size draws the same numbers
-but batches the network's matrix products differently, whose rounding may differ).
+but batches the network's matrix products differently, whose rounding may differ, and a
+path that differs in one proposal goes on differently).
 
 Result: ``path float32[B, L, 2]`` (continuous points, cell coordinates), ``path_len``,
 ``visited`` None (the search space metric is NaN, as for the sampling planners),
@@ -69,7 +77,8 @@ from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems, make_problems
 
-__all__ = ["MPNetPlanner", "connect", "contract", "clean", "bad_segments", "make_mpnet", "make_mpnet_hybrid"]
+__all__ = ["MPNetPlanner", "connect", "contract", "contract_batch", "clean", "bad_segments", "bad_segments_batch", "make_mpnet",
+           "make_mpnet_hybrid"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -393,9 +402,9 @@ def _initial_kernel(state, occ, start, goal, keys, valid, *, graphdef, n_points,
 @partial(jax.jit, static_argnames=("graphdef", "n_steps", "cap", "slots", "batch", "lanes"))
 def _replan_kernel(state, occ, z, path, n, bad, keys, rnd, valid, *, graphdef, n_steps, cap, slots, batch, lanes):
     """One replanning round of a chunk of unfinished problems (``bad``: their infeasible
-    segments, from the previous kernel; rows not ``valid`` are padding, left as they are). Only the used slots grow (:func:`_grow_pool`, over the chunk), and
-    the contraction rechecks only around the spliced segments (the rest of each path was
-    contracted before)."""
+    segments, from the previous kernel; rows not ``valid`` are padding, left as they are).
+    Only the used slots grow (:func:`_grow_pool`, over the chunk), and the contraction
+    rechecks only around the spliced segments (the rest of each path was contracted before)."""
     net = _network(graphdef, state)
     tabs = jax.vmap(segment_tables)(occ)
     C, L = path.shape[:2]
@@ -474,7 +483,7 @@ class MPNetPlanner:
         infeasible segments than its best so far (None: never; it runs every round).
       n_points: obstacle points per map (default: the model config's).
       dropout: the planner MLP's dropout rate at planning time (default: the one it was trained with).
-      chunk: problems per compiled call.
+      chunk: problems per compiled call (their growths run in ``chunk // 2`` lanes).
       trace: record the proposals (module docstring).
     """
 
@@ -572,7 +581,8 @@ class MPNetPlanner:
                 break
             for part, idx, valid in self._chunks(live):
                 out = _replan_kernel(self._state, maps[rows[idx]], jnp.asarray(Z[idx]), jnp.asarray(path[idx]), jnp.asarray(plen[idx]),
-                                     jnp.asarray(segbad[idx]), keys[idx], jnp.int32(r), valid, n_steps=R, slots=K, lanes=self.lanes, **opts)
+                                     jnp.asarray(segbad[idx]), keys[idx], jnp.int32(r), valid, n_steps=R, slots=K, lanes=self.lanes,
+                                     **opts)
                 p, n, sb, a, b, seg, props, parent, used, calls = jax.device_get(out)
                 k = len(part)
                 nbad = sb.sum(1)
@@ -599,8 +609,9 @@ class MPNetPlanner:
         out_p = np.empty((B, Lout, 2), np.float32)
         out_n = np.empty(B, np.int32)
         for part, idx, valid in self._chunks(np.arange(B)):
-            p, n = jax.device_get(_finish_kernel(maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]), jnp.asarray(segbad[idx]),
-                                                 jnp.asarray(redo[idx]) & valid, cap=cap, batch=self._check_batch(Lout)))
+            p, n = jax.device_get(_finish_kernel(maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]),
+                                                 jnp.asarray(segbad[idx]), jnp.asarray(redo[idx]) & valid, cap=cap,
+                                                 batch=self._check_batch(Lout)))
             out_p[part], out_n[part] = p[: len(part)], n[: len(part)]
         if traces is not None:
             extras.update(self._trace_arrays(traces, sz))

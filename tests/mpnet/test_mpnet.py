@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from pbjax.grid.supercover import crossing_cap, segment_tables
+from pbjax.grid.supercover import crossing_cap, segment_blocked, segment_tables
 from pbjax.moves import continuous_path_is_legal
 from pbjax.nets import build
 from pbjax.nets.mpnet import MPNetConfig
@@ -173,6 +173,92 @@ def test_bidirectional_growth_alternates_and_stops_when_the_ends_see_each_other(
     # ends that see each other at once: no proposal
     path, n, met, _, _, _, k = connect(_unit_step, t, None, a, jnp.asarray([6.0, 9.0]), jax.random.key(0), n_steps=12, cap=cap)
     assert bool(met) and int(k) == 0 and int(n) == 2
+
+
+def _jitter_step(z, x, g, key):
+    """One cell towards the goal plus a key-dependent sideways jitter (so the keys matter)."""
+    return _unit_step(z, x, g, key) + 0.4 * jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0)
+
+
+def test_growth_pool_gives_each_task_its_own_growth():
+    """The lane pool (fewer lanes than tasks, lanes refilled as growths end) against one
+    plain :func:`connect` per task."""
+    from pbjax.planners.mpnet import _grow_pool
+
+    occ = np.zeros((2, 12, 12), bool)
+    occ[0, 2:9, 5] = True
+    occ[1, 6, 1:11] = True
+    tabs = jax.vmap(segment_tables)(jnp.asarray(occ))
+    cap = crossing_cap(np.hypot(12, 12))
+    a = jnp.asarray([(5, 1), (1, 1), (2, 2), (3, 3), (1, 5), (0, 0), (9, 9)], jnp.float32)
+    b = jnp.asarray([(5, 10), (10, 10), (2, 3), (9, 3), (10, 5), (11, 11), (9, 8)], jnp.float32)
+    rows = jnp.asarray([0, 0, 0, 1, 1, 1, 0])
+    keys = jax.random.split(jax.random.key(3), 7)
+    active = jnp.asarray([True, True, True, True, False, True, True])
+    step = lambda q, x, g, k: _jitter_step(None, x, g, k)  # noqa: E731
+
+    @jax.jit
+    def pool(tabs, a, b, keys, active):
+        free = lambda q, p, p2: ~segment_blocked(tabs, p, p2, cap=cap, row=rows[q])  # noqa: E731
+        return _grow_pool(step, free, a, b, keys, active, n_steps=6, lanes=2)
+
+    got = pool(tabs, a, b, keys, active)
+    one = jax.jit(jax.vmap(lambda t, a, b, k: connect(_jitter_step, t, None, a, b, k, n_steps=6, cap=cap)))
+    refs = one(jax.tree.map(lambda x: x[rows], tabs), a, b, keys)
+    for q in range(7):
+        ref = [r[q] for r in refs]
+        if not bool(active[q]):
+            assert int(got[1][q]) == 0 and int(got[5][q]) == 0  # never grown
+            continue
+        for g_, r_ in zip(got, ref):
+            np.testing.assert_array_equal(np.asarray(g_[q]), np.asarray(r_))
+    assert len({int(k) for k in np.asarray(got[5])[np.asarray(active)]}) > 1  # growths of different lengths shared the lanes
+
+
+def test_chunk_contraction_checks_only_what_can_change():
+    """:func:`contract_batch` against the plain per-path :func:`contract`: all vertices
+    dirty, and a contracted path with a zigzag spliced in, only the splice marked."""
+    from pbjax.planners.mpnet import contract_batch
+
+    occ = np.zeros((3, 12, 12), bool)
+    occ[0, 0:7, 4] = True
+    occ[1, 2:8, 5] = True
+    occ[2, 5, 2:12] = True
+    rng = np.random.default_rng(0)  # test data only
+    L = 16
+    B = L + 4  # one buffer size for both cases (one compile)
+    pts = rng.uniform(0, 11, (3, L, 2)).astype(np.float32)
+    pts[:, 0], pts[:, -1] = (1, 1), (10, 10)
+    free = [[not occ[r][tuple(np.floor(q + 0.5).astype(int))] for q in pts[r]] for r in range(3)]
+    pts = np.stack([np.concatenate([pts[r][np.asarray(free[r])], np.repeat(pts[r][-1:], B - sum(free[r]), 0)]) for r in range(3)])
+    n = jnp.asarray([sum(f) for f in free], jnp.int32)
+    tabs = jax.vmap(segment_tables)(jnp.asarray(occ))
+    cap = crossing_cap(np.hypot(12, 12))
+    plain = jax.jit(jax.vmap(lambda t, p, m: contract(t, p, m, cap=cap)))
+    chunk = jax.jit(lambda t, p, m, d: contract_batch(t, p, m, d, cap=cap, batch=5))
+    ref_p, ref_n = plain(tabs, jnp.asarray(pts), n)
+    got_p, got_n = chunk(tabs, jnp.asarray(pts), n, jnp.ones((3, B), bool))
+    np.testing.assert_array_equal(np.asarray(got_n), np.asarray(ref_n))
+    np.testing.assert_array_equal(np.asarray(got_p), np.asarray(ref_p))
+    # splice a free zigzag after vertex 0 of each contracted path; mark it and its two ends
+    zig = np.asarray([(1, 2), (2, 1), (2, 3), (3, 2)], np.float32)
+    sp, sd, sn = [], [], []
+    for r in range(3):
+        m = int(ref_n[r])
+        path = np.concatenate([np.asarray(ref_p[r][:1]), zig, np.asarray(ref_p[r][1:m])])
+        dirty = np.zeros(B, bool)
+        dirty[: len(zig) + 2] = True
+        sp.append(np.concatenate([path, np.repeat(path[-1:], B - len(path), 0)]))
+        sd.append(dirty)
+        sn.append(len(path))
+    sp, sd, sn = jnp.asarray(np.stack(sp)), jnp.asarray(np.stack(sd)), jnp.asarray(sn, jnp.int32)
+    ref_p, ref_n = plain(tabs, sp, sn)
+    got_p, got_n = chunk(tabs, sp, sn, sd)
+    np.testing.assert_array_equal(np.asarray(got_n), np.asarray(ref_n))
+    np.testing.assert_array_equal(np.asarray(got_p), np.asarray(ref_p))
+    for r in range(3):  # and the result is legal on the reference checker
+        assert continuous_path_is_legal(occ[r], np.asarray(got_p[r], float), int(got_n[r])) == continuous_path_is_legal(
+            occ[r], np.asarray(sp[r], float), int(sn[r]))
 
 
 # ---------------------------------------------------------------------------------------------
