@@ -622,19 +622,19 @@ def _sense_jit(true, known, seen, pos, rays, *, record_seen: bool):
 
 
 @partial(jax.jit, static_argnames=("record_seen",))
-def _follow(true, known, seen, mask, window, left, room, rays, *, record_seen: bool):
+def _follow(maps, rows, known, seen, mask, window, left, room, rays, *, record_seen: bool):
     """Walks ``window[:, 0] -> window[:, 1] -> ...`` (the next cells of each plan) one move per
     step, looking along the rays at every cell, until the end of the window, the goal (status 1,
     ``left`` moves of the plan were left), a newly seen blocked cell the rest of the plan passes
     (``mask``; status 2: replan) or ``room`` moves (status 3: the path buffer is full); status 0:
-    still walking. ``true`` is read only through :func:`_sense`.
+    still walking. The true maps (``maps[rows]``) are read only through :func:`_sense`.
 
     Returns ``(known, seen, status, moved)``.
     """
     n, steps = window.shape[0], window.shape[1] - 1
-    h, w = true.shape[1:]
+    h, w = maps.shape[1:]
+    framed = _padded(maps[rows], rays.shape[1])
     rows = jnp.arange(n)
-    framed = _padded(true, rays.shape[1])
 
     def body(c):
         t, known, seen, status, moved = c
@@ -709,13 +709,12 @@ class WPNViewPlanner:
         for lo in range(0, m, c):
             k = min(c, m - lo)
             sel = np.arange(lo, lo + c) % m if m < c else np.minimum(np.arange(lo, lo + c), m - 1)
-            seg = Problems(
-                maps=table, start=jnp.asarray(pos[sel]), goal=jnp.asarray(np.where((np.arange(c) < k)[:, None],
-                                                                                    goal[sel], pos[sel])),
-                extent=jnp.broadcast_to(jnp.asarray(shape, jnp.int32), (c, 2)),
-                optimal=jnp.full((c,), jnp.nan, jnp.float32), resolution=jnp.ones((c,), jnp.float32),
-                map_id=jnp.zeros((c,), jnp.int32), family_id=jnp.zeros((c,), jnp.int32),
-                map_index=jnp.asarray(act[sel], jnp.int32),
+            seg = Problems(  # host arrays: no eager device ops per call
+                maps=table, start=pos[sel].astype(np.int32),
+                goal=np.where((np.arange(c) < k)[:, None], goal[sel], pos[sel]).astype(np.int32),
+                extent=np.broadcast_to(np.asarray(shape, np.int32), (c, 2)), optimal=np.full(c, np.nan, np.float32),
+                resolution=np.ones(c, np.float32), map_id=np.zeros(c, np.int32), family_id=np.zeros(c, np.int32),
+                map_index=act[sel].astype(np.int32),
             )
             res = self.inner.local.plan(jax.random.key(0), seg)
             pl = np.asarray(res.path_len)[:k]
@@ -747,20 +746,22 @@ class WPNViewPlanner:
         st[plen == 0] = 2
         live = np.nonzero(plen > 0)[0]
         ar = np.arange(_WALK_STEPS + 1)
+        sizes = sorted({min(s, c) for s in (8, 32, 128, c)}, reverse=True)  # a few compiles per shape
         while len(live):
-            for lo in range(0, len(live), c):
-                part = live[lo : lo + c]
-                n = next(s for s in (8, 32, 128, c) if s >= len(part) or s >= c)  # a few compiles per shape
+            lo = 0
+            while lo < len(live):  # the live walks in chunks of those sizes, padding only the last
+                n = next((s for s in sizes if s <= len(live) - lo), sizes[-1])
+                part = live[lo : lo + n]
+                lo += n
                 sel = np.concatenate([part, np.full(n - len(part), part[0])])
                 rows = act[sel]
                 win = plan[sel[:, None], np.minimum(at[sel, None] + ar, np.maximum(plen[sel, None] - 1, 0))]
                 left = np.where(np.arange(n) < len(part), plen[sel] - 1 - at[sel], 0)  # the padding stops at once
                 room = L - wlen[rows]
-                kk, ss, s2, mv = _follow(true[jnp.asarray(rows)], jnp.asarray(known[rows]),
-                                         jnp.asarray(seen[rows]) if self.trace else jnp.zeros((n, 1, 1), bool),
-                                         jnp.asarray(mask[sel]),
-                                         jnp.asarray(win), jnp.asarray(left, jnp.int32), jnp.asarray(room, jnp.int32),
-                                         rays, record_seen=self.trace)
+                kk, ss, s2, mv = _follow(true, rows.astype(np.int32), known[rows],
+                                         seen[rows] if self.trace else np.zeros((n, 1, 1), bool),
+                                         mask[sel], win.astype(np.int32), left.astype(np.int32),
+                                         room.astype(np.int32), rays, record_seen=self.trace)
                 q = len(part)
                 r = rows[:q]
                 known[r] = np.asarray(kk)[:q]
