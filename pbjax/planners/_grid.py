@@ -27,10 +27,12 @@ from math import ceil, floor
 
 import numpy as np
 
-try:  # the compiled walk (setup.py builds it; optional like the other kernels)
-    from pbjax.planners import _segment
+try:  # the compiled walk (setup.py builds it; optional like the other kernels). Imported by its
+    # full name: in a worker, ``from pbjax.planners import _segment`` would run the lazy
+    # package's __init__ (and import JAX) before looking for the submodule
+    from pbjax.planners._segment import free2 as _free2_c, free3 as _free3_c
 except ImportError:  # pragma: no cover - an install without a C compiler
-    _segment = None
+    _free2_c = _free3_c = None
 
 __all__ = ["MARGIN", "ExactGrid", "segment_cells_many", "visited_cells", "tree_trace"]
 
@@ -63,13 +65,13 @@ class ExactGrid:
         for last in range(occ.ndim):
             perm = tuple(k for k in range(occ.ndim) if k != last) + (last,)
             self._views[last] = (perm, tuple(occ.shape[k] for k in perm), np.ascontiguousarray(occ.transpose(perm)).view(np.uint8).tobytes())
-        self.compiled = bool(compiled) and _segment is not None
+        self.compiled = bool(compiled) and _free2_c is not None
         if self.compiled:  # instance attributes in front of the Python methods below
             blks = tuple(self._views[k][2] for k in range(occ.ndim))
             if occ.ndim == 2:
-                self.segment_free2 = partial(_segment.free2, *blks, *self.shape, self.margin)
+                self.segment_free2 = partial(_free2_c, *blks, *self.shape, self.margin)
             else:
-                self.segment_free3 = partial(_segment.free3, *blks, *self.shape, self.margin)
+                self.segment_free3 = partial(_free3_c, *blks, *self.shape, self.margin)
 
     # ------------------------------------------------------------------ points
     def point_free(self, p) -> bool:

@@ -14,7 +14,7 @@ from pbjax.planners._grid import MARGIN, ExactGrid
 
 
 def test_the_compiled_walk_is_built_and_used():
-    assert _grid._segment is not None, "pbjax.planners._segment was not built (pip install -e .)"
+    assert _grid._free2_c is not None, "pbjax.planners._segment was not built (pip install -e .)"
     assert ExactGrid(np.zeros((3, 4), bool)).compiled and ExactGrid(np.zeros((2, 3, 4), bool)).compiled
     assert not ExactGrid(np.zeros((3, 4), bool), compiled=False).compiled
 
