@@ -183,12 +183,19 @@ def _bag_length(c):
     return (c["t"] - c["diag"]).astype(jnp.float32) + SQRT2 * c["diag"].astype(jnp.float32)
 
 
-@partial(jax.jit, static_argnames=("clips", "max_steps", "movement", "avoid_visited", "stuck_visits"))
-def _bag_advance(graphdefs, states, carry, occ, start, goal, until, *, clips, max_steps, movement, avoid_visited, stuck_visits):
+@partial(jax.jit, static_argnames=("clips", "max_steps", "movement", "avoid_visited", "stuck_visits"), donate_argnames=("carry",))
+def _bag_stage(graphdefs, states, carry, occ, goal, idx, until, *, clips, max_steps, movement, avoid_visited, stuck_visits):
+    """Advances the problems ``idx`` (rows of every argument; repeats compute the same) of the
+    joint rollout state ``carry`` (updated in place) until step ``until``."""
+    sub = _bag_advance(graphdefs, states, jax.tree.map(lambda a: a[idx], carry), occ[idx], goal[idx], until, clips=clips,
+                       max_steps=max_steps, movement=movement, avoid_visited=avoid_visited, stuck_visits=stuck_visits)
+    return jax.tree.map(lambda a, s: a.at[idx].set(s), carry, sub)
+
+
+def _bag_advance(graphdefs, states, carry, occ, goal, until, *, clips, max_steps, movement, avoid_visited, stuck_visits):
     """Advances the joint rollout until every kernel stopped or step ``until``. After each step
     a kernel that has not reached the goal and whose path is already as long as the shortest
     one that reached it stops (``STOP_PRUNED``): it can no longer be chosen."""
-    del start
     rays, legal = _tables(occ, movement, max(clips))
     mv = jnp.asarray(movement.moves(2), jnp.int32)
     diag_move = jnp.sum(jnp.abs(mv), -1) == 2
@@ -431,33 +438,20 @@ class LSTMPlanner:
 
     def _bagging(self, problems, bs):
         b = problems.batch_size
-        occ, start, goal = problems.occupancy, problems.start, problems.goal
+        rows = _padded(np.arange(b), -(-b // bs) * bs)  # problem of each row: chunks of bs, the last padded
+        occ, start, goal = problems.occupancy[rows], problems.start[rows], problems.goal[rows]
         cap = self.cap(problems.shape)
         ends, sizes = self.stages(problems.shape, bs)
         opts = dict(clips=self._clips, max_steps=cap, movement=self.movement, avoid_visited=self.avoid_visited,
                     stuck_visits=self.stuck_visits)
-        gd, st = self._graphdefs, self._states
-        parts = []
-        for lo in range(0, b, bs):
-            idx = _padded(np.arange(lo, min(lo + bs, b)), bs)
-            c = _bag_init(gd, st, start[idx], goal[idx], occ[idx], max_steps=cap)
-            c = _bag_advance(gd, st, c, occ[idx], start[idx], goal[idx], jnp.int32(ends[0]), **opts)
-            parts.append(jax.tree.map(lambda a, m=min(bs, b - lo): a[:m], c))
-        carry = parts[0] if len(parts) == 1 else jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
-        for end, size in zip(ends[1:], sizes[1:]):
-            live = np.flatnonzero(np.asarray(jnp.any(carry["stop"] == 0, 1)))
-            for lo in range(0, len(live), size):
-                sel = live[lo : lo + size]
-                idx = _padded(sel, size)
-                sub = _bag_advance(gd, st, jax.tree.map(lambda a: a[idx], carry), occ[idx], start[idx], goal[idx], jnp.int32(end),
-                                   **opts)
-                carry = jax.tree.map(lambda a, s: a.at[sel].set(s[: len(sel)]), carry, sub)
-        outs = []
-        for lo in range(0, b, bs):
-            idx = _padded(np.arange(lo, min(lo + bs, b)), bs)
-            out = _bag_finish(jax.tree.map(lambda a: a[idx], carry), goal[idx], order=self._order)
-            outs.append([o[: min(bs, b - lo)] for o in out])
-        return [jnp.concatenate([o[i] for o in outs]) for i in range(len(outs[0]))]
+        carry = _bag_init(self._graphdefs, self._states, start, goal, occ, max_steps=cap)
+        run = np.arange(len(rows))
+        for end, size in zip(ends, sizes):
+            for lo in range(0, len(run), size):
+                idx = jnp.asarray(_padded(run[lo : lo + size], size), jnp.int32)
+                carry = _bag_stage(self._graphdefs, self._states, carry, occ, goal, idx, jnp.int32(end), **opts)
+            run = np.flatnonzero(np.asarray(jnp.any(carry["stop"][:b] == 0, 1)))  # the problems still running
+        return [o[:b] for o in _bag_finish(carry, goal, order=self._order)]
 
 
 def _padded(idx, size):
