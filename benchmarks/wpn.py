@@ -12,6 +12,7 @@ Examples::
 
     python benchmarks/wpn.py --n 1000                       # 3000 maps, wpn / wpn_view / astar
     python benchmarks/wpn.py --n 100 --street --street-maps 30
+    python benchmarks/wpn.py --n 100 --planners wpn_view --view 1      # WPN-view with the 8 compass rays
     python benchmarks/wpn.py --n 100 --every 4,8,16 --planners wpn   # the waypoint spacing
     python benchmarks/wpn.py --global-kernel online_lstm --n 1000
 """
@@ -78,7 +79,7 @@ def run(planner, problems, *, repeat: bool = True) -> dict:
     return row
 
 
-def _planners(names, global_kernel, global_options, every, view_global_every):
+def _planners(names, global_kernel, global_options, every, view_global_every, view=None, reach=None):
     from pbjax.planners import make
 
     out = []
@@ -88,6 +89,7 @@ def _planners(names, global_kernel, global_options, every, view_global_every):
                 opts = dict(global_kernel=global_kernel, global_options=global_options or None, every=k)
                 if name == "wpn_view":
                     opts["global_every"] = view_global_every
+                    opts |= {k: v for k, v in (("view", view), ("reach", reach)) if v is not None}
                 label = name + (f"[every={k}]" if len(every) > 1 else "")
                 out.append((label, make(name, **opts)))
         else:
@@ -113,7 +115,10 @@ def main(argv=None):
     ap.add_argument("--global-kernel", default=None, help="the global kernel (default: wpn's default)")
     ap.add_argument("--global-options", default="{}", help="JSON options for the global kernel")
     ap.add_argument("--every", default="8", help="waypoint spacing(s), comma-separated")
-    ap.add_argument("--view-global-every", default="4", help="wpn_view's global_every (an int or 'none')")
+    ap.add_argument("--view-global-every", default="none", help="wpn_view's global_every (an int or 'none')")
+    ap.add_argument("--view", type=int, default=None, help="wpn_view's view (8 view rays; default the planner's)")
+    ap.add_argument("--reach", type=int, default=None, help="wpn_view's reach (cells per ray; default the planner's)")
+    ap.add_argument("--street-view", action="store_true", help="also wpn_view on the street maps")
     ap.add_argument("--street", action="store_true", help="also the MovingAI street maps")
     ap.add_argument("--street-maps", type=int, default=30)
     ap.add_argument("--pairs", type=int, default=10)
@@ -133,15 +138,15 @@ def main(argv=None):
     if a.n:
         p = generated(a.n)
         rows = [(label, run(pl, p, repeat=not a.once))
-                for label, pl in _planners(names, gk, json.loads(a.global_options), every, vge)]
+                for label, pl in _planners(names, gk, json.loads(a.global_options), every, vge, a.view, a.reach)]
         _table(f"{p.batch_size} held-out 64x64 maps ({a.n} per family: {', '.join(FAMILIES)})"
                + (" (time includes compilation)" if a.once else ""), rows)
         out["64x64"] = dict(rows)
     if a.street:
         p = street(a.street_maps, a.pairs)
         rows = [(label, run(pl, p, repeat=False))
-                for label, pl in _planners([n for n in names if n != "wpn_view"], gk, json.loads(a.street_global_options),
-                                           every, vge)]
+                for label, pl in _planners([n for n in names if a.street_view or n != "wpn_view"], gk,
+                                           json.loads(a.street_global_options), every, vge, a.view, a.reach)]
         _table(f"MovingAI street: {p.batch_size} problems on {p.num_maps} maps (time includes compilation)", rows)
         out["street"] = dict(rows)
     if a.json:

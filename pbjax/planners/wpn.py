@@ -28,7 +28,7 @@ is a failure with the legal partial path to the last accepted waypoint. The path
 concatenation of optimal segments, so its detour comes only from the waypoints' route.
 
 **WPN-view** (``wpn_view``, the map revealed as the agent moves). The agent's sensor is a fan
-of ``8 view`` rays (:func:`view_rays`; ``view=16``, ``reach=32`` cells by default; ``view=1``
+of ``8 view`` rays (:func:`view_rays`; ``view=32``, ``reach=32`` cells by default; ``view=1``
 is the 8 rays of :func:`pbjax.grid.rays.ray_directions`), each seeing up to and including its
 first blocked cell, the map's edge or its ``reach``-th cell; everything not seen counts as
 free. In rounds: a plan from the agent's cell on the seen map, by the WPN-map planner above
@@ -672,7 +672,7 @@ class WPNViewPlanner:
     """
 
     def __init__(self, name="wpn_view", global_kernel=None, global_options=None, every=8, max_rounds=3,
-                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=None, view=16, reach=32):
+                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=None, view=32, reach=32):
         if isinstance(view, bool) or not isinstance(view, (int, np.integer)) or view < 1:
             raise ValueError(f"view: must be an integer >= 1 (8 view rays), got {view!r}")
         if reach is not None and (isinstance(reach, bool) or not isinstance(reach, (int, np.integer)) or reach < 1):
@@ -855,7 +855,7 @@ class WPNViewPlanner:
 
 @register("wpn_view", family="learned", backend="jax", dims=(2,))
 def make_wpn_view(global_kernel=None, global_options=None, every=8, max_rounds=3, max_replans=None, movement=None,
-                  max_path_len=None, trace=False, global_every=None, view=16, reach=32):
+                  max_path_len=None, trace=False, global_every=None, view=32, reach=32):
     """WPN-view: WPN on the map its rays have revealed, replanning when its path is seen blocked."""
     return WPNViewPlanner("wpn_view", global_kernel, global_options, every, max_rounds, max_replans, movement,
                           max_path_len, trace, global_every, view, reach)

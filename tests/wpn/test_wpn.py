@@ -78,7 +78,7 @@ def dijkstra(occ, s):
     return dist
 
 
-def rays_seen(occ, cells, view=16, reach=32):
+def rays_seen(occ, cells, view=32, reach=32):
     """Every cell the WPN-view rays from ``cells`` reach, up to and including the first blocked
     one: ray ``d`` (a cell at Chebyshev distance ``view``) visits ``round(s d / view)``, ``s = 1 ..
     reach``, rounded half away from zero (exact fractions)."""
@@ -300,7 +300,7 @@ def test_bad_options_are_named():
 # WPN-view
 
 
-@pytest.mark.parametrize("view,reach", [(16, 32), (1, 20), (3, 5)])
+@pytest.mark.parametrize("view,reach", [(32, 32), (1, 20), (3, 5)])
 def test_wpn_view_solves_with_legal_walks(maps, optimal, view, reach):
     planner = make("wpn_view", global_kernel="wpn_test_random", every=3, trace=True, view=view, reach=reach,
                    global_every=2)
