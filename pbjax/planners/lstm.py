@@ -161,6 +161,7 @@ def _kernel_groups(models, configs):
 
 
 def _group_sizes(states):
+    """Kernels per architecture group (the stacked states' leading axis)."""
     return tuple(int(jax.tree.leaves(s)[0].shape[0]) for s in states)
 
 
