@@ -282,30 +282,20 @@ class WPNPlanner:
             extras=extras,
         )
 
-    def _plan_arrays(self, key, problems: Problems, proposals=None, toward_goal: bool | None = None) -> dict:
-        """The plan of a batch as host arrays (``visited`` / ``trace`` on the device).
-
-        ``proposals``: ``(cand int32[B, W, 2], count int32[B])`` waypoint candidates (start
-        first, goal last) to connect instead of asking the global kernel.
-        """
+    def _plan_arrays(self, key, problems: Problems, toward_goal: bool | None = None) -> dict:
+        """The plan of a batch as host arrays (``visited`` / ``trace`` on the device)."""
         b = problems.batch_size
         shape = tuple(problems.shape)
-        if proposals is None:
-            g = self.global_kernel.plan(key, problems)
-            gpath = np.asarray(g.path)
-            glen = np.asarray(g.path_len)
-            width = 3 + (gpath.shape[1] - 1) // self.every
-            occ = np.asarray(problems.occupancy)
-            cand, count = rollout_waypoints(gpath, glen, occ, np.asarray(problems.start), np.asarray(problems.goal),
-                                            self.every, width, self.toward_goal if toward_goal is None else toward_goal)
-            gvis = None if g.visited is None else jnp.asarray(g.visited, bool)
-            gexp = np.asarray(g.expansions, np.int64)
-            gstop = g.extras.get("stop") if isinstance(g.extras, dict) else None
-        else:
-            cand, count = proposals
-            width = cand.shape[1]
-            gpath, glen = cand[:, :1], np.zeros(b, np.int64)
-            gvis, gexp, gstop = None, np.zeros(b, np.int64), None
+        g = self.global_kernel.plan(key, problems)
+        gpath = np.asarray(g.path)
+        glen = np.asarray(g.path_len)
+        width = 3 + (gpath.shape[1] - 1) // self.every
+        occ = np.asarray(problems.occupancy)
+        cand, count = rollout_waypoints(gpath, glen, occ, np.asarray(problems.start), np.asarray(problems.goal),
+                                        self.every, width, self.toward_goal if toward_goal is None else toward_goal)
+        gvis = None if g.visited is None else jnp.asarray(g.visited, bool)
+        gexp = np.asarray(g.expansions, np.int64)
+        gstop = g.extras.get("stop") if isinstance(g.extras, dict) else None
         # the global part of the trace: each rollout cell's first step along the rollout
         base = np.zeros(b, np.int64)
         trace0 = None
@@ -339,7 +329,7 @@ class WPNPlanner:
         return dict(path=path, path_len=plen, truncated=trunc, waypoints=wp, num_waypoints=nwp,
                     visited=visited, expansions=gexp + chains.expansions, segments=chains.segments,
                     rounds=chains.rounds, global_stop=None if gstop is None else np.asarray(gstop), trace=trace,
-                    solved=chains.solved, failed=chains.failed, wp_index=chains.wp_index)
+                    solved=chains.solved, failed=chains.failed)
 
 
 @partial(jax.jit, donate_argnums=(0,))
@@ -526,7 +516,6 @@ class _Chains:
         trunc = np.zeros(b, bool)
         wp = np.zeros((b, width, 2), np.int32)
         nwp = np.zeros(b, np.int32)
-        self.wp_index = np.zeros((b, width), np.int64)  # where along the path each waypoint is
         for i in range(b):
             acc = self.accepted[i]
             pts = self.cand[i, acc]
@@ -534,10 +523,8 @@ class _Chains:
             wp[i, len(acc) :] = pts[-1]
             nwp[i] = len(acc)
             parts = [self.cand[i, :1]]
-            for k, (x, y) in enumerate(zip(acc[:-1], acc[1:])):
+            for x, y in zip(acc[:-1], acc[1:]):
                 parts.append(self.cache[(i, x, y)][1][1:])
-                self.wp_index[i, k + 1] = self.wp_index[i, k] + len(parts[-1])
-            self.wp_index[i, len(acc):] = self.wp_index[i, len(acc) - 1]
             cells = np.concatenate(parts)
             if len(cells) > L:
                 trunc[i] = True
@@ -651,7 +638,7 @@ def _follow(maps, rows, known, seen, mask, window, left, room, rays, *, record_s
 
 
 def _walk_chunk(shape) -> int:
-    """Problems per call of the walk (static: the map shape only, so it compiles once per shape)."""
+    """The largest chunk of problems per call of the walk (a function of the map shape only)."""
     c = 512
     while c > 8 and c * int(np.prod(shape)) > (16 << 20):
         c //= 2
@@ -668,7 +655,7 @@ class WPNViewPlanner:
         map) on rounds ``0, global_every, 2 global_every, ...``; the other rounds plan by A*
         alone on the seen map. None (default): the global kernel proposes once, from the start.
       view: the sensor's ``8 view`` rays (:func:`view_rays`; 1 = the 8 compass rays).
-      reach: cells along each ray (default 32).
+      reach: cells along each ray (default 32; None: the map's larger side).
     """
 
     def __init__(self, name="wpn_view", global_kernel=None, global_options=None, every=8, max_rounds=3,
@@ -821,7 +808,7 @@ class WPNViewPlanner:
                     optimal=jnp.full((n,), jnp.nan, jnp.float32), resolution=jnp.ones((n,), jnp.float32),
                     map_id=jnp.zeros((n,), jnp.int32), family_id=jnp.zeros((n,), jnp.int32),
                 )
-                out = self.inner._plan_arrays(jax.random.fold_in(key, r), sub, None, toward_goal=True)
+                out = self.inner._plan_arrays(jax.random.fold_in(key, r), sub, toward_goal=True)
                 dest = np.concatenate([act, np.full(n - m, b)]).astype(np.int32)
                 visited = _or_into(visited, jnp.asarray(dest), out["visited"])
                 plan, plen = out["path"][:m], out["path_len"][:m].copy()
