@@ -109,38 +109,19 @@ def _fit(cfg, ds, workdir, progress):
     return {"workdir": str(workdir), "train_seconds": secs, "val_loss": last.get("val_loss"), "val_accuracy": last.get("val_accuracy")}
 
 
-def _dagger(cfg, ds, workdir: Path, p: dict, progress) -> tuple[Path, list]:
-    """DAgger rounds after the first fit in ``workdir``: each round rolls the newest model out
-    on the training maps (:func:`pbjax.train.seq.rollout_dataset`, as the planner runs it),
-    adds those labelled rollouts to the optimal trajectories and fine-tunes from the newest
-    model for ``p["dagger"][r]`` epochs. Returns the newest model's folder and the records."""
-    from pbjax.nets import load_network
-    from pbjax.train.seq import concat_datasets, rollout_dataset
-
-    best, recs = workdir / "best", []
-    for r, epochs in enumerate(p.get("dagger", ())):
-        t0 = time.perf_counter()
-        model, net, _ = load_network(best)
-        ro = rollout_dataset(ds.problems(), model, max_len=MAX_LEN, movement=net.movement, ray_clip=net.model.ray_clip)
-        both = concat_datasets(ds, ro)
-        t_data = time.perf_counter() - t0
-        c = cfg.replace(schedule=dict(init_from=str(best), epochs=epochs, seed=cfg.schedule.seed + 1 + r),
-                        optim=dict(learning_rate=p["dagger_lr"])).with_cosine_decay(n_maps_total=len(both))
-        wd = workdir.parent / f"{workdir.name}_dagger{r + 1}"
-        recs.append({"data_seconds": t_data, "rollouts_reached": float(ro["traj_reached"].mean()), **_fit(c, both, wd, progress)})
-        best = wd / "best"
-    return best, recs
-
-
 def _ship(src: Path, name: str) -> None:
     ship_weights(name, lambda d: shutil.copytree(src, d))
 
 
 def _fit_and_dagger(cfg, ds, t_data: float, name: str, p: dict, out: Path, ship: bool, progress: bool) -> dict:
-    """Fits ``cfg`` on ``ds`` in ``out/name``, then its DAgger rounds; with ``ship``, ships the
-    best model as planner ``name``. The record's ``best`` is that model's folder."""
+    """Fits ``cfg`` on ``ds`` in ``out/name``, then its DAgger rounds
+    (:func:`pbjax.train.seq.dagger`: ``p["dagger"]`` epochs per round at ``p["dagger_lr"]``);
+    with ``ship``, ships the best model as planner ``name``. The record's ``best`` is that
+    model's folder."""
+    from pbjax.train.seq import dagger
+
     rec = {"data_seconds": t_data, **_fit(cfg, ds, out / name, progress)}
-    best, rec["dagger"] = _dagger(cfg, ds, out / name, p, progress)
+    best, rec["dagger"] = dagger(cfg, ds, out / name, p.get("dagger", ()), learning_rate=p["dagger_lr"], progress=progress)
     rec["best"] = str(best)
     rec["train_seconds_total"] = rec["train_seconds"] + sum(r["train_seconds"] + r["data_seconds"] for r in rec["dagger"])
     if ship:
