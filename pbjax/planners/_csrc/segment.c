@@ -30,79 +30,60 @@ static int run_blocked(const unsigned char *blk, long long base, long long first
     return memchr(blk + base + first, 1, (size_t)(last - first + 1)) != NULL;
 }
 
+/* The parameters t in [lo, hi] at which a + t d lies in slab i (cell i widened by the margin m):
+ * [*t0, *t1]; 0 when there are none. d != 0. */
+static int slab(long long i, double a, double d, double m, double lo, double hi, double *t0, double *t1) {
+    double ta = ((double)i - 0.5 - m - a) / d;
+    double tb = ((double)i + 0.5 + m - a) / d;
+    if (ta > tb) { double t = ta; ta = tb; tb = t; }
+    *t0 = ta > lo ? ta : lo;
+    *t1 = tb < hi ? tb : hi;
+    return !(*t0 > *t1);
+}
+
+/* The cells [*first, *last] that the coordinates c0..c1 (either order) touch, widened by the
+ * margin; 0 when they leave the axis' n cells (outside counts as blocked). */
+static int cells(double c0, double c1, double m, long long n, long long *first, long long *last) {
+    if (c0 > c1) { double t = c0; c0 = c1; c1 = t; }
+    double f = ceil(c0 - 0.5 - m), l = floor(c1 + 0.5 + m);
+    if (f < 0 || l >= (double)n) return 0;
+    *first = (long long)f;
+    *last = (long long)l;
+    return 1;
+}
+
 /* ExactGrid._free2 */
 static int walk2(double a0, double a1, double b0, double b1, const view_t *v, double m) {
-    long long n0 = v->n[0], n1 = v->n[1];
+    long long n1 = v->n[1], rf, rl, cf, cl;
     double d0 = b0 - a0, d1 = b1 - a1;
-    double lo = a0 <= b0 ? a0 : b0, hi = a0 <= b0 ? b0 : a0;
-    double rf = ceil(lo - 0.5 - m), rl = floor(hi + 0.5 + m);
-    if (rf < 0 || rl >= (double)n0) return 0;
-    for (long long r = (long long)rf; r <= (long long)rl; r++) {
-        double c0, c1;
+    if (!cells(a0, b0, m, v->n[0], &rf, &rl)) return 0;
+    for (long long r = rf; r <= rl; r++) {
+        double c0 = a1, c1 = b1, t0, t1;
         if (d0 != 0.0) {
-            double ta = ((double)r - 0.5 - m - a0) / d0;
-            double tb = ((double)r + 0.5 + m - a0) / d0;
-            if (ta > tb) { double t = ta; ta = tb; tb = t; }
-            double t0 = ta > 0.0 ? ta : 0.0;
-            double t1 = tb < 1.0 ? tb : 1.0;
-            if (t0 > t1) continue;
+            if (!slab(r, a0, d0, m, 0.0, 1.0, &t0, &t1)) continue;
             c0 = a1 + t0 * d1;
             c1 = a1 + t1 * d1;
-        } else {
-            c0 = a1;
-            c1 = b1;
         }
-        if (c0 > c1) { double t = c0; c0 = c1; c1 = t; }
-        double cf = ceil(c0 - 0.5 - m), cl = floor(c1 + 0.5 + m);
-        if (cf < 0 || cl >= (double)n1) return 0;
-        if (run_blocked(v->blk, r * n1, (long long)cf, (long long)cl)) return 0;
+        if (!cells(c0, c1, m, n1, &cf, &cl)) return 0;
+        if (run_blocked(v->blk, r * n1, cf, cl)) return 0;
     }
     return 1;
 }
 
 /* ExactGrid._free3 */
 static int walk3(const double a[3], const double b[3], const view_t *v, double m) {
-    long long n0 = v->n[0], n1 = v->n[1], n2 = v->n[2];
-    double a0 = a[0], a1 = a[1], a2 = a[2];
-    double d0 = b[0] - a0, d1 = b[1] - a1, d2 = b[2] - a2;
-    double lo = a0 <= b[0] ? a0 : b[0], hi = a0 <= b[0] ? b[0] : a0;
-    double zf = ceil(lo - 0.5 - m), zl = floor(hi + 0.5 + m);
-    if (zf < 0 || zl >= (double)n0) return 0;
-    for (long long z = (long long)zf; z <= (long long)zl; z++) {
-        double s0, s1;
-        if (d0 != 0.0) {
-            double ta = ((double)z - 0.5 - m - a0) / d0;
-            double tb = ((double)z + 0.5 + m - a0) / d0;
-            if (ta > tb) { double t = ta; ta = tb; tb = t; }
-            s0 = ta > 0.0 ? ta : 0.0;
-            s1 = tb < 1.0 ? tb : 1.0;
-            if (s0 > s1) continue;
-        } else {
-            s0 = 0.0;
-            s1 = 1.0;
-        }
-        double y0 = a1 + s0 * d1, y1 = a1 + s1 * d1;
-        if (y0 > y1) { double t = y0; y0 = y1; y1 = t; }
-        double rf = ceil(y0 - 0.5 - m), rl = floor(y1 + 0.5 + m);
-        if (rf < 0 || rl >= (double)n1) return 0;
-        for (long long r = (long long)rf; r <= (long long)rl; r++) {
-            double t0, t1;
-            if (d1 != 0.0) {
-                double ta = ((double)r - 0.5 - m - a1) / d1;
-                double tb = ((double)r + 0.5 + m - a1) / d1;
-                if (ta > tb) { double t = ta; ta = tb; tb = t; }
-                t0 = ta > s0 ? ta : s0;
-                t1 = tb < s1 ? tb : s1;
-                if (t0 > t1) continue;
-            } else {
-                t0 = s0;
-                t1 = s1;
-            }
-            double c0 = a2 + t0 * d2, c1 = a2 + t1 * d2;
-            if (c0 > c1) { double t = c0; c0 = c1; c1 = t; }
-            double cf = ceil(c0 - 0.5 - m), cl = floor(c1 + 0.5 + m);
-            if (cf < 0 || cl >= (double)n2) return 0;
-            if (run_blocked(v->blk, (z * n1 + r) * n2, (long long)cf, (long long)cl)) return 0;
+    long long n1 = v->n[1], n2 = v->n[2], zf, zl, rf, rl, cf, cl;
+    double d0 = b[0] - a[0], d1 = b[1] - a[1], d2 = b[2] - a[2];
+    if (!cells(a[0], b[0], m, v->n[0], &zf, &zl)) return 0;
+    for (long long z = zf; z <= zl; z++) {
+        double s0 = 0.0, s1 = 1.0;
+        if (d0 != 0.0 && !slab(z, a[0], d0, m, 0.0, 1.0, &s0, &s1)) continue;
+        if (!cells(a[1] + s0 * d1, a[1] + s1 * d1, m, n1, &rf, &rl)) return 0;
+        for (long long r = rf; r <= rl; r++) {
+            double t0 = s0, t1 = s1;
+            if (d1 != 0.0 && !slab(r, a[1], d1, m, s0, s1, &t0, &t1)) continue;
+            if (!cells(a[2] + t0 * d2, a[2] + t1 * d2, m, n2, &cf, &cl)) return 0;
+            if (run_blocked(v->blk, (z * n1 + r) * n2, cf, cl)) return 0;
         }
     }
     return 1;
