@@ -84,7 +84,18 @@ def test_workers_die_with_their_parent_on_sigkill_sigterm_and_sigint():
     process they started (workers, or a resource tracker) may be alive. (Before: after SIGKILL
     or SIGTERM the spawn workers and multiprocessing's resource tracker were re-parented to
     pid 1 and kept running.)"""
-    procs = {sig: subprocess.Popen([sys.executable, "-c", _LONG_PLAN], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    # the parents start as a shell would start them: default SIGINT / SIGTERM actions and no
+    # blocked signals, whatever this (xdist worker) process inherited or set up for itself
+    inherited = {"SIGINT": signal.getsignal(signal.SIGINT), "SIGTERM": signal.getsignal(signal.SIGTERM),
+                 "blocked": sorted(signal.pthread_sigmask(signal.SIG_BLOCK, []))}
+
+    def default_signals():
+        signal.pthread_sigmask(signal.SIG_SETMASK, [])
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_DFL)
+
+    procs = {sig: subprocess.Popen([sys.executable, "-c", _LONG_PLAN], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                                   preexec_fn=default_signals)
              for sig in (signal.SIGKILL, signal.SIGTERM, signal.SIGINT)}
     try:
         for p in procs.values():
@@ -101,7 +112,13 @@ def test_workers_die_with_their_parent_on_sigkill_sigterm_and_sigint():
         for sig, p in procs.items():
             os.kill(p.pid, sig)
         for sig, p in procs.items():
-            assert p.wait(timeout=30) == -sig  # (Python ends on an uncaught KeyboardInterrupt by SIGINT; 30 s: a loaded CI machine)
+            try:  # (Python ends on an uncaught KeyboardInterrupt by SIGINT; 30 s: a loaded CI machine)
+                code = p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                raise AssertionError(f"the {sig.name}ed parent did not end in 30 s; this process had {inherited}; "
+                                     f"its stderr: {p.stderr.read()[-2000:]}") from None
+            assert code == -sig, (sig.name, code, p.stderr.read()[-2000:])
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and any(_alive(k) for k in kids.values()):
             time.sleep(0.1)
