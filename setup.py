@@ -1,5 +1,5 @@
 """Builds the compiled CPU kernels (pbjax.planners._astar_ffi: A* and Dijkstra; _sprm_ffi: sPRM's
-roadmap and query), XLA FFI handlers, and pbjax.planners._segment (the OMPL planners' exact
+roadmap and query; pbjax.nets._gppn_ffi: the GPPN recurrence), XLA FFI handlers, and pbjax.planners._segment (the OMPL planners' exact
 segment test, a plain CPython extension without JAX).
 
 Everything else about the package is in pyproject.toml. The kernels are plain C++17 against the
@@ -48,6 +48,14 @@ setup(
             depends=["pbjax/planners/_csrc/ffi_module.h"],
             language="c++",
             extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=off", "-fvisibility=hidden"],
+            optional=True,
+        ),
+        Extension(  # the GPPN recurrence (pbjax.nets.gppn); fused multiply-adds allowed: it matches JAX up to rounding
+            "pbjax.nets._gppn_ffi",
+            sources=["pbjax/nets/_csrc/gppn_ffi.cc"],
+            depends=["pbjax/nets/_csrc/gppn_kernel.inc", "pbjax/planners/_csrc/ffi_module.h"],
+            language="c++",
+            extra_compile_args=["-std=c++17", "-O3", "-fvisibility=hidden", "-Wno-psabi"],
             optional=True,
         ),
         Extension(  # the OMPL adapter's segment test (pbjax.planners._grid); plain C, no XLA headers

@@ -8,7 +8,9 @@ baselines are ``astar`` on the same maps and, with ``--old`` (default on), the f
 the learned planners ran before ``infer`` and the batched rollout: the networks' training
 forward pass ``model(occupancy, goal)`` in the same batches and the per-problem ``vmap``-ed
 rollout loop (:func:`rollout_vmap`, kept here), timed in the same run and checked to give
-the same paths.
+the same paths. For a network whose ``infer`` runs its recurrence in a compiled CPU kernel
+(GPPN), the same pass with the recurrence in JAX (``infer(impl="jax")``) is timed alternately
+with it too, and its paths compared.
 
 Example::
 
@@ -19,11 +21,13 @@ Example::
 from __future__ import annotations
 
 import argparse
+import inspect
 from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import nnx
 
 
 @partial(jax.jit, static_argnames=("max_steps", "movement"))
@@ -61,15 +65,23 @@ def rollout_vmap(logits, legal, start, goal, *, max_steps, movement):
     return jax.vmap(one)(act, has, start, goal)
 
 
-def old_policy(planner, problems):
-    """``planner.policy`` with the networks' training forward pass (``model(occupancy, goal)``)."""
+def old_policy(planner, problems, *, jax_loop: bool = False):
+    """``planner.policy`` with the networks' training forward pass (``model(occupancy, goal)``),
+    or with ``jax_loop`` the inference pass with the recurrence in JAX (``infer(impl="jax")``,
+    for a network whose ``infer`` also has a compiled kernel)."""
     from flax import nnx
 
     from pbjax.grid.legal import legal_moves
 
-    if not hasattr(planner, "_old_forward"):
+    attr = "_jax_loop_forward" if jax_loop else "_old_forward"
+    if not hasattr(planner, attr):
         graphdef = planner._graphdef
-        planner._old_forward = jax.jit(lambda st, o, g: (nnx.merge(graphdef, st)(o, g), legal_moves(o, movement=planner.movement)))
+
+        def fwd(st, o, g):
+            net = nnx.merge(graphdef, st)
+            return net.infer(o, g, impl="jax") if jax_loop else net(o, g), legal_moves(o, movement=planner.movement)
+
+        setattr(planner, attr, jax.jit(fwd))
     b, bs = problems.batch_size, planner.batch_size
     outs = []
     for lo in range(0, b, bs):
@@ -79,7 +91,7 @@ def old_policy(planner, problems):
         if n < bs and b > bs:
             occ = jnp.concatenate([occ, jnp.repeat(occ[:1], bs - n, 0)])
             goal = jnp.concatenate([goal, jnp.repeat(goal[:1], bs - n, 0)])
-        lg, lm = planner._old_forward(planner._params, occ, goal)
+        lg, lm = getattr(planner, attr)(planner._params, occ, goal)
         outs.append((lg[:n], lm[:n]))
     return jnp.concatenate([o[0] for o in outs]), jnp.concatenate([o[1] for o in outs])
 
@@ -132,6 +144,20 @@ def main(argv=None) -> int:
         per = ", ".join(f"{f} {100 * ok[fam == i].mean():.1f}" for i, f in enumerate(families))
         print(f"  {name:<6} {1e3 * t_plan / b:9.3f} ms/map (forward {1e3 * t_fwd / b:.3f} + rollout {1e3 * t_roll / b:.3f}; "
               f"first call incl. compile {first:.1f} s) = {t_plan / t_base:.1f}x astar | success {100 * ok.mean():.1f} % ({per})")
+        net = nnx.merge(p._graphdef, p._params)
+        if args.old and "impl" in inspect.signature(getattr(net, "infer", lambda: None)).parameters:
+            # the same inference pass with its recurrence in JAX instead of the compiled CPU kernel
+            jl_logits, _ = jax.block_until_ready(old_policy(p, problems, jax_loop=True))
+            ts_j, ts_c = [], []
+            for _ in range(args.repeats):
+                ts_j.append(median_seconds(lambda: old_policy(p, problems, jax_loop=True), 1))
+                ts_c.append(median_seconds(lambda: p.policy(problems), 1))
+            t_j, t_c = float(np.median(ts_j)), float(np.median(ts_c))
+            j_path, j_n = (np.asarray(a) for a in rollout(jl_logits, legal, problems.start, problems.goal, max_steps=cap,
+                                                           movement=p.movement)[:2])
+            same = np.array_equal(j_path, np.asarray(res.path)) and np.array_equal(j_n, np.asarray(res.path_len))
+            print(f"  {name + '-jax':<10} forward {1e3 * t_j / b:9.3f} ms/map with the recurrence in JAX, {1e3 * t_c / b:.3f} "
+                  f"compiled, timed alternately | compiled/jax {t_c / t_j:.3f} | same paths: {same}")
         if args.old:
             old_logits, _ = jax.block_until_ready(old_policy(p, problems))  # compiles
             # the old and new forward passes alternately, so a change in the shared machine's load hits both

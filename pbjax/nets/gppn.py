@@ -36,20 +36,32 @@ The shipped model, its training recipe and the ablations behind each option are 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import os
 from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 from flax import nnx
 
+from pbjax import _ffi
 from pbjax.grid.cells import neighbours, shift
 from pbjax.moves import MOVINGAI, MovementModel, as_movement
 from pbjax.nets.common import GOAL_LOGIT, grid_inputs, shifted_taps, take_goal_step
 from pbjax.nets.config import ModelConfig, init_only
 from pbjax.nets.registry import register_model
 
-__all__ = ["GPPN", "GPPNConfig"]
+__all__ = ["GPPN", "GPPNConfig", "IMPLS", "compiled_available"]
+
+IMPLS = ("auto", "compiled", "jax")
+
+
+def compiled_available() -> bool:
+    """Whether the compiled GPPN recurrence (``pbjax.nets._gppn_ffi``) is built and registered
+    with JAX (registers it once; where it is not, warns once and :meth:`GPPN.infer` runs JAX)."""
+    return _ffi.load("pbjax.nets._gppn_ffi", "pbjax.nets.gppn", "GPPN inference runs its JAX loop on the CPU (slower)",
+                     what="GPPN recurrence")
 
 DIAGONALS = ((-1, -1), (-1, 1), (1, -1), (1, 1))  # (row, col) steps
 
@@ -179,9 +191,16 @@ class GPPN(nnx.Module):
         nb = neighbours(d, self.moves)  # off-map moves are illegal: masked later
         return -(self.cost_scale[...] * jnp.asarray(self.step_cost, jnp.float32) + nb)
 
-    def infer(self, occupancy: jax.Array, goal: jax.Array, *, chunk: int = 4) -> jax.Array:
+    def infer(self, occupancy: jax.Array, goal: jax.Array, *, chunk: int = 4, impl: str = "auto", threads: int | None = None) -> jax.Array:
         """The logits of ``__call__`` (no ``steps``), equal up to float rounding, computed
         faster: for inference (``legal_reads`` models run ``__call__``).
+
+        ``impl``: ``"auto"`` runs the recurrence in the compiled CPU kernel
+        (``nets/_csrc/gppn_ffi.cc``, one input channel only) on the CPU and in JAX elsewhere;
+        ``"compiled"`` (CPU only) or ``"jax"`` pick one. The compiled kernel splits each chunk's
+        maps over ``threads`` CPU threads (default: every CPU; results do not depend on it)
+        and took about 0.7x the JAX loop's time per 64x64 map on the 2-core CPU
+        (``benchmarks/learned.py``).
 
         The batch runs ``chunk`` maps at a time (``lax.map``; the last chunk padded with
         copies of the first map), so a step's state and gates stay small enough for the
@@ -199,34 +218,73 @@ class GPPN(nnx.Module):
         """
         if self.legal_reads:
             return self(occupancy, goal)
+        if impl not in IMPLS:
+            raise ValueError(f"impl: must be one of {IMPLS}, got {impl!r}")
+        one_input = self.w_conv.shape[0] == 1
+        if impl == "compiled" and not (one_input and compiled_available()):
+            raise ValueError("impl='compiled': the compiled GPPN kernel " + ("is not available (see the warning)" if one_input else
+                                                                             "takes models with inputs=1 only"))
+        run = self._infer
+        if impl != "jax" and one_input and compiled_available():
+            threads = int(threads) if threads is not None else (os.cpu_count() or 1)
+            if threads < 1:
+                raise ValueError(f"threads: must be >= 1, got {threads}")
+            compiled = functools.partial(self._infer_compiled, threads=threads)
+            if impl == "compiled" or _ffi.cpu_only():
+                run = compiled
+            else:
+                run = lambda o, g: jax.lax.platform_dependent(o, g, cpu=compiled, default=self._infer)  # noqa: E731
+            chunk = max(chunk, threads)
         bsz = occupancy.shape[0]
         if bsz > chunk:
             n_chunks = -(-bsz // chunk)
             pad = n_chunks * chunk - bsz
             occ = jnp.concatenate([occupancy, jnp.repeat(occupancy[:1], pad, 0)]) if pad else occupancy
             gl = jnp.concatenate([goal, jnp.repeat(goal[:1], pad, 0)]) if pad else goal
-            out = jax.lax.map(lambda a: self._infer(*a), (occ.reshape((n_chunks, chunk) + occ.shape[1:]), gl.reshape(n_chunks, chunk, 2)))
+            out = jax.lax.map(lambda a: run(*a), (occ.reshape((n_chunks, chunk) + occ.shape[1:]), gl.reshape(n_chunks, chunk, 2)))
             return out.reshape((n_chunks * chunk,) + out.shape[2:])[:bsz]
-        return self._infer(occupancy, goal)
+        return run(occupancy, goal)
 
-    def _infer(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
-        """:meth:`infer` on one chunk."""
+    def _recurrence_inputs(self, occupancy: jax.Array, goal: jax.Array):
+        """What the recurrence of :meth:`infer` starts from, for one chunk: the initial
+        ``h, c: [B, H, W, hidden]`` (zero on blocked cells under ``mask_blocked``), the map
+        channels' fixed share of the recurrence conv with its bias ``[B, H, W, inputs]``, the
+        state mask ``keep: [B, H, W]`` (None without ``mask_blocked``) and ``w_all``: the gates'
+        weights on ``h`` over the conv's per-tap weights on ``h``, ``[4 hidden + F^2 inputs, hidden]``
+        (row ``4 hidden + t * inputs + j``: tap ``t``, input ``j``)."""
         x = grid_inputs(occupancy, goal)
         hid = self.hid(x)
-        cbhw = lambda a: jnp.transpose(a, (3, 0, 1, 2))  # noqa: E731
-        h, c = cbhw(self.h0(hid)), cbhw(self.c0(hid))
+        h, c = self.h0(hid), self.c0(hid)
         n = self.hidden
         free = x if self.goal_every_step else x[..., :1]  # NHWC map channels the recurrence reads
-        keep = free[..., 0][None] if self.mask_blocked else None
+        keep = free[..., 0] if self.mask_blocked else None
         if keep is not None:
-            h, c = h * keep, c * keep
+            h, c = h * keep[..., None], c * keep[..., None]
         w_conv = self.w_conv[...]  # OIHW [inputs, n + n_map, F, F]
         n_in, f = w_conv.shape[0], w_conv.shape[-1]
         fixed = jax.lax.conv_general_dilated(free, jnp.transpose(w_conv[:, n:], (2, 3, 1, 0)), (1, 1), "SAME",
-                                             dimension_numbers=("NHWC", "HWIO", "NHWC"))
-        fixed = cbhw(fixed) + self.b_conv[...][:, None, None, None]  # [inputs, B, H, W]
-        w_taps = jnp.transpose(w_conv[:, :n], (2, 3, 0, 1)).reshape(f * f * n_in, n)  # row (t, j): tap t, input j
-        w_all = jnp.concatenate([self.w_h[...], w_taps], 0)  # [4n + F^2 inputs, n]
+                                             dimension_numbers=("NHWC", "HWIO", "NHWC")) + self.b_conv[...]
+        w_taps = jnp.transpose(w_conv[:, :n], (2, 3, 0, 1)).reshape(f * f * n_in, n)
+        return h, c, fixed, keep, jnp.concatenate([self.w_h[...], w_taps], 0)
+
+    def _infer_compiled(self, occupancy: jax.Array, goal: jax.Array, *, threads: int) -> jax.Array:
+        """:meth:`infer` on one chunk, the recurrence in the compiled CPU kernel (one input channel)."""
+        h, c, fixed, keep, w_all = self._recurrence_inputs(occupancy, goal)
+        nchw = lambda a: jnp.transpose(a, (0, 3, 1, 2))  # noqa: E731
+        keep = jnp.ones(occupancy.shape, jnp.float32) if keep is None else keep
+        out = (jax.ShapeDtypeStruct(nchw(h).shape, jnp.float32),) * 2
+        h, c = jax.ffi.ffi_call("pbjax_gppn", out, vmap_method="sequential")(
+            nchw(h), nchw(c), fixed[..., 0], keep, w_all, self.w_x[...][:, 0], self.b_gates[...], k=self.k, threads=threads)
+        return self._head(h, c, goal)
+
+    def _infer(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
+        """:meth:`infer` on one chunk, in JAX."""
+        h, c, fixed, keep, w_all = self._recurrence_inputs(occupancy, goal)
+        cbhw = lambda a: jnp.transpose(a, (3, 0, 1, 2))  # noqa: E731
+        h, c, fixed = cbhw(h), cbhw(c), cbhw(fixed)  # [hidden or inputs, B, H, W]
+        keep = None if keep is None else keep[None]
+        n = self.hidden
+        n_in, f = self.w_conv.shape[0], self.w_conv.shape[-1]
         w_x, b = self.w_x[...], self.b_gates[...][:, None, None, None]
 
         def step(carry, _):

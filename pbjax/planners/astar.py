@@ -74,7 +74,7 @@ from jax import lax
 
 from pbjax.grid.legal import outgoing_move_bits
 from pbjax.moves import MOVINGAI, MovementModel
-from pbjax.planners import _ffi
+from pbjax import _ffi
 from pbjax.planners.common import GridPlanner, KernelOutput, make_grid_planner
 from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option

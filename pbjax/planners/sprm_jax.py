@@ -65,7 +65,7 @@ from jax import lax
 
 from pbjax.grid.supercover import crossing_cap, point_blocked, segment_blocked, segment_tables, segment_visit_cells
 from pbjax.moves import MOVINGAI, MovementModel
-from pbjax.planners import _ffi
+from pbjax import _ffi
 from pbjax.planners.common import reverse_paths
 from pbjax.planners.registry import register
 from pbjax.planners.sampling import prm_star_radius

@@ -162,3 +162,50 @@ def test_shipped_planners_plan_as_before(name):
 @pytest.mark.parametrize("name", ["vin", "gppn"])
 def test_shipped_planners_plan_as_before_on_more_maps(name):
     _shipped_against_reference(name, ev.generate_families(["uniform", "block", "house"], jax.random.key(7), 20, shape=(64, 64))[0])
+
+
+def _compiled_gppn():
+    from pbjax.nets import gppn
+
+    if not gppn.compiled_available():
+        pytest.skip("the compiled GPPN recurrence (pbjax.nets._gppn_ffi) is not built: reinstall with a C++17 compiler")
+
+
+@pytest.mark.parametrize("kw", [
+    dict(k=6, hidden=5, kernel=3),
+    dict(k=5, hidden=3, kernel=5, policy_kernel=3),
+    dict(k=40, hidden=4, kernel=3, goal_every_step=True, value_head=True, mask_blocked=True, goal_step=True),
+    dict(k=3, hidden=17, kernel=3, mask_blocked=True, movement=MovementModel(4)),
+], ids=["plain", "f5-conv-head", "shipped-options-k40", "17-hidden-4-connected"])
+def test_compiled_gppn_recurrence_gives_the_training_forward_pass_logits(kw):
+    """The compiled CPU recurrence against the training forward pass (an NCHW conv + LSTM in
+    JAX), on maps whose width is and is not a whole number of the kernel's 16-cell tiles, and
+    the same logits bit for bit whatever the thread count."""
+    _compiled_gppn()
+    m = GPPN(**kw, rngs=rngs(5))
+    rng = np.random.default_rng(1)
+    for shape, goal in (((3, 9, 21), [[2, 5], [0, 0], [8, 20]]), ((2, 17, 32), [[16, 31], [5, 9]]), ((1, 1, 1), [[0, 0]])):
+        occ = rng.random(shape) < 0.3
+        goal = np.asarray(goal)
+        occ[np.arange(shape[0]), goal[:, 0], goal[:, 1]] = False
+        occ, goal = jnp.asarray(occ), jnp.asarray(goal)
+        want = np.asarray(nnx.jit(lambda m, o, g: m(o, g))(m, occ, goal))
+        small = np.abs(want) < 1e5
+        tol = 1e-5 * max(1.0, np.abs(want[small]).max())
+        outs = [np.asarray(nnx.jit(lambda m, o, g, t=t: m.infer(o, g, impl="compiled", threads=t))(m, occ, goal)) for t in (1, 3)]
+        np.testing.assert_allclose(outs[0], want, rtol=1e-4, atol=tol)
+        np.testing.assert_array_equal(outs[0], outs[1])
+        auto = np.asarray(nnx.jit(lambda m, o, g: m.infer(o, g))(m, occ, goal))
+        np.testing.assert_array_equal(auto, outs[0])
+
+
+def test_gppn_infer_rejects_bad_impl_and_threads():
+    m = GPPN(k=2, hidden=3, kernel=3, inputs=2, rngs=rngs(6))
+    occ, goal = jnp.zeros((1, 4, 4), bool), jnp.zeros((1, 2), jnp.int32)
+    with pytest.raises(ValueError, match="impl: must be one of"):
+        m.infer(occ, goal, impl="fast")
+    with pytest.raises(ValueError, match="inputs=1 only"):
+        m.infer(occ, goal, impl="compiled")
+    _compiled_gppn()
+    with pytest.raises(ValueError, match="threads: must be >= 1"):
+        GPPN(k=2, hidden=3, kernel=3, rngs=rngs(6)).infer(occ, goal, threads=0)

@@ -224,7 +224,7 @@ def test_compiled_and_jax_kernels_agree():
     """The compiled CPU roadmap kernel and the JAX kernel give the same roadmap and paths on
     2D and 3D maps of every family (edge lengths can differ in the last float32 bit: XLA
     may sum the squares in another order, so the costs are compared to 1e-6)."""
-    from pbjax.planners import _ffi
+    from pbjax import _ffi
 
     if not _ffi.load("pbjax.planners._sprm_ffi", "sprm", "sprm runs its JAX kernel on the CPU (slower)", what="sPRM kernel"):
         pytest.skip("the compiled sPRM kernel is not built (pip install -e . with a C++17 compiler)")
