@@ -163,6 +163,18 @@ class VIN(nnx.Module):
         out = self.policy(q)
         return take_goal_step(out, goal, self.moves) if self.goal_step else out
 
+    def _reward(self, x: jax.Array) -> jax.Array:
+        """``reward_scale * r(h(x))[..., 0]`` for ``x: [B, H, W, 2]``, with ``h`` and ``r`` folded into
+        one 3x3 correlation of the two input channels (both are linear, so ``r``'s weights times
+        ``h``'s kernel and bias are the same map), written as shifted slices: 18 products per
+        cell instead of ``h``'s ``18 * h_channels`` and ``r``'s ``h_channels``."""
+        w_r = self.r.kernel[...][0, 0, :, 0]  # [h_channels]
+        w = self.h.kernel[...] @ w_r  # [3, 3, 2]
+        fh = w.shape[0]
+        taps = [shifted_taps(x[..., i], fh) for i in range(x.shape[-1])]
+        out = self.h.bias[...] @ w_r + sum(w.reshape(fh * fh, -1)[t, i] * taps[i][t] for i in range(x.shape[-1]) for t in range(fh * fh))
+        return self.reward_scale * out
+
     def infer(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:
         """The logits of ``__call__``, equal up to float rounding, computed faster: for inference.
 
@@ -178,8 +190,7 @@ class VIN(nnx.Module):
         if p:
             occupancy = jnp.pad(occupancy, ((0, 0), (p, p), (p, p)), constant_values=True)
         gp = goal + p
-        x = grid_inputs(occupancy, gp)
-        r = self.reward_scale * self.r(self.h(x))[..., 0]  # [B, H, W]
+        r = self._reward(grid_inputs(occupancy, gp))  # [B, H, W]
         w_r = self.w_r[...].reshape(f * f, -1)  # [taps, C]
         w_v = self.w_v[...].reshape(f * f, -1)
         n_q = w_v.shape[1]
