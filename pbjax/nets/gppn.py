@@ -27,7 +27,8 @@ than NHWC; its cost is dominated by the per-cell ``4 hidden^2`` LSTM matmul, so 
 planner runs) computes the same logits without deep supervision in a channels-outermost
 layout (``[C, B, H, W]``): one matmul per step gives the gates and the recurrence conv's
 per-tap projections of ``h`` together, the map channels' share of that conv is computed once,
-and every gate is a contiguous block for the elementwise LSTM update.
+and every gate is a contiguous block for the elementwise LSTM update. On the CPU the recurrence
+runs in a compiled kernel instead (``nets/_csrc/gppn_ffi.cc``, models with one input channel).
 
 The shipped model, its training recipe and the ablations behind each option are in
 ``docs/learned-planners.md``.
