@@ -65,42 +65,31 @@ void RunMap(const Job& job, int64_t m) {
   generic::OneMap(job, m);
 }
 
-std::string Dims(ffi::Span<const int64_t> d) {
-  std::string out = "[";
-  for (size_t i = 0; i < d.size(); ++i) out += (i ? ", " : "") + std::to_string(d[i]);
-  return out + "]";
-}
-
 ffi::Error GppnImpl(ffi::Buffer<ffi::F32> h0, ffi::Buffer<ffi::F32> c0, ffi::Buffer<ffi::F32> fixed, ffi::Buffer<ffi::F32> keep,
                     ffi::Buffer<ffi::F32> w_all, ffi::Buffer<ffi::F32> w_x, ffi::Buffer<ffi::F32> b,
                     ffi::ResultBuffer<ffi::F32> h, ffi::ResultBuffer<ffi::F32> c, int64_t k, int64_t threads) {
   const auto d = h0.dimensions();
-  if (d.size() != 4) return ffi::Error::InvalidArgument("pbjax_gppn: h0 must be float32[B, n, H, W], got " + Dims(d));
+  if (d.size() != 4) return ffi::Error::InvalidArgument("pbjax_gppn: h0 must be float32[B, n, H, W], got " + PbjaxDims(d));
   const int64_t B = d[0], n = d[1], H = d[2], W = d[3];
   auto same = [](ffi::Span<const int64_t> a, std::initializer_list<int64_t> want) {
     return a.size() == want.size() && std::equal(a.begin(), a.end(), want.begin());
   };
   if (!same(c0.dimensions(), {B, n, H, W}) || !same(fixed.dimensions(), {B, H, W}) || !same(keep.dimensions(), {B, H, W}) ||
       !same(w_x.dimensions(), {4 * n}) || !same(b.dimensions(), {4 * n}))
-    return ffi::Error::InvalidArgument("pbjax_gppn: c0, fixed, keep, w_x or b does not fit h0 " + Dims(d));
+    return ffi::Error::InvalidArgument("pbjax_gppn: c0, fixed, keep, w_x or b does not fit h0 " + PbjaxDims(d));
   const auto wd = w_all.dimensions();
   int64_t F = 1;
   while (wd.size() == 2 && 4 * n + (F + 2) * (F + 2) <= wd[0]) F += 2;
   if (!(wd.size() == 2 && wd[1] == n && wd[0] == 4 * n + F * F))
-    return ffi::Error::InvalidArgument("pbjax_gppn: w_all must be float32[4n + F*F, n] with F odd, got " + Dims(wd) + " for n " +
+    return ffi::Error::InvalidArgument("pbjax_gppn: w_all must be float32[4n + F*F, n] with F odd, got " + PbjaxDims(wd) + " for n " +
                                        std::to_string(n));
   if (k < 0) return ffi::Error::InvalidArgument("pbjax_gppn: k must be >= 0, got " + std::to_string(k));
   const Job job{n, H, W, F, k, h0.typed_data(), c0.typed_data(), fixed.typed_data(), keep.typed_data(), w_all.typed_data(),
                 w_x.typed_data(), b.typed_data(), h->typed_data(), c->typed_data()};
   if (B == 0) return ffi::Error::Success();
-  threads = std::max<int64_t>(1, std::min<int64_t>(threads, B));
-  auto range = [&job](int64_t lo, int64_t hi) {
+  PbjaxSplit(B, threads, [&job](int64_t lo, int64_t hi) {
     for (int64_t m = lo; m < hi; ++m) RunMap(job, m);
-  };
-  std::vector<std::thread> pool;
-  for (int64_t i = 1; i < threads; ++i) pool.emplace_back(range, B * i / threads, B * (i + 1) / threads);
-  range(0, B / threads);
-  for (auto& th : pool) th.join();
+  });
   return ffi::Error::Success();
 }
 

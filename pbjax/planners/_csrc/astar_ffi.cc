@@ -448,22 +448,7 @@ template <int ND>
 void Solve(const int64_t* spatial, int64_t batch, const Batch& io, int64_t connectivity, bool corner_cutting,
            bool unit_cost, int64_t threads) {
   const Geometry<ND> geo(spatial, static_cast<int>(connectivity), corner_cutting, unit_cost);
-  threads = std::max<int64_t>(1, std::min<int64_t>(threads, batch));
-  if (threads == 1) {
-    SolveRange<ND>(geo, io, 0, batch);
-    return;
-  }
-  std::vector<std::thread> pool;
-  for (int64_t i = 1; i < threads; ++i)
-    pool.emplace_back(SolveRange<ND>, std::cref(geo), std::cref(io), batch * i / threads, batch * (i + 1) / threads);
-  SolveRange<ND>(geo, io, 0, batch / threads);
-  for (auto& th : pool) th.join();
-}
-
-std::string Dims(ffi::Span<const int64_t> d) {
-  std::string out = "[";
-  for (size_t i = 0; i < d.size(); ++i) out += (i ? ", " : "") + std::to_string(d[i]);
-  return out + "]";
+  PbjaxSplit(batch, threads, [&geo, &io](int64_t lo, int64_t hi) { SolveRange<ND>(geo, io, lo, hi); });
 }
 
 ffi::Error Run(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ffi::Buffer<ffi::S32> goal,
@@ -473,29 +458,29 @@ ffi::Error Run(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> start, ffi::Buf
                int64_t connectivity, bool corner_cutting, bool unit_cost, int64_t threads, bool heuristic) {
   const auto sd = start.dimensions(), od = occ.dimensions(), pd = path->dimensions();
   if (sd.size() < 1 || (sd.back() != 2 && sd.back() != 3))
-    return ffi::Error::InvalidArgument("pbjax_astar: start must be int32[..., nd] with nd 2 or 3, got " + Dims(sd));
+    return ffi::Error::InvalidArgument("pbjax_astar: start must be int32[..., nd] with nd 2 or 3, got " + PbjaxDims(sd));
   const int64_t nd = sd.back(), lead = static_cast<int64_t>(sd.size()) - 1;
   if (!(goal.dimensions() == sd))
-    return ffi::Error::InvalidArgument("pbjax_astar: goal " + Dims(goal.dimensions()) + " differs from start " + Dims(sd));
+    return ffi::Error::InvalidArgument("pbjax_astar: goal " + PbjaxDims(goal.dimensions()) + " differs from start " + PbjaxDims(sd));
   if (static_cast<int64_t>(od.size()) != lead + nd)
-    return ffi::Error::InvalidArgument("pbjax_astar: occupancy " + Dims(od) + " does not fit start " + Dims(sd));
+    return ffi::Error::InvalidArgument("pbjax_astar: occupancy " + PbjaxDims(od) + " does not fit start " + PbjaxDims(sd));
   int64_t batch = 1;
   for (int64_t i = 0; i < lead; ++i) {
     if (od[i] != sd[i])
-      return ffi::Error::InvalidArgument("pbjax_astar: occupancy " + Dims(od) + " and start " + Dims(sd) +
+      return ffi::Error::InvalidArgument("pbjax_astar: occupancy " + PbjaxDims(od) + " and start " + PbjaxDims(sd) +
                                          " differ in their batch axes");
     batch *= sd[i];
   }
   const int64_t* spatial = od.begin() + lead;
   int64_t pcells = 1;
   for (int64_t a = 0; a < nd; ++a) {
-    if (spatial[a] < 1) return ffi::Error::InvalidArgument("pbjax_astar: empty map " + Dims(od));
+    if (spatial[a] < 1) return ffi::Error::InvalidArgument("pbjax_astar: empty map " + PbjaxDims(od));
     pcells *= spatial[a] + 2;
   }
   if (pcells >= (int64_t{1} << 31))
-    return ffi::Error::InvalidArgument("pbjax_astar: map " + Dims(od) + " has too many cells for int32 indices");
+    return ffi::Error::InvalidArgument("pbjax_astar: map " + PbjaxDims(od) + " has too many cells for int32 indices");
   if (static_cast<int64_t>(pd.size()) != lead + 2 || pd.back() != nd)
-    return ffi::Error::InvalidArgument("pbjax_astar: path must be float32[..., L, nd], got " + Dims(pd));
+    return ffi::Error::InvalidArgument("pbjax_astar: path must be float32[..., L, nd], got " + PbjaxDims(pd));
   const bool ok_conn = nd == 2 ? (connectivity == 4 || connectivity == 8)
                                : (connectivity == 6 || connectivity == 18 || connectivity == 26);
   if (!ok_conn)
@@ -528,8 +513,8 @@ ffi::Error AstarTraceImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::S32> star
                           ffi::ResultBuffer<ffi::S32> order, int64_t connectivity, bool corner_cutting, bool unit_cost,
                           int64_t threads, bool heuristic) {
   if (!(order->dimensions() == occ.dimensions()))
-    return ffi::Error::InvalidArgument("pbjax_astar_trace: order " + Dims(order->dimensions()) +
-                                       " must have the occupancy's shape " + Dims(occ.dimensions()));
+    return ffi::Error::InvalidArgument("pbjax_astar_trace: order " + PbjaxDims(order->dimensions()) +
+                                       " must have the occupancy's shape " + PbjaxDims(occ.dimensions()));
   return Run(occ, start, goal, path, path_len, visited, expansions, cost, truncated, order->typed_data(),
              connectivity, corner_cutting, unit_cost, threads, heuristic);
 }

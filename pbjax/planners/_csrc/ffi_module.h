@@ -1,12 +1,18 @@
 // The Python side of pbjax's FFI extension modules: each exposes registrations() -> {target
-// name: PyCapsule of its CPU handler} and the jaxlib version it was built against.
+// name: PyCapsule of its CPU handler} and the jaxlib version it was built against. Also the
+// helpers every handler uses: a shape for error messages and the batch split over threads.
 
 #pragma once
 
 #include <Python.h>
 
+#include <algorithm>
+#include <cstdint>
 #include <initializer_list>
+#include <string>
+#include <thread>
 #include <utility>
+#include <vector>
 
 #ifndef PBJAX_JAXLIB_VERSION
 #define PBJAX_JAXLIB_VERSION "unknown"
@@ -36,4 +42,24 @@ inline PyObject* PbjaxCreateModule(PyModuleDef* def) {
     return nullptr;
   }
   return m;
+}
+
+// "[d0, d1, ...]" of a shape (any sequence of integers, e.g. an ffi::Span<const int64_t>).
+template <class Dims>
+std::string PbjaxDims(const Dims& d) {
+  std::string out = "[";
+  for (size_t i = 0; i < d.size(); ++i) out += (i ? ", " : "") + std::to_string(d[i]);
+  return out + "]";
+}
+
+// Calls range(lo, hi) on `threads` contiguous parts of [0, n) (at most n), one on this thread
+// and the others on new ones, and waits for all: each problem is one job, so a result does not
+// depend on the thread count.
+template <class Range>
+void PbjaxSplit(int64_t n, int64_t threads, const Range& range) {
+  threads = std::max<int64_t>(1, std::min<int64_t>(threads, n));
+  std::vector<std::thread> pool;
+  for (int64_t i = 1; i < threads; ++i) pool.emplace_back(range, n * i / threads, n * (i + 1) / threads);
+  range(0, n / threads);
+  for (auto& th : pool) th.join();
 }

@@ -226,25 +226,19 @@ void SolveRange(const Io& io, int64_t lo, int64_t hi) {
   for (int64_t b = lo; b < hi; ++b) SolveOne(io, b, sc);
 }
 
-std::string Dims(ffi::Span<const int64_t> d) {
-  std::string out = "[";
-  for (size_t i = 0; i < d.size(); ++i) out += (i ? ", " : "") + std::to_string(d[i]);
-  return out + "]";
-}
-
 ffi::Error SprmImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::F32> verts, ffi::Buffer<ffi::PRED> valid,
                     ffi::Buffer<ffi::F32> radius, ffi::ResultBuffer<ffi::F32> rev, ffi::ResultBuffer<ffi::S32> count,
                     ffi::ResultBuffer<ffi::F32> cost, ffi::ResultBuffer<ffi::S32> candidates,
                     ffi::ResultBuffer<ffi::S32> edges, int64_t threads) {
   const auto vd = verts.dimensions(), od = occ.dimensions();
   if (vd.size() != 3 || (vd[2] != 2 && vd[2] != 3))
-    return ffi::Error::InvalidArgument("pbjax_sprm: vertices must be float32[B, V, nd] with nd 2 or 3, got " + Dims(vd));
+    return ffi::Error::InvalidArgument("pbjax_sprm: vertices must be float32[B, V, nd] with nd 2 or 3, got " + PbjaxDims(vd));
   const int64_t B = vd[0], V = vd[1], nd = vd[2];
   if (static_cast<int64_t>(od.size()) != 1 + nd || od[0] != B)
-    return ffi::Error::InvalidArgument("pbjax_sprm: occupancy " + Dims(od) + " does not fit vertices " + Dims(vd));
+    return ffi::Error::InvalidArgument("pbjax_sprm: occupancy " + PbjaxDims(od) + " does not fit vertices " + PbjaxDims(vd));
   if (!(valid.dimensions().size() == 2 && valid.dimensions()[0] == B && valid.dimensions()[1] == V))
-    return ffi::Error::InvalidArgument("pbjax_sprm: valid " + Dims(valid.dimensions()) + " does not fit vertices " + Dims(vd));
-  if (V < 2) return ffi::Error::InvalidArgument("pbjax_sprm: need at least start and goal, got " + Dims(vd));
+    return ffi::Error::InvalidArgument("pbjax_sprm: valid " + PbjaxDims(valid.dimensions()) + " does not fit vertices " + PbjaxDims(vd));
+  if (V < 2) return ffi::Error::InvalidArgument("pbjax_sprm: need at least start and goal, got " + PbjaxDims(vd));
   Io io{occ.typed_data(), verts.typed_data(), valid.typed_data(), radius.typed_data(), rev->typed_data(),
         count->typed_data(), cost->typed_data(), candidates->typed_data(), edges->typed_data(),
         {1, 1, 1}, static_cast<int>(nd), 1, V};
@@ -253,11 +247,7 @@ ffi::Error SprmImpl(ffi::Buffer<ffi::PRED> occ, ffi::Buffer<ffi::F32> verts, ffi
     io.cells *= od[1 + a];
   }
   if (B == 0) return ffi::Error::Success();
-  threads = std::max<int64_t>(1, std::min<int64_t>(threads, B));
-  std::vector<std::thread> pool;
-  for (int64_t i = 1; i < threads; ++i) pool.emplace_back(SolveRange, std::cref(io), B * i / threads, B * (i + 1) / threads);
-  SolveRange(io, 0, B / threads);
-  for (auto& th : pool) th.join();
+  PbjaxSplit(B, threads, [&io](int64_t lo, int64_t hi) { SolveRange(io, lo, hi); });
   return ffi::Error::Success();
 }
 
