@@ -53,7 +53,7 @@ from pbjax.nets.common import GOAL_LOGIT, grid_inputs, shifted_taps, take_goal_s
 from pbjax.nets.config import ModelConfig, init_only
 from pbjax.nets.registry import register_model
 
-__all__ = ["GPPN", "GPPNConfig", "IMPLS", "compiled_available"]
+__all__ = ["GPPN", "GPPNConfig", "IMPLS", "compiled_available", "compiled_is_fast"]
 
 IMPLS = ("auto", "compiled", "jax")
 
@@ -63,6 +63,16 @@ def compiled_available() -> bool:
     with JAX (registers it once; where it is not, warns once and :meth:`GPPN.infer` runs JAX)."""
     return _ffi.load("pbjax.nets._gppn_ffi", "pbjax.nets.gppn", "GPPN inference runs its JAX loop on the CPU (slower)",
                      what="GPPN recurrence")
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_is_fast() -> bool:
+    """Whether the compiled recurrence runs its AVX2+FMA copy on this CPU. Its generic copy
+    (other CPUs) took about 3x the JAX loop's time, so ``infer(impl="auto")`` uses the
+    compiled kernel only where this holds."""
+    import importlib
+
+    return compiled_available() and bool(importlib.import_module("pbjax.nets._gppn_ffi").fast())
 
 DIAGONALS = ((-1, -1), (-1, 1), (1, -1), (1, 1))  # (row, col) steps
 
@@ -197,8 +207,9 @@ class GPPN(nnx.Module):
         faster: for inference (``legal_reads`` models run ``__call__``).
 
         ``impl``: ``"auto"`` runs the recurrence in the compiled CPU kernel
-        (``nets/_csrc/gppn_ffi.cc``, one input channel only) on the CPU and in JAX elsewhere;
-        ``"compiled"`` (CPU only) or ``"jax"`` pick one. The compiled kernel splits each chunk's
+        (``nets/_csrc/gppn_ffi.cc``, one input channel only) on CPUs with AVX2 and FMA
+        (:func:`compiled_is_fast`) and in JAX elsewhere; ``"compiled"`` (CPU only) or
+        ``"jax"`` pick one. The compiled kernel splits each chunk's
         maps over ``threads`` CPU threads (default: every CPU; results do not depend on it)
         and took about 0.7x the JAX loop's time per 64x64 map on the 2-core CPU
         (``benchmarks/learned.py``).
@@ -226,7 +237,7 @@ class GPPN(nnx.Module):
             raise ValueError("impl='compiled': the compiled GPPN kernel " + ("is not available (see the warning)" if one_input else
                                                                              "takes models with inputs=1 only"))
         run = self._infer
-        if impl != "jax" and one_input and compiled_available():
+        if impl == "compiled" or (impl == "auto" and one_input and compiled_is_fast()):
             threads = int(threads) if threads is not None else (os.cpu_count() or 1)
             if threads < 1:
                 raise ValueError(f"threads: must be >= 1, got {threads}")

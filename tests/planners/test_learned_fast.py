@@ -195,8 +195,11 @@ def test_compiled_gppn_recurrence_gives_the_training_forward_pass_logits(kw):
         outs = [np.asarray(nnx.jit(lambda m, o, g, t=t: m.infer(o, g, impl="compiled", threads=t))(m, occ, goal)) for t in (1, 3)]
         np.testing.assert_allclose(outs[0], want, rtol=1e-4, atol=tol)
         np.testing.assert_array_equal(outs[0], outs[1])
-        auto = np.asarray(nnx.jit(lambda m, o, g: m.infer(o, g))(m, occ, goal))
-        np.testing.assert_array_equal(auto, outs[0])
+        from pbjax.nets import gppn
+
+        auto = np.asarray(nnx.jit(lambda m, o, g: m.infer(o, g))(m, occ, goal))  # the compiled kernel only where it is fast
+        want_auto = outs[0] if gppn.compiled_is_fast() else np.asarray(nnx.jit(lambda m, o, g: m.infer(o, g, impl="jax"))(m, occ, goal))
+        np.testing.assert_array_equal(auto, want_auto)
 
 
 def test_gppn_infer_rejects_bad_impl_and_threads():
@@ -208,4 +211,20 @@ def test_gppn_infer_rejects_bad_impl_and_threads():
         m.infer(occ, goal, impl="compiled")
     _compiled_gppn()
     with pytest.raises(ValueError, match="threads: must be >= 1"):
-        GPPN(k=2, hidden=3, kernel=3, rngs=rngs(6)).infer(occ, goal, threads=0)
+        GPPN(k=2, hidden=3, kernel=3, rngs=rngs(6)).infer(occ, goal, impl="compiled", threads=0)
+
+
+def test_compiled_gppn_fast_copy_is_used_where_the_cpu_has_avx2_and_fma():
+    """``compiled_is_fast`` (the kernel's own CPU check) against the CPU flags Linux reports."""
+    _compiled_gppn()
+    import platform
+    from pathlib import Path
+
+    from pbjax.nets import gppn
+
+    info = Path("/proc/cpuinfo")
+    if platform.machine() != "x86_64" or not info.is_file():
+        assert not gppn.compiled_is_fast()
+        return
+    flags = next(line for line in info.read_text().splitlines() if line.startswith("flags")).split()
+    assert gppn.compiled_is_fast() == ("avx2" in flags and "fma" in flags)

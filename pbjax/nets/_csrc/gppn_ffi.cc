@@ -12,7 +12,8 @@
 // with a ring of zeros. It equals the JAX loop up to float rounding (its own exp, fused
 // multiply-adds, a division per update): a map's logits differ from JAX's by about 1e-5 of
 // their range. One map is one job; the batch is split over `threads` threads, so the result
-// does not depend on their number. x86-64 CPUs with AVX2 and FMA run a copy compiled for them.
+// does not depend on their number. x86-64 CPUs with AVX2 and FMA run a copy compiled for them;
+// elsewhere a generic copy runs, about 3x slower than XLA's loop, so impl="auto" skips it.
 //
 // Inputs: h0, c0 float32[B, n, H, W]; fixed, keep float32[B, H, W]; w_all float32[4n + F*F, n]
 // (rows: the gates' weights on h, then the conv's per-tap weights on h); w_x, b float32[4n].
@@ -57,10 +58,20 @@ namespace generic {
 #include "gppn_kernel.inc"
 }  // namespace generic
 
-void RunMap(const Job& job, int64_t m) {
+// Whether this CPU runs the copy compiled for AVX2 and FMA (the generic one is slower than
+// XLA's loop, so pbjax.nets.gppn uses it only when asked to).
+bool Fast() {
 #ifdef PBJAX_GPPN_AVX2
   static const bool fast = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  if (fast) return avx2::OneMap(job, m);
+  return fast;
+#else
+  return false;
+#endif
+}
+
+void RunMap(const Job& job, int64_t m) {
+#ifdef PBJAX_GPPN_AVX2
+  if (Fast()) return avx2::OneMap(job, m);
 #endif
   generic::OneMap(job, m);
 }
@@ -113,8 +124,11 @@ static PyObject* Registrations(PyObject*, PyObject*) {
   return PbjaxRegistrations({{"pbjax_gppn", reinterpret_cast<void*>(&PbjaxGppn)}});
 }
 
+static PyObject* FastPy(PyObject*, PyObject*) { return PyBool_FromLong(Fast()); }
+
 static PyMethodDef kMethods[] = {
     {"registrations", Registrations, METH_NOARGS, "FFI target name -> PyCapsule of its CPU handler."},
+    {"fast", FastPy, METH_NOARGS, "Whether this CPU runs the kernel's AVX2+FMA copy (else a generic, slower one)."},
     {nullptr, nullptr, 0, nullptr}};
 
 static PyModuleDef kModule = {PyModuleDef_HEAD_INIT, "_gppn_ffi",
