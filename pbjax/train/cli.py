@@ -49,7 +49,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "masks for the sequence models; maps for the CAE), trains MODEL with the config's optimiser, keeps the best "
         "validation model in WORKDIR/best (load it with pbjax.planners.make(MODEL, checkpoint=WORKDIR)), and prints "
         "the test results: per family, the rollouts' success and deviation. An interrupted run resumes from "
-        "WORKDIR/checkpoints. cae_lstm starts from a trained CAE: --set schedule.init_from=CAE_WORKDIR.",
+        "WORKDIR/checkpoints. cae_lstm starts from a trained CAE: --set schedule.init_from=CAE_WORKDIR. A sequence model "
+        "with --set schedule.dagger_epochs=[N, ...] then runs DAgger rounds on its training maps; the last round's model "
+        "becomes WORKDIR/best.",
     )
     p.add_argument("model", choices=model_names(), help="network to train")
     p.add_argument("--config", default=None,
@@ -109,6 +111,9 @@ def run(args) -> int:
         log.removeHandler(console)
     print(f"trained {cfg.model.name} for {out['steps']} steps in {out['train_seconds']:.1f} s "
           f"(data {out['data_seconds']:.1f} s); best epoch {out['best_epoch']}")
+    for i, rd in enumerate(out.get("dagger", []), 1):
+        print(f"DAgger round {i}: {rd['rollouts_reached']:.1%} of the training rollouts reached the goal; trained "
+              f"{rd['train_seconds']:.1f} s (rollouts {rd['data_seconds']:.1f} s), val accuracy {rd['val_accuracy']:.4f}")
     if out["test"]:
         print(f"test {out.get('test_unit', 'per-cell')}: loss {out['test']['loss']:.4f}, accuracy {out['test']['accuracy']:.4f}")
     if out["rollout"]:

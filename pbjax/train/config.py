@@ -118,6 +118,11 @@ class ScheduleConfig(ConfigPart):
         tuning, or a curriculum from small maps to large ones. Its architecture
         (:func:`pbjax.nets.architecture`: the model's fields that fix the parameters' shapes
         and ``movement.connectivity``) must match; ``model.k`` and ``data.shape`` may differ.
+      dagger_epochs: DAgger rounds after the fit, sequence models only (Online LSTM,
+        CAE-LSTM): round ``r`` rolls the newest model out on the training maps, adds its
+        labelled rollouts to the training split and fine-tunes for ``dagger_epochs[r]`` epochs
+        (:func:`pbjax.train.seq.dagger`); empty (the default): none.
+      dagger_learning_rate: the rounds' peak learning rate (cosine decay over each round).
     """
 
     part: ClassVar[str] = "schedule"
@@ -128,8 +133,14 @@ class ScheduleConfig(ConfigPart):
     checkpoint_every: int = 0
     max_to_keep: int = 2
     init_from: str = ""
+    dagger_epochs: tuple = ()
+    dagger_learning_rate: float = 1e-3
 
     def validate(self):
+        if any(isinstance(x, bool) or not isinstance(x, int) or x < 1 for x in self.dagger_epochs):
+            self.bad("dagger_epochs", "a list of integers >= 1 (epochs per DAgger round; empty: no rounds)")
+        if isinstance(self.dagger_learning_rate, bool) or not self.dagger_learning_rate > 0:
+            self.bad("dagger_learning_rate", "a number > 0")
         for name in ("batch_size", "epochs", "max_to_keep"):
             if getattr(self, name) < 1:
                 self.bad(name, "an integer >= 1")
@@ -224,14 +235,17 @@ class TrainConfig:
             new[k] = v
         return dataclasses.replace(self, **new)
 
-    def with_cosine_decay(self, n_maps_total: int | None = None) -> "TrainConfig":
+    def with_cosine_decay(self, n_maps_total: int | None = None, n_train: int | None = None) -> "TrainConfig":
         """A copy whose learning rate decays along a cosine over the whole run:
-        ``optim.decay_steps`` = train steps per epoch x ``schedule.epochs``, for a dataset of
-        ``n_maps_total`` maps (default: the generated one, ``data.n_maps`` per family) split by
-        ``data.split`` as :func:`pbjax.train.split_indices` does."""
+        ``optim.decay_steps`` = train steps per epoch x ``schedule.epochs``, for ``n_train``
+        training maps, by default those of a dataset of ``n_maps_total`` maps (default: the
+        generated one, ``data.n_maps`` per family) split by ``data.split`` as
+        :func:`pbjax.train.split_indices` does."""
         d, s = self.data, self.schedule
-        n = d.n_maps * len(d.families) if n_maps_total is None else int(n_maps_total)
-        return self.replace(optim=dict(decay_steps=(int(round(d.split[0] * n)) // s.batch_size) * s.epochs))
+        if n_train is None:
+            n = d.n_maps * len(d.families) if n_maps_total is None else int(n_maps_total)
+            n_train = int(round(d.split[0] * n))
+        return self.replace(optim=dict(decay_steps=(int(n_train) // s.batch_size) * s.epochs))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable nested dict, one entry per part (tuples become lists)."""

@@ -330,6 +330,7 @@ def fit(
     resume: bool = True,
     progress: bool = True,
     plot: bool = True,
+    split: tuple | None = None,
 ) -> FitResult:
     """Trains ``cfg.model`` on ``dataset`` (which needs the ``labels`` field).
 
@@ -343,6 +344,8 @@ def fit(
       resume: continue from the newest checkpoint in ``workdir`` when there is one.
       progress: show a progress bar.
       plot: write ``curves.png`` after every epoch.
+      split: ``(train, val, test)`` map indices into ``dataset`` instead of the seeded
+        ``data.split`` fractions (disjoint; train and val non-empty).
 
     Returns:
       A :class:`FitResult`.
@@ -356,6 +359,7 @@ def fit(
         raise ValueError("dataset: needs the 'labels' field (pbjax.train.data.augment(ds, ['labels']))")
     if cfg.model.deep_supervision() and "cost_to_go" not in dataset:
         raise ValueError("dataset: deep supervision (model.deep_every > 0) needs the 'cost_to_go' field")
+    split = _check_split(split, len(dataset))
     if dataset.movement != cfg.movement:
         fields = lambda m: ", ".join(f"{k}={v}" for k, v in m.to_dict().items())  # noqa: E731
         raise ValueError(f"dataset: labelled with {fields(dataset.movement)} but the config asks for {fields(cfg.movement)}")
@@ -366,18 +370,35 @@ def fit(
     log.addHandler(handler)
     log.setLevel(logging.INFO)
     try:
-        return _fit(cfg, dataset, workdir, max_steps, resume, progress, plot)
+        return _fit(cfg, dataset, workdir, max_steps, resume, progress, plot, split)
     finally:
         log.removeHandler(handler)
         handler.close()
 
 
-def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot):
+def _check_split(split, n: int):
+    """``split`` as three int64 index arrays, checked against a dataset of ``n`` maps (None stays None)."""
+    if split is None:
+        return None
+    if len(split) != 3:
+        raise ValueError(f"split: expected (train, val, test) index arrays, got {len(split)} parts")
+    parts = tuple(np.asarray(x, np.int64).reshape(-1) for x in split)
+    allx = np.concatenate(parts)
+    if len(allx) and (allx.min() < 0 or allx.max() >= n):
+        raise ValueError(f"split: indices must lie in [0, {n}) for a dataset of {n} maps")
+    if len(np.unique(allx)) != len(allx):
+        raise ValueError("split: the train, val and test indices must be distinct")
+    if not len(parts[0]) or not len(parts[1]):
+        raise ValueError("split: the train and val parts must not be empty")
+    return parts
+
+
+def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot, split=None):
     sched = cfg.schedule
     bs = sched.batch_size
     key = jax.random.key(sched.seed)
     k_split, k_init, k_shuffle = jax.random.split(key, 3)
-    train_idx, val_idx, test_idx = split_indices(k_split, len(dataset), cfg.data.split)
+    train_idx, val_idx, test_idx = split_indices(k_split, len(dataset), cfg.data.split) if split is None else split
     spe = len(train_idx) // bs
     if spe == 0:
         raise ValueError(f"batch_size: {bs} exceeds the {len(train_idx)} training maps")
@@ -608,7 +629,8 @@ def check_trainable(cfg: TrainConfig, n_maps_total: int | None = None) -> None:
       a dense one (``model(occupancy, goal) -> logits[B, H, W, K]``);
     - a frozen encoder (``model.freeze_encoder``) that no ``schedule.init_from`` fills with
       trained weights;
-    - ``schedule.init_from`` names no saved model.
+    - ``schedule.init_from`` names no saved model;
+    - ``schedule.dagger_epochs`` for a network that is no sequence model.
     """
     from pbjax.nets import model_dir
 
@@ -616,6 +638,9 @@ def check_trainable(cfg: TrainConfig, n_maps_total: int | None = None) -> None:
     if name not in RECIPES:
         raise ValueError(f"config field 'model.name': {m.name!r} trains on the task {name!r}, which pbjax.train does not "
                          f"run (tasks: {', '.join(RECIPES)}); it has a training recipe of its own")
+    if cfg.schedule.dagger_epochs and name != "sequence":
+        raise ValueError(f"config field 'schedule.dagger_epochs': DAgger rounds train the sequence models only "
+                         f"(online_lstm, cae_lstm), not {m.name!r}; leave it empty")
     if name == "dense":
         h, w = cfg.data.shape
         try:
@@ -657,6 +682,28 @@ def check_trainable(cfg: TrainConfig, n_maps_total: int | None = None) -> None:
         _start_params(init, cfg, like)  # raises for a model that fits neither the network nor one of its parts
 
 
+def _dagger_rounds(cfg: TrainConfig, dataset: Dataset, workdir: Path, split: tuple, progress: bool) -> tuple:
+    """``schedule.dagger_epochs`` rounds after the fit in ``workdir`` (:func:`pbjax.train.seq.dagger`,
+    rolled out on the training split, in ``workdir/daggerR``); the last round's best model
+    then replaces ``workdir/best``. Returns ``(its parameters, the rounds' records)``."""
+    import shutil
+
+    from pbjax.nets import load_network
+    from pbjax.train.seq import dagger
+
+    best, rounds = dagger(cfg, dataset, workdir, cfg.schedule.dagger_epochs, learning_rate=cfg.schedule.dagger_learning_rate,
+                          progress=progress, split=split, round_dir=lambda i: workdir / f"dagger{i}")
+    tmp = workdir / "best.dagger-tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(best, tmp)
+    old = workdir / "best.fit"
+    shutil.rmtree(old, ignore_errors=True)
+    (workdir / "best").rename(old)  # the first fit's best model stays as best.fit
+    tmp.rename(workdir / "best")
+    model, _, _ = load_network(workdir / "best")
+    return nnx.to_pure_dict(nnx.state(model, nnx.Param)), rounds
+
+
 def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = None, max_steps: int | None = None,
                        resume: bool = True, progress: bool = True, key: jax.Array | None = None) -> dict:
     """Dataset (load, or generate and save), :func:`fit`, then test-split results.
@@ -664,7 +711,10 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     What the dataset holds and how the test split is scored depends on the network's task
     (:data:`RECIPES`): dense labels and the dense planner's rollouts (VIN, GPPN); optimal
     trajectories with masks and the sequence planner's rollouts (Online LSTM, CAE-LSTM); the
-    maps alone and the reconstruction loss (the CAE, no rollouts).
+    maps alone and the reconstruction loss (the CAE, no rollouts). A sequence model with
+    ``schedule.dagger_epochs`` then runs its DAgger rounds on the training split
+    (``workdir/dagger1``, ...), and the last round's best model becomes ``workdir/best`` (the
+    first fit's is kept as ``workdir/best.fit``) and is the one tested.
 
     Args:
       cfg: the config (:func:`check_trainable` passes); ``cfg.data.dataset`` names a saved
@@ -681,7 +731,8 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
       stopped and not the time the resume took; the fit call's wall time when no epoch
       finished), ``history``, ``test`` (per-cell or per-step loss/accuracy of the best
       model), ``rollout`` (per family: success, optimal, deviation, n; empty for a network
-      that is no planner, ``note`` says why) and ``best_epoch``.
+      that is no planner, ``note`` says why), ``best_epoch`` and ``dagger`` (one record per
+      round, :func:`pbjax.train.seq.dagger`; empty without rounds).
     """
     import json
 
@@ -711,13 +762,16 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     r = fit(cfg, dataset, workdir, max_steps=max_steps, resume=resume, progress=progress)
     t_train = time.perf_counter() - t1
     _, _, test_idx = r.split
+    best_params, rounds = r.best_params, []
+    if cfg.schedule.dagger_epochs and r.finished:
+        best_params, rounds = _dagger_rounds(cfg, dataset, workdir, r.split, progress)
     _, _, _, _, eval_fn = _functions(_compile_key(cfg))
-    test = evaluate(eval_fn, r.best_params, dataset, test_idx, bs, keys=batch_keys(cfg.model)) if len(test_idx) else {}
+    test = evaluate(eval_fn, best_params, dataset, test_idx, bs, keys=batch_keys(cfg.model)) if len(test_idx) else {}
     rollout = {}
     if recipe.planner is not None:
         model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))
         state = nnx.state(model, nnx.Param)
-        nnx.replace_by_pure_dict(state, r.best_params)
+        nnx.replace_by_pure_dict(state, best_params)
         nnx.update(model, state)
         planner = recipe.planner(cfg, model)
         fams, fid = dataset.meta.get("families"), dataset["family_id"][test_idx]
@@ -733,6 +787,7 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
         "finished": r.finished,
         "history": r.history,
         "best_epoch": max(r.history, key=lambda h: h["val_" + vm] * (1 if vm == "accuracy" else -1))["epoch"] if r.history else None,
+        "dagger": rounds,
         "test": test,
         "test_unit": recipe.unit,
         "rollout": rollout,

@@ -158,14 +158,25 @@ def concat_datasets(a: Dataset, b: Dataset) -> Dataset:
     return Dataset({k: np.concatenate([a[k], b[k]], 0) for k in a.arrays}, dict(a.meta), a.movement)
 
 
-def dagger(cfg, ds: Dataset, workdir, epochs: Sequence[int], *, learning_rate: float, progress: bool = True) -> tuple:
+def dagger(cfg, ds: Dataset, workdir, epochs: Sequence[int], *, learning_rate: float, progress: bool = True,
+           split: tuple | None = None, round_dir=None) -> tuple:
     """DAgger rounds after a :func:`pbjax.train.fit` of ``cfg`` on ``ds`` in ``workdir``.
 
     Round ``r`` rolls the newest model out on ``ds``'s maps as the planner runs it
     (:func:`rollout_dataset`, trajectories as long as ``ds``'s), adds the labelled rollouts to
     ``ds`` and fine-tunes from the newest model (``schedule.init_from``) for ``epochs[r]``
     epochs at ``learning_rate`` (cosine decay over the round), seed ``schedule.seed + 1 + r``,
-    in ``WORKDIR_daggerR`` (``r`` from 1; each round checkpoints and resumes like any fit).
+    in ``round_dir(r)`` (default ``WORKDIR_daggerR``, ``r`` from 1; each round checkpoints and
+    resumes like any fit).
+
+    Args:
+      split: the first fit's ``(train, val, test)`` indices into ``ds``
+        (:attr:`pbjax.train.FitResult.split`). Given, the rounds roll out on the training maps
+        only and fit with that split, the new rows joining the training part, so the
+        validation and test maps stay unseen. None: the rollouts cover all of ``ds`` and
+        each round splits the grown dataset by ``data.split`` (for a ``ds`` that is all
+        training data, tested on other maps).
+      round_dir: ``round_dir(r) -> folder`` of round ``r`` (from 1).
 
     Returns:
       ``(best, records)``: the newest model's folder (``workdir/best`` with no rounds) and one
@@ -179,20 +190,26 @@ def dagger(cfg, ds: Dataset, workdir, epochs: Sequence[int], *, learning_rate: f
     from pbjax.train.fit import fit
 
     workdir = Path(workdir)
+    if round_dir is None:
+        round_dir = lambda r: workdir.parent / f"{workdir.name}_dagger{r}"  # noqa: E731
     best, recs = workdir / "best", []
     max_len = int(ds["step_labels"].shape[1])
+    train = None if split is None else np.asarray(split[0], np.int64)
+    rolled = ds if train is None else ds.take(train)
     for r, n in enumerate(epochs):
         t0 = time.perf_counter()
         model, net, _ = load_network(best)
-        ro = rollout_dataset(ds.problems(), model, max_len=max_len, movement=net.movement, ray_clip=net.model.ray_clip,
+        ro = rollout_dataset(rolled.problems(), model, max_len=max_len, movement=net.movement, ray_clip=net.model.ray_clip,
                              tol=float(ds.meta.get("tol", L.DEFAULT_TOL)))
-        both = concat_datasets(ds, ro)
+        both = concat_datasets(Dataset({k: ds[k] for k in ro.arrays}, dict(ds.meta), ds.movement), ro)  # ro's arrays only
+        both_split = None if train is None else (np.concatenate([train, len(ds) + np.arange(len(ro))]), split[1], split[2])
         t_data = time.perf_counter() - t0
-        c = cfg.replace(schedule=dict(init_from=str(best), epochs=int(n), seed=cfg.schedule.seed + 1 + r),
-                        optim=dict(learning_rate=learning_rate)).with_cosine_decay(n_maps_total=len(both))
-        wd = workdir.parent / f"{workdir.name}_dagger{r + 1}"
+        c = cfg.replace(schedule=dict(init_from=str(best), epochs=int(n), seed=cfg.schedule.seed + 1 + r, dagger_epochs=()),
+                        optim=dict(learning_rate=learning_rate))
+        c = c.with_cosine_decay(n_maps_total=len(both), n_train=None if train is None else len(both_split[0]))
+        wd = Path(round_dir(r + 1))
         t1 = time.perf_counter()
-        res = fit(c, both, wd, progress=progress)
+        res = fit(c, both, wd, progress=progress, split=both_split)
         last = res.history[-1] if res.history else {}
         recs.append({"workdir": str(wd), "data_seconds": t_data, "rollouts_reached": float(ro["traj_reached"].mean()),
                      "train_seconds": sum(h["seconds"] for h in res.history) if res.history else time.perf_counter() - t1,

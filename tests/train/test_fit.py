@@ -262,6 +262,19 @@ def test_fit_checks_dataset(ds, tmp_path):
         fit(tiny().replace(schedule=dict(batch_size=64)), ds, tmp_path, progress=False)
     with pytest.raises(ValueError, match="unit_cost=False but the config asks for.*unit_cost=True"):
         fit(tiny().replace(movement=MovementModel(unit_cost=True)), ds, tmp_path, progress=False)
+    n = len(ds)
+    for split, why in [((np.arange(3),), "expected \\(train, val, test\\)"), ((np.arange(3), [n], []), rf"in \[0, {n}\)"),
+                       ((np.arange(3), [2, 4], []), "distinct"), ((np.arange(3), [], [4]), "must not be empty")]:
+        with pytest.raises(ValueError, match="split: .*" + why):
+            fit(tiny(), ds, tmp_path / "bad_split", progress=False, split=split)
+    assert not (tmp_path / "bad_split").exists()  # checked before the run folder is made
+
+
+def test_given_split_is_the_one_trained_and_validated_on(ds, tmp_path):
+    train, val, test = np.arange(3, 12), np.array([0, 1, 2]), np.array([12, 13])
+    r = fit(tiny(epochs=1), ds, tmp_path, progress=False, split=(train, val, test))
+    assert [list(x) for x in r.split] == [list(train), list(val), list(test)]
+    assert "9/3/2 maps, 3 steps/epoch" in (tmp_path / "train.log").read_text()  # 9 train maps / batch 3
 
 
 def test_init_from_starts_at_saved_parameters(ds, tmp_path):

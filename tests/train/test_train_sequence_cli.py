@@ -141,6 +141,45 @@ def test_resume_after_max_steps_matches_the_uninterrupted_run(reference, tmp_pat
     assert len(pa) == len(pb) and all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(pa, pb))
 
 
+def test_dagger_epochs_run_rounds_on_the_training_maps_only(reference, tmp_path, capsys, monkeypatch):
+    """schedule.dagger_epochs: the first fit is the reference run's, the round rolls out on
+    its 9 training maps only (never the validation or test maps), trains on them beside
+    the 9 optimal trajectories with the same validation and test maps, and its model
+    becomes WORKDIR/best."""
+    from flax import nnx
+
+    from pbjax.nets import load_network
+    from pbjax.train import seq, split_indices
+
+    wd, _ = reference
+    seen = []
+    real = seq.rollout_dataset
+    monkeypatch.setattr(seq, "rollout_dataset", lambda problems, *a, **k: (seen.append(problems), real(problems, *a, **k))[1])
+    sets = SETS + [f"data.dataset={wd.parent / 'maps.npz'}", "schedule.dagger_epochs=[1]", "schedule.dagger_learning_rate=1e-3"]
+    assert _train("online_lstm", tmp_path, sets) == 0
+    out = capsys.readouterr().out
+    assert "DAgger round 1: " in out and "of the training rollouts reached the goal" in out
+    ds, _ = _test_split(wd)
+    train, val, test = split_indices(jax.random.split(jax.random.key(0), 3)[0], len(ds), (0.6, 0.2, 0.2))
+    (rolled,) = seen
+    assert np.array_equal(np.asarray(rolled.start), ds["start"][train]) and np.array_equal(np.asarray(rolled.goal), ds["goal"][train])
+    assert np.array_equal(np.asarray(rolled.occupancy), ds["occupancy"][train])
+    assert "model online_lstm, 18/3/3 maps" in (tmp_path / "dagger1" / "train.log").read_text()
+    params = lambda d: jax.tree.leaves(nnx.state(load_network(d)[0], nnx.Param))  # noqa: E731
+    same = lambda a, b: all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b))  # noqa: E731
+    assert same(params(tmp_path / "best.fit"), params(wd / "best"))  # the first fit: the reference run's model
+    assert same(params(tmp_path / "best"), params(tmp_path / "dagger1" / "best"))
+    assert not same(params(tmp_path / "best"), params(wd / "best"))
+    kept = params(tmp_path / "best")
+    assert _train("online_lstm", tmp_path, sets) == 0  # run again: both fits resume finished, nothing changes
+    assert same(params(tmp_path / "best"), kept) and same(params(tmp_path / "best.fit"), params(wd / "best"))
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert len(res["dagger"]) == 1 and res["rollout"] and set(res["rollout"]) == set(json.loads((wd / "results.json").read_text())["rollout"])
+    # a dense network has no DAgger rounds: the field is named before any data is made
+    assert _train("vin", tmp_path / "vin", ["schedule.dagger_epochs=[1]"]) == 2
+    assert "schedule.dagger_epochs" in capsys.readouterr().err and not (tmp_path / "vin").exists()
+
+
 @pytest.mark.slow
 def test_dagger_round_fine_tunes_on_the_models_own_rollouts(reference):
     from pbjax.planners import make
