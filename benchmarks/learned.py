@@ -101,7 +101,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=100, help="maps per family (default 100)")
     ap.add_argument("--families", default="uniform,block,house")
     ap.add_argument("--planners", default="vin,gppn")
-    ap.add_argument("--batch-size", type=int, default=64, help="maps per forward pass (default 64)")
+    ap.add_argument("--batch-size", type=int, default=64, help="maps per forward pass (default 64; at most the number of maps, so no padding rows are timed)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-old", dest="old", action="store_false", help="skip the old formulation's same-run timing")
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
     map_key, plan_key = jax.random.split(jax.random.key(args.seed))
     problems, _, _ = ev.generate_families(families, map_key, args.n, shape=(64, 64))
     b = problems.batch_size
-    print(f"device: {jax.devices()[0].device_kind}; {b} maps 64x64 ({', '.join(families)}), batch {args.batch_size}")
+    print(f"device: {jax.devices()[0].device_kind}; {b} maps 64x64 ({', '.join(families)}), batch {min(args.batch_size, b)}")
 
     base = registry.make("astar")
     _, first = timed(base.plan, plan_key, problems)
@@ -126,7 +126,8 @@ def main(argv=None) -> int:
     print(f"  {'astar':<6} {1e3 * t_base / b:9.3f} ms/map (first call incl. compile {first:.1f} s)  [baseline]")
 
     for name in args.planners.split(","):
-        p = registry.make(name, batch_size=args.batch_size)
+        # a batch larger than the maps would time padding rows too (the planner pads the last batch)
+        p = registry.make(name, batch_size=min(args.batch_size, b))
         res, first = timed(p.plan, plan_key, problems)
         t_plan = median_seconds(lambda: p.plan(plan_key, problems), args.repeats)
         t_fwd = median_seconds(lambda: p.policy(problems), args.repeats)
