@@ -128,6 +128,7 @@ class MPNetConfig(ModelConfig):
     """
 
     name: ClassVar[str] = "mpnet"
+    task: ClassVar[str] = "waypoints"  # pbjax.train.tasks.WaypointTask
     latent: int = 64
     enc_hidden: tuple = (64, 128)
     hidden: tuple = (256, 256, 128)

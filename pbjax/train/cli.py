@@ -1,7 +1,7 @@
 """``pbjax train MODEL --config FILE``: train a network, then report test results.
 
 Every network whose training task :mod:`pbjax.train.fit` has a recipe for trains here: the
-dense planners (VIN, GPPN), the sequence planners (Online LSTM, CAE-LSTM) and the CAE.
+dense planners (VIN, GPPN), the sequence planners (Online LSTM, CAE-LSTM), MPNet and the CAE.
 """
 
 from __future__ import annotations
@@ -44,9 +44,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
     p = subparsers.add_parser(
         "train",
-        help="train a learned planner (vin, gppn, online_lstm, cae_lstm) or the CAE and report test-set results",
+        help="train a learned planner (vin, gppn, online_lstm, cae_lstm, mpnet) or the CAE and report test-set results",
         description="Generates or loads a dataset labelled for MODEL's task (dense labels; optimal trajectories with "
-        "masks for the sequence models; maps for the CAE), trains MODEL with the config's optimiser, keeps the best "
+        "masks for the sequence models; sampled waypoint steps of the optimal paths for MPNet; maps for the CAE), trains MODEL with the config's optimiser, keeps the best "
         "validation model in WORKDIR/best (load it with pbjax.planners.make(MODEL, checkpoint=WORKDIR)), and prints "
         "the test results: per family, the rollouts' success and deviation. An interrupted run resumes from "
         "WORKDIR/checkpoints. cae_lstm starts from a trained CAE: --set schedule.init_from=CAE_WORKDIR. A sequence model "

@@ -70,13 +70,14 @@ def model_fns(cfg: TrainConfig, key: jax.Array) -> tuple[Callable, dict]:
 
 
 def pure_apply(model: nnx.Module) -> tuple[Callable, dict]:
-    """Splits an nnx model into a pure apply function and its pure-dict parameters."""
+    """Splits an nnx model into a pure ``apply(params, *inputs, **kw)`` (the model's call)
+    and its pure-dict parameters."""
     graphdef, state = nnx.split(model)
 
-    def apply(params, occupancy, goal, **kw):
+    def apply(params, *inputs, **kw):
         st = jax.tree.map(lambda x: x, state)
         nnx.replace_by_pure_dict(st, params)
-        return nnx.merge(graphdef, st)(occupancy, goal, **kw)
+        return nnx.merge(graphdef, st)(*inputs, **kw)
 
     return apply, nnx.to_pure_dict(state)
 
@@ -109,9 +110,11 @@ def loss_and_metrics(logits: jax.Array, labels: jax.Array, legal: jax.Array, wei
 
 
 def _batch_terms(apply, cfg, params, batch, weight=None, deep=False):
+    """The loss terms of a batch; ``deep`` (the training step): deep supervision, and a task's
+    ``train`` mode (dropout)."""
     task = task_of(cfg.model)
     if task is not None:  # a network trained on another task (pbjax.train.tasks)
-        return task.terms(apply, cfg, params, batch, weight)
+        return task.terms(apply, cfg, params, batch, weight, train=deep)
     occ, goal, labels = batch["occupancy"], batch["goal"], batch["labels"]
     legal = legal_moves(occ, movement=cfg.movement)
     steps = cfg.model.deep_supervision() if deep else ()
@@ -156,13 +159,28 @@ def make_eval_step(apply: Callable, cfg: TrainConfig) -> Callable:
     return jax.jit(lambda params, batch, weight: _batch_terms(apply, cfg, params, batch, weight))
 
 
-def _gather(ds: Dataset, idx: np.ndarray, keys=DENSE_KEYS, cost: bool = False) -> dict:
-    return {k: jnp.asarray(ds[k][idx]) for k in tuple(keys) + (("cost_to_go",) if cost and "cost_to_go" not in keys else ())}
+def _gather(ds: Dataset, idx: np.ndarray, keys=DENSE_KEYS, cost: bool = False, key: jax.Array | None = None) -> dict:
+    """A batch of the maps ``idx``; ``key``: added as ``batch["key"]`` (a task that needs one)."""
+    out = {k: jnp.asarray(ds[k][idx]) for k in tuple(keys) + (("cost_to_go",) if cost and "cost_to_go" not in keys else ())}
+    if key is not None:
+        out["key"] = key
+    return out
 
 
-def evaluate(eval_step: Callable, params, ds: Dataset, idx: np.ndarray, batch_size: int, *, keys=DENSE_KEYS) -> dict:
+def _task_keys(cfg: TrainConfig) -> tuple:
+    """For a task that needs a PRNG key (``needs_key``): the train key (step ``s`` uses
+    ``fold_in(key, s)``), the validation and the test key, from ``schedule.seed``; else Nones."""
+    if not getattr(task_of(cfg.model), "needs_key", False):
+        return None, None, None
+    base = jax.random.fold_in(jax.random.key(cfg.schedule.seed), 7)
+    return tuple(jax.random.fold_in(base, i) for i in range(3))
+
+
+def evaluate(eval_step: Callable, params, ds: Dataset, idx: np.ndarray, batch_size: int, *, keys=DENSE_KEYS,
+             key: jax.Array | None = None) -> dict:
     """Mean loss and accuracy over the labelled cells of maps ``idx`` (fixed batch shape);
-    ``keys``: the dataset arrays a batch holds (:func:`pbjax.train.tasks.batch_keys`)."""
+    ``keys``: the dataset arrays a batch holds (:func:`pbjax.train.tasks.batch_keys`);
+    ``key``: a task's PRNG key (batch ``j`` gets ``fold_in(key, j)``), for a task that needs one."""
     tot = {"loss_sum": 0.0, "correct": 0.0, "count": 0.0}
     idx = np.asarray(idx)
     for lo in range(0, len(idx), batch_size):
@@ -171,7 +189,8 @@ def evaluate(eval_step: Callable, params, ds: Dataset, idx: np.ndarray, batch_si
         if len(part) < batch_size:  # pad with copies of the first map at weight 0
             w[len(part) :] = 0.0
             part = np.concatenate([part, np.full(batch_size - len(part), part[0])])
-        t = jax.device_get(eval_step(params, _gather(ds, part, keys), jnp.asarray(w)))
+        kb = None if key is None else jax.random.fold_in(key, lo // batch_size)
+        t = jax.device_get(eval_step(params, _gather(ds, part, keys, key=kb), jnp.asarray(w)))
         for k in tot:
             tot[k] += float(t[k])
     n = max(tot["count"], 1.0)
@@ -354,7 +373,7 @@ def fit(
         missing = [k for k in batch_keys(cfg.model) if k not in dataset]
         if missing:
             raise ValueError(f"dataset: model {cfg.model.name!r} trains on the arrays {missing}, which it lacks "
-                             f"(pbjax.train.seq.sequence_dataset builds them)")
+                             f"({getattr(task_of(cfg.model), 'made_by', 'pbjax.train.seq.sequence_dataset')} builds them)")
     elif "labels" not in dataset:
         raise ValueError("dataset: needs the 'labels' field (pbjax.train.data.augment(ds, ['labels']))")
     if cfg.model.deep_supervision() and "cost_to_go" not in dataset:
@@ -398,6 +417,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot, split=None):
     bs = sched.batch_size
     key = jax.random.key(sched.seed)
     k_split, k_init, k_shuffle = jax.random.split(key, 3)
+    k_task, k_val, _ = _task_keys(cfg)
     train_idx, val_idx, test_idx = split_indices(k_split, len(dataset), cfg.data.split) if split is None else split
     spe = len(train_idx) // bs
     if spe == 0:
@@ -443,7 +463,8 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot, split=None):
             perm = np.asarray(jax.random.permutation(jax.random.fold_in(k_shuffle, epoch), len(train_idx)))
             perm_epoch = epoch
         idx = train_idx[perm[i * bs : (i + 1) * bs]]
-        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx, keys))
+        kb = None if k_task is None else jax.random.fold_in(k_task, step)
+        params, opt_state, mt = step_fn(params, opt_state, _gather(dataset, idx, keys, key=kb))
         mt = jax.device_get(mt)
         running = [running[0] + float(mt["loss"]), running[1] + float(mt["accuracy"]), running[2] + 1]
         step += 1
@@ -452,7 +473,7 @@ def _fit(cfg, dataset, workdir, max_steps, resume, progress, plot, split=None):
         if not math.isfinite(float(mt["loss"])):
             raise FloatingPointError(f"training diverged at step {step}: loss {mt['loss']}; lower learning_rate")
         if step % spe == 0:
-            v = evaluate(eval_fn, params, dataset, val_idx, bs, keys=keys)
+            v = evaluate(eval_fn, params, dataset, val_idx, bs, keys=keys, key=k_val)
             rec = {
                 "epoch": epoch + 1,
                 "step": step,
@@ -575,6 +596,21 @@ def _sequence_prepare(ds: Dataset, cfg: TrainConfig) -> Dataset:
     return ds if "cost_to_go" in ds else augment(ds, ["cost_to_go"])  # the test rollouts' optimum
 
 
+def _waypoints_prepare(ds: Dataset, cfg: TrainConfig) -> Dataset:
+    from pbjax.train.data import augment
+    from pbjax.train.mpnet_data import WAYPOINT_KEYS, add_waypoint_samples
+
+    if not all(k in ds for k in WAYPOINT_KEYS):
+        ds = add_waypoint_samples(ds, seed=cfg.schedule.seed)
+    return ds if "cost_to_go" in ds else augment(ds, ["cost_to_go"])  # the test rollouts' optimum
+
+
+def _waypoints_planner(cfg: TrainConfig, model):
+    from pbjax.planners.mpnet import MPNetPlanner
+
+    return MPNetPlanner(cfg.model.name, model, cfg.network)
+
+
 def _dense_planner(cfg: TrainConfig, model):
     from pbjax.planners.learned import LearnedPlanner
 
@@ -612,6 +648,7 @@ class Recipe:
 RECIPES = {
     "dense": Recipe(("labels",), _dense_prepare, _dense_planner),
     "sequence": Recipe(("cost_to_go",), _sequence_prepare, _sequence_planner, unit="per-step"),
+    "waypoints": Recipe(("cost_to_go",), _waypoints_prepare, _waypoints_planner, unit="per-proposal"),
     "reconstruction": Recipe((), lambda ds, cfg: ds, None,
                              "an autoencoder is no planner: no test rollouts. Its encoder starts a CAE-LSTM: "
                              "pbjax train cae_lstm --set schedule.init_from=WORKDIR", unit="per-cell reconstruction"),
@@ -654,8 +691,7 @@ def check_trainable(cfg: TrainConfig, n_maps_total: int | None = None) -> None:
         if not dense:
             raise ValueError(f"config field 'model.name': {m.name!r} is not a dense-label network (model(occupancy, goal) -> "
                              f"move logits at every cell) and its config names no other training task "
-                             f"(pbjax.train.tasks); it has a training recipe of its own (for mpnet: "
-                             f"pbjax.train.mpnet_data.train_mpnet, or python experiments/train_lstm_wpn_mpnet.py --models mpnet)")
+                             f"(pbjax.train.tasks): give its config class a task attribute")
     d, bs = cfg.data, cfg.schedule.batch_size
     if n_maps_total is not None:
         n_train = int(round(d.split[0] * n_maps_total))
@@ -711,7 +747,9 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     What the dataset holds and how the test split is scored depends on the network's task
     (:data:`RECIPES`): dense labels and the dense planner's rollouts (VIN, GPPN); optimal
     trajectories with masks and the sequence planner's rollouts (Online LSTM, CAE-LSTM); the
-    maps alone and the reconstruction loss (the CAE, no rollouts). A sequence model with
+    maps alone and the reconstruction loss (the CAE, no rollouts); for MPNet, samples of the
+    waypoint sequences of the maps' optimal paths
+    (:func:`pbjax.train.mpnet_data.add_waypoint_samples`) and the MPNet planner's rollouts. A sequence model with
     ``schedule.dagger_epochs`` then runs its DAgger rounds on the training split
     (``workdir/dagger1``, ...), and the last round's best model becomes ``workdir/best`` (the
     first fit's is kept as ``workdir/best.fit``) and is the one tested.
@@ -766,7 +804,7 @@ def train_and_evaluate(cfg: TrainConfig, workdir, *, dataset: Dataset | None = N
     if cfg.schedule.dagger_epochs and r.finished:
         best_params, rounds = _dagger_rounds(cfg, dataset, workdir, r.split, progress)
     _, _, _, _, eval_fn = _functions(_compile_key(cfg))
-    test = evaluate(eval_fn, best_params, dataset, test_idx, bs, keys=batch_keys(cfg.model)) if len(test_idx) else {}
+    test = evaluate(eval_fn, best_params, dataset, test_idx, bs, keys=batch_keys(cfg.model), key=_task_keys(cfg)[2]) if len(test_idx) else {}
     rollout = {}
     if recipe.planner is not None:
         model = nnx.eval_shape(lambda: ckpt.build_model(cfg, jax.random.key(0)))

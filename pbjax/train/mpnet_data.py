@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["mpnet_targets", "mpnet_dataset", "train_mpnet", "train_shipped", "shipped_config", "CPU_PRESET", "GPU_PRESET", "SHIPPED_SEED"]
+__all__ = ["mpnet_targets", "sample_pairs", "mpnet_dataset", "add_waypoint_samples", "WAYPOINT_KEYS", "train_mpnet", "train_shipped", "shipped_config", "CPU_PRESET", "GPU_PRESET", "SHIPPED_SEED"]
 
 CPU_PRESET = dict(n_maps=2000, val_maps=150, pairs=64, epochs=10, batch_maps=32, lr=1e-3, max_step=6.0)
 GPU_PRESET = dict(n_maps=20000, val_maps=500, pairs=32, epochs=40, batch_maps=64, lr=1e-3, max_step=6.0)
@@ -98,6 +98,27 @@ def mpnet_targets(problems, *, max_step: float = 6.0, buffer: int = 128):
     return out
 
 
+def sample_pairs(targets, pairs: int, rng: np.random.Generator):
+    """``pairs`` training samples per waypoint sequence (:func:`mpnet_targets`): a random
+    direction (the sequence or its reverse), a point ``x`` on it, a later point ``g`` (the end
+    half the time) and ``y`` the point after ``x``. Returns ``x, g, y float32[N, pairs, 2]``
+    and ``mask bool[N, pairs]`` (False for a problem without a sequence)."""
+    x = np.zeros((len(targets), pairs, 2), np.float32)
+    g, y = x.copy(), x.copy()
+    mask = np.zeros((len(targets), pairs), bool)
+    for i, w in enumerate(targets):
+        if w is None or len(w) < 2:
+            continue
+        m = len(w)
+        for s in range(pairs):
+            ww = w if rng.random() < 0.5 else w[::-1]
+            t = int(rng.integers(0, m - 1))
+            j = m - 1 if rng.random() < 0.5 else int(rng.integers(t + 1, m))
+            x[i, s], g[i, s], y[i, s] = ww[t], ww[j], ww[t + 1]
+        mask[i] = True
+    return x, g, y, mask
+
+
 def mpnet_dataset(key, n_maps: int, *, families=("uniform", "block", "house"), shape=(64, 64), pairs: int = 32,
                   max_step: float = 6.0):
     """Maps and ``(x, g) -> y`` samples for MPNet (module docstring).
@@ -119,22 +140,26 @@ def mpnet_dataset(key, n_maps: int, *, families=("uniform", "block", "house"), s
         p = generate(family, jax.random.fold_in(key, f), int(n_maps), shape=tuple(shape), min_distance=0.25 * min(shape))
         targets = mpnet_targets(p, max_step=max_step)
         occs.append(np.asarray(p.occupancy))
-        x = np.zeros((len(targets), pairs, 2), np.float32)
-        g, y = x.copy(), x.copy()
-        mask = np.zeros((len(targets), pairs), bool)
-        for i, w in enumerate(targets):
-            if w is None or len(w) < 2:
-                continue
-            m = len(w)
-            for s in range(pairs):
-                ww = w if rng.random() < 0.5 else w[::-1]
-                t = int(rng.integers(0, m - 1))
-                j = m - 1 if rng.random() < 0.5 else int(rng.integers(t + 1, m))
-                x[i, s], g[i, s], y[i, s] = ww[t], ww[j], ww[t + 1]
-            mask[i] = True
+        x, g, y, mask = sample_pairs(targets, pairs, rng)
         xs.append(x), gs.append(g), ys.append(y), masks.append(mask), fam.append(np.full(len(targets), f, np.int32))
     return dict(occupancy=np.concatenate(occs), x=np.concatenate(xs), g=np.concatenate(gs), y=np.concatenate(ys),
                 mask=np.concatenate(masks), family=np.concatenate(fam))
+
+
+#: The arrays :func:`add_waypoint_samples` adds to a :class:`pbjax.train.Dataset` (MPNet's
+#: training task, :class:`pbjax.train.tasks.WaypointTask`).
+WAYPOINT_KEYS = ("mp_x", "mp_g", "mp_y", "mp_mask")
+
+
+def add_waypoint_samples(ds, *, pairs: int = CPU_PRESET["pairs"], max_step: float = CPU_PRESET["max_step"], seed: int = 0):
+    """``ds`` with MPNet's samples of each map's own problem (:func:`mpnet_targets` of its
+    start and goal, :func:`sample_pairs` drawn with ``numpy``'s generator of ``seed``):
+    ``mp_x, mp_g, mp_y float32[N, pairs, 2]``, ``mp_mask bool[N, pairs]``."""
+    from pbjax.train.data import Dataset
+
+    targets = mpnet_targets(ds.problems(), max_step=max_step)
+    x, g, y, mask = sample_pairs(targets, int(pairs), np.random.default_rng(int(seed)))
+    return Dataset({**ds.arrays, "mp_x": x, "mp_g": g, "mp_y": y, "mp_mask": mask}, dict(ds.meta), ds.movement)
 
 
 SHIPPED_SEED = 2026  #: the key of the shipped model's run: ``jax.random.key(SHIPPED_SEED)``

@@ -71,7 +71,7 @@ def test_untrainable_settings_are_exit_2_naming_the_field(tmp_path, capsys):
     cases = [
         (["cae_lstm"], ["'schedule.init_from'", "freeze_encoder", "pbjax train cae"]),  # a frozen encoder nothing trained
         (["cae_lstm", "--set", "schedule.init_from=" + str(tmp_path / "none")], ["'schedule.init_from'", "no saved model"]),
-        (["mpnet"], ["'model.name'", "mpnet_data.train_mpnet", "--models mpnet"]),  # its own loop, not fit's
+        (["mpnet", "--set", "schedule.dagger_epochs=[1]"], ["'schedule.dagger_epochs'", "sequence models only", "'mpnet'"]),
         (["online_lstm", "--set", "model.hidden=0"], ["'model.hidden'"]),
         (["online_lstm", "--set", "data.n_maps=50"], ["'schedule.batch_size'", "32 exceeds the 30 training maps"]),
     ]

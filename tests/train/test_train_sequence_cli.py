@@ -8,7 +8,6 @@ family names) given as ``data.dataset``, which the CLI labels for the sequence t
 generators' compiles would triple the file's time; the slow CAE test generates its maps.
 """
 
-import argparse
 import contextlib
 import importlib.util
 import io
@@ -19,9 +18,9 @@ import jax
 import numpy as np
 import pytest
 
-from pbjax.train import cli
+from cli_runs import FAMILIES, save_random_maps
+from cli_runs import train as _train
 
-FAMILIES = ("uniform", "block", "house")
 SETS = [f"data.families={list(FAMILIES)}", "data.shape=[16,16]", "schedule.epochs=2", "schedule.batch_size=3",
         "model.hidden=8", "model.head=8", "model.layers=1", "max_steps_factor=4.0"]
 
@@ -33,27 +32,11 @@ def _oracle():
     return mod.legal_path_oracle
 
 
-def _train(model, workdir, sets, *extra):
-    p = argparse.ArgumentParser()
-    cli.add_parser(p.add_subparsers())
-    argv = ["train", model, "--workdir", str(workdir), "--no-progress", *extra]
-    for s in sets:
-        argv += ["--set", s]
-    return cli.run(p.parse_args(argv))
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """The uninterrupted run: its folder and what it printed."""
-    from train_oracle import random_maps
-
-    from pbjax.train import from_problems, save_dataset
-    from pbjax.types import make_problems
-
     tmp = tmp_path_factory.mktemp("seq")
-    occ, start, goal = random_maps(3, 15, (16, 16), fill=0.2)
-    problems = make_problems(occ, start, goal, family_id=np.arange(15) % 3, families=FAMILIES)
-    save_dataset(tmp / "maps.npz", from_problems(problems, fields=()))
+    save_random_maps(tmp / "maps.npz", 3)
     wd = tmp / "full"
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
