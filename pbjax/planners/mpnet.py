@@ -34,7 +34,8 @@ feasible is one eval calls legal. A path still infeasible after the last round i
 its legal prefix: from the start up to its first infeasible segment.
 
 Batching: problems run in chunks of ``chunk`` (one compiled kernel per stage, a fixed shape,
-the last chunk padded with rows that do no work); a replanning round plans only the chunks of
+the last chunk padded with rows that do no work; a batch of fewer problems is one chunk of its
+own size, so a small batch computes no padding); a replanning round plans only the chunks of
 the problems not done yet, gathered together, so its cost follows the number of unfinished
 problems; the rounds stop when every problem is done. Inside a chunk the work follows what is
 left to do, with the same results: the growths (every problem's first one, every used slot of
@@ -49,7 +50,8 @@ per replanned segment, ``max_path_len = steps + 2`` waypoints (``4 * (steps + 2)
 hybrid). The optimal path is never read.
 
 Randomness: problem ``i`` draws from ``fold_in(key, i)`` (its point cloud, every dropout mask),
-so the same key and ``chunk`` give the same paths (another chunk size draws the same numbers
+so the same key and chunk size (``chunk``, or the batch size when smaller) give the same paths
+(another chunk size draws the same numbers
 but batches the network's matrix products differently, whose rounding may differ, and a
 path that differs in one proposal goes on differently).
 
@@ -483,7 +485,8 @@ class MPNetPlanner:
         infeasible segments than its best so far (None: never; it runs every round).
       n_points: obstacle points per map (default: the model config's).
       dropout: the planner MLP's dropout rate at planning time (default: the one it was trained with).
-      chunk: problems per compiled call (their growths run in ``chunk // 2`` lanes).
+      chunk: problems per compiled call, at most (their growths run in ``chunk // 2`` lanes); a
+        smaller batch runs as one call of its own size.
       trace: record the proposals (module docstring).
     """
 
@@ -514,7 +517,6 @@ class MPNetPlanner:
         self.hybrid = hybrid
         self.steps_factor, self.replan_factor = float(steps_factor), float(replan_factor)
         self.replan_rounds, self.replan_slots, self.chunk = int(replan_rounds), int(replan_slots), int(chunk)
-        self.lanes = max(1, self.chunk // 2)  # growths run at once in a chunk's kernels (_grow_pool)
         self.n_points = int(config.model.n_points if n_points is None else n_points)
         if self.n_points < 1:
             raise ValueError(f"n_points: expected an int >= 1, got {n_points!r}")
@@ -531,17 +533,23 @@ class MPNetPlanner:
         return dict(steps=steps, replan_steps=replan, max_path_len=4 * L if self.hybrid else L, L=L,
                     cap=crossing_cap(math.hypot(h, w)))
 
-    def _chunks(self, idx: np.ndarray):
-        """``(part, idx, valid)``: ``chunk`` problems at a time, the last chunk padded by
+    def _chunk_size(self, batch: int) -> int:
+        """Problems per kernel call for a batch of ``batch`` problems: ``chunk``, or the batch
+        when it is smaller (no call pads more rows than the batch has)."""
+        return max(1, min(self.chunk, int(batch)))
+
+    @staticmethod
+    def _chunks(idx: np.ndarray, c: int):
+        """``(part, idx, valid)``: ``c`` problems at a time, the last chunk padded by
         repeating its last problem (``valid`` False there)."""
-        c = self.chunk
         for lo in range(0, len(idx), c):
             part = idx[lo : lo + c]
             yield part, np.concatenate([part, np.repeat(part[-1:], c - len(part))]), jnp.asarray(np.arange(c) < len(part))
 
-    def _check_batch(self, L: int) -> int:
-        """Segment checks per call in a chunk's kernels: an eighth of a chunk's vertices."""
-        return max(1, self.chunk * L // 8)
+    @staticmethod
+    def _check_batch(c: int, L: int) -> int:
+        """Segment checks per call in the kernels of a ``c``-problem chunk: an eighth of its vertices."""
+        return max(1, c * L // 8)
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
         """Plans every problem (module docstring); ``key`` seeds the point clouds and dropout."""
@@ -561,10 +569,12 @@ class MPNetPlanner:
         expans = np.zeros(B, np.int32)
         rounds = np.zeros(B, np.int32)
         traces = [[] for _ in range(B)] if self.trace else None
-        opts = dict(graphdef=self._graphdef, cap=cap, batch=self._check_batch(L))
-        for part, idx, valid in self._chunks(np.arange(B)):
+        c = self._chunk_size(B)
+        lanes = max(1, c // 2)  # growths run at once in a chunk's kernels (_grow_pool)
+        opts = dict(graphdef=self._graphdef, cap=cap, batch=self._check_batch(c, L))
+        for part, idx, valid in self._chunks(np.arange(B), c):
             out = _initial_kernel(self._state, maps[rows[idx]], start[idx], goal[idx], keys[idx], valid, n_points=self.n_points,
-                                  n_steps=S, L=L, lanes=self.lanes, **opts)
+                                  n_steps=S, L=L, lanes=lanes, **opts)
             z, p, n, bd, props, parent, used, calls = jax.device_get(out)
             k = len(part)
             Z[part], path[part], plen[part], segbad[part], expans[part] = z[:k], p[:k], n[:k], bd[:k], calls[:k]
@@ -579,9 +589,9 @@ class MPNetPlanner:
             live = np.flatnonzero(bad & (stall < self.patience))
             if live.size == 0:
                 break
-            for part, idx, valid in self._chunks(live):
+            for part, idx, valid in self._chunks(live, c):
                 out = _replan_kernel(self._state, maps[rows[idx]], jnp.asarray(Z[idx]), jnp.asarray(path[idx]), jnp.asarray(plen[idx]),
-                                     jnp.asarray(segbad[idx]), keys[idx], jnp.int32(r), valid, n_steps=R, slots=K, lanes=self.lanes,
+                                     jnp.asarray(segbad[idx]), keys[idx], jnp.int32(r), valid, n_steps=R, slots=K, lanes=lanes,
                                      **opts)
                 p, n, sb, a, b, seg, props, parent, used, calls = jax.device_get(out)
                 k = len(part)
@@ -608,10 +618,10 @@ class MPNetPlanner:
         segbad = np.pad(segbad, ((0, 0), (0, path.shape[1] - 1 - segbad.shape[1])))
         out_p = np.empty((B, Lout, 2), np.float32)
         out_n = np.empty(B, np.int32)
-        for part, idx, valid in self._chunks(np.arange(B)):
+        for part, idx, valid in self._chunks(np.arange(B), c):
             p, n = jax.device_get(_finish_kernel(maps[rows[idx]], jnp.asarray(path[idx]), jnp.asarray(plen[idx]),
                                                  jnp.asarray(segbad[idx]), jnp.asarray(redo[idx]) & valid, cap=cap,
-                                                 batch=self._check_batch(Lout)))
+                                                 batch=self._check_batch(c, Lout)))
             out_p[part], out_n[part] = p[: len(part)], n[: len(part)]
         if traces is not None:
             extras.update(self._trace_arrays(traces, sz))

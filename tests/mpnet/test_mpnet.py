@@ -343,6 +343,26 @@ def test_hybrid_fills_an_untrained_network_s_gaps():
 
 
 @pytest.mark.slow
+def test_a_batch_smaller_than_chunk_runs_as_one_chunk_of_its_size(problems, planners):
+    """12 problems under chunk=64 plan as under chunk=12 (the same compiled kernels: no padding
+    rows); under chunk=8 (the fixture's planners) they run as chunks of 8 and 4 (padded to 8)."""
+    import pbjax.planners.mpnet as mp
+
+    calls = []
+    real = mp._initial_kernel
+    mp._initial_kernel = lambda state, maps, *a, **k: (calls.append(maps.shape[0]), real(state, maps, *a, **k))[1]
+    try:
+        big = make("mpnet", chunk=64).plan(jax.random.key(7), problems)
+        own = make("mpnet", chunk=12).plan(jax.random.key(7), problems)
+        planners["mpnet"].plan(jax.random.key(7), problems)
+    finally:
+        mp._initial_kernel = real
+    assert calls == [12, 12, 8, 8]
+    for a, b in ((big.path, own.path), (big.path_len, own.path_len), (big.expansions, own.expansions)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.slow
 def test_same_key_same_paths(problems, planners, results):
     again = planners["mpnet"].plan(jax.random.key(7), problems)
     np.testing.assert_array_equal(np.asarray(again.path), np.asarray(results["mpnet"].path))
