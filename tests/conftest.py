@@ -1,3 +1,4 @@
+import contextlib
 import os
 import shutil
 import tempfile
@@ -53,11 +54,9 @@ def _prune(folder: str, high: int = 2 << 30, low: int = 1 << 30) -> None:
     for _, size, path in sorted(files):
         if total <= low:
             break
-        try:
+        with contextlib.suppress(FileNotFoundError):  # another run pruned it first: already gone
             os.remove(path)
-            total -= size
-        except OSError:
-            pass
+        total -= size
 
 
 def pytest_sessionfinish(session, exitstatus):
