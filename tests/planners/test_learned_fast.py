@@ -179,13 +179,19 @@ def _compiled_gppn():
 ], ids=["plain", "f5-conv-head", "shipped-options-k40", "17-hidden-4-connected"])
 def test_compiled_gppn_recurrence_gives_the_training_forward_pass_logits(kw):
     """The compiled CPU recurrence against the training forward pass (an NCHW conv + LSTM in
-    JAX), on maps whose width is and is not a whole number of the kernel's 16-cell tiles, and
-    the same logits bit for bit whatever the thread count."""
+    JAX), on maps whose width is and is not a whole number of the kernel's 16-cell tiles, one
+    with walls that cover whole tiles (which the kernel skips under ``mask_blocked``), and the
+    same logits bit for bit whatever the thread count."""
     _compiled_gppn()
     m = GPPN(**kw, rngs=rngs(5))
     rng = np.random.default_rng(1)
-    for shape, goal in (((3, 9, 21), [[2, 5], [0, 0], [8, 20]]), ((2, 17, 32), [[16, 31], [5, 9]]), ((1, 1, 1), [[0, 0]])):
+    for shape, goal in (((3, 9, 21), [[2, 5], [0, 0], [8, 20]]), ((2, 17, 32), [[16, 31], [5, 9]]), ((1, 1, 1), [[0, 0]]),
+                        ((2, 20, 53), [[19, 52], [10, 3]])):
         occ = rng.random(shape) < 0.3
+        if shape[2] == 53:  # walls: whole rows, a block over tiles 1-2 only (cells 16-47), one over part of tile 3
+            occ[:, :4] = True
+            occ[:, 6:14, 12:50] = True
+            occ[1, 15:18, 49:] = True
         goal = np.asarray(goal)
         occ[np.arange(shape[0]), goal[:, 0], goal[:, 1]] = False
         occ, goal = jnp.asarray(occ), jnp.asarray(goal)

@@ -9,7 +9,8 @@
 //   c = (sig(f) c + sig(i) tanh(u)) * keep;   h = sig(o) tanh(c)
 //
 // on tiles of 16 cells of a row, every gate of a unit in registers, the state double-buffered
-// with a ring of zeros. It equals the JAX loop up to float rounding (its own exp, fused
+// with a ring of zeros; a tile whose cells are all blocked (keep 0) holds zeros and is skipped,
+// which makes the large walled-off parts of game maps nearly free. It equals the JAX loop up to float rounding (its own exp, fused
 // multiply-adds, a division per update): a map's logits differ from JAX's by about 1e-5 of
 // their range. One map is one job; the batch is split over `threads` threads, so the result
 // does not depend on their number. x86-64 CPUs with AVX2 and FMA run a copy compiled for them;

@@ -50,6 +50,21 @@ void OneMap(const Job& J, int64_t m) {
       std::memcpy(&c[j * cplane + y * Wc], J.c0 + (m * n + j) * cells + y * W, W * sizeof(float));
     }
   }
+  // A tile whose 16 cells are all blocked (keep 0: the map's walls, or its padding) has
+  // h = c = 0 after every step: it is set so once and then skipped. On the MovingAI game
+  // maps 59 % of the tiles are, on the dao maps about 90 %.
+  const int64_t nt = Wc / kTile;
+  std::vector<char> live(H * nt, 0);
+  for (int64_t y = 0; y < H; ++y)
+    for (int64_t x = 0; x < Wc; ++x) live[y * nt + x / kTile] |= keep[y * Wc + x] != 0.f;
+  if (J.k > 0)
+    for (int64_t y = 0; y < H; ++y)
+      for (int64_t t = 0; t < nt; ++t)
+        if (!live[y * nt + t])
+          for (int64_t j = 0; j < n; ++j) {
+            std::fill_n(hb[0] + j * plane + (y + p) * Wp + p + t * kTile, kTile, 0.f);
+            std::fill_n(&c[j * cplane + y * Wc + t * kTile], kTile, 0.f);
+          }
   const float* wh = J.w_all;          // [4n, n]: the gates' weights on h
   const float* wt = J.w_all + 4 * n * n;  // [T, n]: the recurrence conv's weights on h per tap
   const v8 one = splat(1.f), m2 = splat(-2.f);
@@ -58,6 +73,7 @@ void OneMap(const Job& J, int64_t m) {
     float* hn = hb[(s + 1) & 1];
     for (int64_t y = 0; y < H; ++y)
       for (int64_t x0 = 0; x0 < Wc; x0 += kTile) {
+        if (!live[y * nt + x0 / kTile]) continue;
         // the LSTM's input: the map channels' part of the conv plus sum over taps and channels
         v8 in0 = load(&fixed[y * Wc + x0]), in1 = load(&fixed[y * Wc + x0 + 8]);
         for (int64_t t = 0; t < T; ++t) {
