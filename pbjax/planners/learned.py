@@ -133,7 +133,9 @@ class LearnedPlanner:
       config: its :class:`pbjax.nets.NetworkConfig` (model config, the movement model it was
         trained under, step cap; ``TrainConfig.network``).
       max_steps: fixed step cap; default ``ceil(config.max_steps_factor * (H + W))``.
-      batch_size: maps per network forward pass (bounds memory).
+      batch_size: most maps per network forward pass (bounds memory). A larger batch runs in
+        the fewest passes of this size, split evenly (65 maps: two of 33, the last one padded
+        with a copy of its first map, so one compile serves the batch; not 64 and 1 padded to 64).
 
     ``movement`` is ``config.movement``: the planner's paths follow it and are judged under it.
     """
@@ -177,13 +179,14 @@ class LearnedPlanner:
 
     def policy(self, problems: Problems):
         """``(logits float32[B, H, W, K], legal bool[B, H, W, K])`` for the batch, in chunks."""
-        b, bs = problems.batch_size, self.batch_size
+        b = problems.batch_size
+        bs = -(-b // -(-b // self.batch_size)) if b else 1  # the fewest chunks of at most batch_size, even sizes
         outs = []
         for lo in range(0, b, bs):
             chunk = problems[lo : lo + bs]  # a shared map table is gathered per chunk, not per batch
             occ, goal = chunk.occupancy, chunk.goal
             n = occ.shape[0]
-            if n < bs and b > bs:  # pad the last chunk so one compile serves the whole batch
+            if n < bs:  # pad the last chunk so one compile serves the whole batch
                 occ = jnp.concatenate([occ, jnp.repeat(occ[:1], bs - n, 0)])
                 goal = jnp.concatenate([goal, jnp.repeat(goal[:1], bs - n, 0)])
             lg, lm = self._forward(self._params, occ, goal)

@@ -108,6 +108,23 @@ def test_registered_planner_contract(name, tmp_path):
     np.testing.assert_array_equal(np.asarray(same.path), np.asarray(res.path))
 
 
+@pytest.mark.parametrize("b,batch_size,sizes", [(7, 3, [3, 3, 3]), (5, 4, [3, 3]), (4, 4, [4]), (2, 4, [2])])
+def test_policy_runs_the_fewest_even_forward_passes(b, batch_size, sizes):
+    """A batch over ``batch_size`` runs in the fewest passes of at most that size, split
+    evenly (the last padded to the same size), and each problem gets the logits it gets alone."""
+    probs = _problems(b)
+    planner = P.make("vin", config=TINY["vin"], init_seed=1, batch_size=batch_size)
+    seen, forward = [], planner._forward
+    planner._forward = lambda state, occ, goal: seen.append(occ.shape[0]) or forward(state, occ, goal)
+    logits, legal = planner.policy(probs)
+    assert seen == sizes and logits.shape[0] == legal.shape[0] == b
+    planner._forward = forward
+    for i in range(b):
+        alone, alone_legal = planner.policy(probs[i : i + 1])
+        np.testing.assert_allclose(np.asarray(logits[i]), np.asarray(alone[0]), rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(legal[i]), np.asarray(alone_legal[0]))
+
+
 def test_a_planner_plans_under_the_movement_model_it_was_trained_under(tmp_path):
     cfg = TrainConfig(model=TINY["vin"], movement=MovementModel(4, unit_cost=True))
     save_model(tmp_path / "m", nnx.to_pure_dict(nnx.state(build_model(cfg, jax.random.key(0)))), cfg)
