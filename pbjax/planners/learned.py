@@ -36,6 +36,13 @@ STOP_GOAL, STOP_LOOP, STOP_CAP, STOP_STUCK = 1, 2, 3, 4
 _WEIGHTS = Path(__file__).resolve().parents[1] / "nets" / "weights"
 
 
+def even_chunk(n: int, most: int) -> int:
+    """The chunk size that splits ``n`` items into the fewest chunks of at most ``most``, as
+    evenly as possible (``n = 65, most = 64``: 33, so two chunks of 33, the last padded by one,
+    not 64 and 1 padded to 64). 1 for ``n = 0``."""
+    return -(-n // -(-n // most)) if n > 0 else 1
+
+
 def shipped_weights(name: str) -> Path:
     """Folder of the pretrained weights shipped for planner ``name`` (may not exist)."""
     return _WEIGHTS / name
@@ -180,7 +187,7 @@ class LearnedPlanner:
     def policy(self, problems: Problems):
         """``(logits float32[B, H, W, K], legal bool[B, H, W, K])`` for the batch, in chunks."""
         b = problems.batch_size
-        bs = -(-b // -(-b // self.batch_size)) if b else 1  # the fewest chunks of at most batch_size, even sizes
+        bs = even_chunk(b, self.batch_size)
         outs = []
         for lo in range(0, b, bs):
             chunk = problems[lo : lo + bs]  # a shared map table is gathered per chunk, not per batch

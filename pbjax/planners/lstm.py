@@ -52,7 +52,7 @@ from pbjax.grid.legal import legal_moves
 from pbjax.grid.rays import clipped_ray_distances
 from pbjax.moves import MovementModel, as_movement
 from pbjax.nets.lstm import sequence_feature_vector  # (importing it registers online_lstm, cae_lstm, cae)
-from pbjax.planners.learned import load_model, shipped_weights
+from pbjax.planners.learned import even_chunk, load_model, shipped_weights
 from pbjax.planners.registry import register
 from pbjax.planners.trace import trace_option
 from pbjax.types import PlanResult, Problems
@@ -413,8 +413,7 @@ class LSTMPlanner:
         if problems.ndim != 2:
             raise ValueError(f"problems: planner {self.name!r} handles 2D maps only, got {problems.ndim}D")
         b = problems.batch_size
-        bs = max(1, min(self.batch_size, b, CELL_BUDGET // max(1, math.prod(problems.shape) * self.n_kernels)))
-        bs = -(-b // -(-b // bs))  # equal chunks: 1026 problems are 2 x 513, not 1024 + 2 padded to 1024
+        bs = even_chunk(b, max(1, min(self.batch_size, CELL_BUDGET // max(1, math.prod(problems.shape) * self.n_kernels))))
         cat = self._bagging(problems, bs) if self.stacked else self._single(problems, bs)
         path, n, vis, steps, stop = cat[:5]
         extras = {"stop": stop.astype(jnp.int32)}
