@@ -384,6 +384,10 @@ def write_table(table: str, frames: dict, records: list, skipped: dict, options:
     """Writes ``table_<T>.{csv,md,tex}``, the per-problem rows, the figures and the provenance."""
     from pbjax import eval as ev
 
+    # before anything is written: its git status is the checkout's, not that of the table files it rewrites
+    prov = ev.provenance(seeds={"seed": records[0]["benchmark_provenance"]["seeds"]["seed"]} if records else None,
+                         extra={"table": table, "quick": quick, "command": " ".join(argv or sys.argv), "map_sets": records,
+                                "planner_options": options, "skipped_planners": skipped})
     labels = {r["map_set"]: r["label"] for r in records}
     labels.update({s: f"{FULL_SETS[s].label} (not run)" for s in SETS_OF[table] if s not in labels and not quick})
     labels = {s: labels[s] for s in SETS_OF[table] if s in labels}
@@ -410,9 +414,6 @@ def write_table(table: str, frames: dict, records: list, skipped: dict, options:
         if plots:
             written += ev.plot_metrics(df, out / "figures" / f"table_{table}_{set_name}", formats=("png",), dpi=90,
                                        metrics=QUICK_PLOTS if quick else None)
-    prov = ev.provenance(seeds={"seed": records[0]["benchmark_provenance"]["seeds"]["seed"]} if records else None,
-                         extra={"table": table, "quick": quick, "command": " ".join(argv or sys.argv), "map_sets": records,
-                                "planner_options": options, "skipped_planners": skipped})
     from pbjax.eval.provenance import write_json
 
     written.append(write_json(out / f"table_{table}.provenance.json", prov))

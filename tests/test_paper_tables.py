@@ -216,3 +216,21 @@ def test_bad_arguments_name_themselves(tmp_path, capsys):
         with pytest.raises(SystemExit) as e:
             pt.main(argv + ["--quick", "--out", str(tmp_path)])
         assert e.value.code == 2 and msg in capsys.readouterr().err, argv
+
+
+def test_provenance_is_taken_before_the_table_files_are_written(tmp_path, monkeypatch):
+    """The provenance's git status must be the checkout's as the run found it: taken after the
+    table files are written, a tracked results folder always read as a dirty tree."""
+    import pbjax.eval as ev
+
+    seen = []
+
+    def provenance(**kw):
+        seen.append(sorted(p.name for p in tmp_path.iterdir()))
+        return {"git": {"commit": "x", "dirty": False}, **kw.get("extra", {})}
+
+    monkeypatch.setattr(ev, "provenance", provenance)
+    written = pt.write_table("II", {}, [], {}, {}, tmp_path, quick=False, plots=False, argv=["paper_tables.py"])
+    assert seen == [[]]
+    assert {p.name for p in written} == {"table_II.csv", "table_II.md", "table_II.tex", "table_II.provenance.json"}
+    assert json.loads((tmp_path / "table_II.provenance.json").read_text())["git"] == {"commit": "x", "dirty": False}
