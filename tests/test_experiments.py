@@ -218,3 +218,49 @@ def test_train_lstm_wpn_mpnet_quick(tmp_path, capsys):
         assert by["64"]["n"] == 24 and 0.0 <= by["64"]["success"] <= 100.0 and f"| {name} | 64x64 | 24 |" in out
     for name in ("wpn", "wpn_view", "mpnet_hybrid"):  # every solvable problem is solved, whatever the network
         assert res[name]["64"]["success"] == 100.0
+
+
+def test_wpn_view_unseen_cost_search_against_hand_cases_and_astar():
+    """The experiment's Dijkstra: with every cell seen it finds the A* optimum (random maps);
+    with an unseen short cut it takes the seen detour once the cut costs more (hand-computed)."""
+    import jax
+    import numpy as np
+
+    from pbjax import make_problems
+    from pbjax import planners as P
+    from pbjax.moves import path_cost
+
+    mod = _load("wpn_view_unseen_cost")
+    rng = np.random.default_rng(3)
+    occ = rng.random((6, 16, 16)) < 0.3
+    occ[:, 0, 0] = occ[:, -1, -1] = False
+    res = P.make("astar").plan(jax.random.key(0), make_problems(occ, np.zeros((6, 2), int), np.full((6, 2), 15)))
+    for i in range(6):
+        path, cost, _ = mod.dijkstra(occ[i], np.ones((16, 16), bool), (0, 0), (15, 15), 5.0)
+        if int(res.path_len[i]) == 0:
+            assert path is None
+            continue
+        want = path_cost(np.asarray(res.path[i]), int(res.path_len[i]))
+        assert cost == pytest.approx(want, abs=1e-9) and path_cost(path) == pytest.approx(want, abs=1e-9)
+    # a 3x5 room: the straight row 1 from (1, 0) to (1, 4) is unseen, rows 0 and 2 around it seen
+    blocked = np.zeros((3, 5), bool)
+    seen = np.ones((3, 5), bool)
+    seen[1, 1:4] = False
+    straight, cost1, _ = mod.dijkstra(blocked, seen, (1, 0), (1, 4), 1.0)
+    assert cost1 == pytest.approx(4.0) and [tuple(c) for c in straight] == [(1, x) for x in range(5)]
+    # w = 1.2: the straight row costs 1.2 * 3 + 1 = 4.6, still under the seen detour's 2 sqrt(2) + 2 = 4.83
+    _, cost_low, _ = mod.dijkstra(blocked, seen, (1, 0), (1, 4), 1.2)
+    assert cost_low == pytest.approx(4.6)
+    # w = 2: straight 2 * 3 + 1 = 7, the detour through row 0 (or 2) 2 sqrt(2) + 2 = 4.83
+    detour, cost2, _ = mod.dijkstra(blocked, seen, (1, 0), (1, 4), 2.0)
+    assert cost2 == pytest.approx(2 * np.sqrt(2) + 2) and all(seen[tuple(c)] for c in detour)
+
+
+def test_wpn_view_unseen_cost_quick(capsys):
+    mod = _load("wpn_view_unseen_cost")
+    assert mod.main(["--families", "block", "--n", "3", "--costs", "2"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and "shipped" in lines[0] and "unseen cost 2" in lines[1]
+    assert all("success 100.0 %" in line for line in lines)
+    with pytest.raises(SystemExit):
+        mod.main(["--costs", "0"])
