@@ -202,7 +202,8 @@ class GPPN(nnx.Module):
         nb = neighbours(d, self.moves)  # off-map moves are illegal: masked later
         return -(self.cost_scale[...] * jnp.asarray(self.step_cost, jnp.float32) + nb)
 
-    def infer(self, occupancy: jax.Array, goal: jax.Array, *, chunk: int = 4, impl: str = "auto", threads: int | None = None) -> jax.Array:
+    def infer(self, occupancy: jax.Array, goal: jax.Array, *, chunk: int = 4, impl: str = "auto", threads: int | None = None,
+              skip_blocked: bool = True) -> jax.Array:
         """The logits of ``__call__`` (no ``steps``), equal up to float rounding, computed
         faster: for inference (``legal_reads`` models run ``__call__``).
 
@@ -218,6 +219,10 @@ class GPPN(nnx.Module):
         copies of the first map), so a step's state and gates stay small enough for the
         cache: on 64x64 maps with 16 hidden channels, 4 maps a chunk took 0.45-0.6x the time
         per map of one 30-map chunk.
+
+        ``skip_blocked`` (the compiled kernel, ``mask_blocked`` models): skip the 16-cell tiles
+        whose cells are all blocked, whose state stays zero (the same logits bit for bit;
+        False computes them too, for ``benchmarks/gppn_walls.py``).
 
         The state is held channels-outermost, ``h, c: [hidden, B, H, W]``. The recurrence
         conv of ``[h, map]`` splits into the map channels' part (fixed: one conv before the
@@ -241,7 +246,7 @@ class GPPN(nnx.Module):
             threads = int(threads) if threads is not None else (os.cpu_count() or 1)
             if threads < 1:
                 raise ValueError(f"threads: must be >= 1, got {threads}")
-            compiled = functools.partial(self._infer_compiled, threads=threads)
+            compiled = functools.partial(self._infer_compiled, threads=threads, skip_blocked=bool(skip_blocked))
             if impl == "compiled" or _ffi.cpu_only():
                 run = compiled
             else:
@@ -279,14 +284,15 @@ class GPPN(nnx.Module):
         w_taps = jnp.transpose(w_conv[:, :n], (2, 3, 0, 1)).reshape(f * f * n_in, n)
         return h, c, fixed, keep, jnp.concatenate([self.w_h[...], w_taps], 0)
 
-    def _infer_compiled(self, occupancy: jax.Array, goal: jax.Array, *, threads: int) -> jax.Array:
+    def _infer_compiled(self, occupancy: jax.Array, goal: jax.Array, *, threads: int, skip_blocked: bool = True) -> jax.Array:
         """:meth:`infer` on one chunk, the recurrence in the compiled CPU kernel (one input channel)."""
         h, c, fixed, keep, w_all = self._recurrence_inputs(occupancy, goal)
         nchw = lambda a: jnp.transpose(a, (0, 3, 1, 2))  # noqa: E731
         keep = jnp.ones(occupancy.shape, jnp.float32) if keep is None else keep
         out = (jax.ShapeDtypeStruct(nchw(h).shape, jnp.float32),) * 2
         h, c = jax.ffi.ffi_call("pbjax_gppn", out, vmap_method="sequential")(
-            nchw(h), nchw(c), fixed[..., 0], keep, w_all, self.w_x[...][:, 0], self.b_gates[...], k=self.k, threads=threads)
+            nchw(h), nchw(c), fixed[..., 0], keep, w_all, self.w_x[...][:, 0], self.b_gates[...], k=self.k, threads=threads,
+            skip_blocked=int(skip_blocked))
         return self._head(h, c, goal)
 
     def _infer(self, occupancy: jax.Array, goal: jax.Array) -> jax.Array:

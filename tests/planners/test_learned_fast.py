@@ -201,6 +201,8 @@ def test_compiled_gppn_recurrence_gives_the_training_forward_pass_logits(kw):
         outs = [np.asarray(nnx.jit(lambda m, o, g, t=t: m.infer(o, g, impl="compiled", threads=t))(m, occ, goal)) for t in (1, 3)]
         np.testing.assert_allclose(outs[0], want, rtol=1e-4, atol=tol)
         np.testing.assert_array_equal(outs[0], outs[1])
+        every_tile = np.asarray(nnx.jit(lambda m, o, g: m.infer(o, g, impl="compiled", threads=2, skip_blocked=False))(m, occ, goal))
+        np.testing.assert_array_equal(outs[0], every_tile)  # skipping the all-blocked tiles changes nothing
         from pbjax.nets import gppn
 
         auto = np.asarray(nnx.jit(lambda m, o, g: m.infer(o, g))(m, occ, goal))  # the compiled kernel only where it is fast

@@ -18,7 +18,8 @@
 //
 // Inputs: h0, c0 float32[B, n, H, W]; fixed, keep float32[B, H, W]; w_all float32[4n + F*F, n]
 // (rows: the gates' weights on h, then the conv's per-tap weights on h); w_x, b float32[4n].
-// Outputs: h, c float32[B, n, H, W]. Attributes: k (steps), threads.
+// Outputs: h, c float32[B, n, H, W]. Attributes: k (steps), threads, skip_blocked (nonzero:
+// skip the all-blocked tiles; zero computes them too, with the same result: for benchmarks).
 
 #include <Python.h>
 
@@ -41,6 +42,7 @@ constexpr float kClamp = 29.0f;  // exp's argument range
 
 struct Job {
   int64_t n, H, W, F, k;
+  bool skip;  // skip the tiles whose cells are all blocked
   const float *h0, *c0, *fixed, *keep, *w_all, *w_x, *b;
   float *h_out, *c_out;
 };
@@ -79,7 +81,8 @@ void RunMap(const Job& job, int64_t m) {
 
 ffi::Error GppnImpl(ffi::Buffer<ffi::F32> h0, ffi::Buffer<ffi::F32> c0, ffi::Buffer<ffi::F32> fixed, ffi::Buffer<ffi::F32> keep,
                     ffi::Buffer<ffi::F32> w_all, ffi::Buffer<ffi::F32> w_x, ffi::Buffer<ffi::F32> b,
-                    ffi::ResultBuffer<ffi::F32> h, ffi::ResultBuffer<ffi::F32> c, int64_t k, int64_t threads) {
+                    ffi::ResultBuffer<ffi::F32> h, ffi::ResultBuffer<ffi::F32> c, int64_t k, int64_t threads,
+                    int64_t skip_blocked) {
   const auto d = h0.dimensions();
   if (d.size() != 4) return ffi::Error::InvalidArgument("pbjax_gppn: h0 must be float32[B, n, H, W], got " + PbjaxDims(d));
   const int64_t B = d[0], n = d[1], H = d[2], W = d[3];
@@ -96,7 +99,7 @@ ffi::Error GppnImpl(ffi::Buffer<ffi::F32> h0, ffi::Buffer<ffi::F32> c0, ffi::Buf
     return ffi::Error::InvalidArgument("pbjax_gppn: w_all must be float32[4n + F*F, n] with F odd, got " + PbjaxDims(wd) + " for n " +
                                        std::to_string(n));
   if (k < 0) return ffi::Error::InvalidArgument("pbjax_gppn: k must be >= 0, got " + std::to_string(k));
-  const Job job{n, H, W, F, k, h0.typed_data(), c0.typed_data(), fixed.typed_data(), keep.typed_data(), w_all.typed_data(),
+  const Job job{n, H, W, F, k, skip_blocked != 0, h0.typed_data(), c0.typed_data(), fixed.typed_data(), keep.typed_data(), w_all.typed_data(),
                 w_x.typed_data(), b.typed_data(), h->typed_data(), c->typed_data()};
   if (B == 0) return ffi::Error::Success();
   PbjaxSplit(B, threads, [&job](int64_t lo, int64_t hi) {
@@ -119,7 +122,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(PbjaxGppn, GppnImpl,
                                   .Ret<ffi::Buffer<ffi::F32>>()  // h
                                   .Ret<ffi::Buffer<ffi::F32>>()  // c
                                   .Attr<int64_t>("k")
-                                  .Attr<int64_t>("threads"));
+                                  .Attr<int64_t>("threads")
+                                  .Attr<int64_t>("skip_blocked"));
 
 static PyObject* Registrations(PyObject*, PyObject*) {
   return PbjaxRegistrations({{"pbjax_gppn", reinterpret_cast<void*>(&PbjaxGppn)}});

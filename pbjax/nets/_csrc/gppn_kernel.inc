@@ -51,13 +51,14 @@ void OneMap(const Job& J, int64_t m) {
     }
   }
   // A tile whose 16 cells are all blocked (keep 0: the map's walls, or its padding) has
-  // h = c = 0 after every step: it is set so once and then skipped. On the MovingAI game
-  // maps 59 % of the tiles are, on the dao maps about 90 %.
+  // h = c = 0 after every step: with J.skip it is set so once and then skipped. On the
+  // MovingAI game maps 59 % of the tiles are, on the dao maps about 90 %.
   const int64_t nt = Wc / kTile;
-  std::vector<char> live(H * nt, 0);
-  for (int64_t y = 0; y < H; ++y)
-    for (int64_t x = 0; x < Wc; ++x) live[y * nt + x / kTile] |= keep[y * Wc + x] != 0.f;
-  if (J.k > 0)
+  std::vector<char> live(H * nt, !J.skip);
+  if (J.skip)
+    for (int64_t y = 0; y < H; ++y)
+      for (int64_t x = 0; x < Wc; ++x) live[y * nt + x / kTile] |= keep[y * Wc + x] != 0.f;
+  if (J.skip && J.k > 0)
     for (int64_t y = 0; y < H; ++y)
       for (int64_t t = 0; t < nt; ++t)
         if (!live[y * nt + t])
