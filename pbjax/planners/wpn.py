@@ -35,8 +35,9 @@ free. In rounds: a plan from the agent's cell on the seen map, by the WPN-map pl
 (global kernel and A*) on round 0 and every ``global_every``-th round where set, else by A*
 alone to the goal; then the agent follows it one move per step, looking along its rays at every
 cell, until a cell the rest of its plan passes (a cell entered, or a corner cell of a diagonal
-move) is seen blocked: it stops there and the next round replans. (Seeing only adds blocked
-cells, so a plan none of whose cells is seen blocked stays a shortest path on the seen map.)
+move) is seen blocked: it stops there and the next round replans (with ``replan_every=k``,
+also after ``k`` moves of a plan). (Seeing only adds blocked cells, so a plan none of whose
+cells is seen blocked stays a shortest path on the seen map.)
 The true map is read only by the simulated rays, at the agent's cells. Every move is checked
 before it is made: its cells are the agent's neighbours, which its rays have just seen, so the
 walked path is always legal. A problem whose seen map already has no path to the goal is
@@ -685,16 +686,27 @@ class WPNViewPlanner:
         alone on the seen map. None (default): the global kernel proposes once, from the start.
       view: the sensor's ``8 view`` rays (:func:`view_rays`; 1 = the 8 compass rays).
       reach: cells along each ray (default 32; None: the map's larger side).
+      replan_every: plan again after at most this many moves of a plan, even where it is not
+        seen blocked (each such round counts in ``replans``); None (default): walk a plan until
+        it is seen blocked or reaches the goal. Unseen cells counting as free, a plan that is
+        not blocked stays a shortest path on the seen map, so this changes only which of
+        equally short ways the agent takes (or, for a replanning search that prices unseen
+        cells, lets new views change the choice).
     """
 
     def __init__(self, name="wpn_view", global_kernel=None, global_options=None, every=8, max_rounds=3,
-                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=None, view=32, reach=32):
+                 max_replans=None, movement=None, max_path_len=None, trace=False, global_every=None, view=32, reach=32,
+                 replan_every=None):
         if isinstance(view, bool) or not isinstance(view, (int, np.integer)) or view < 1:
             raise ValueError(f"view: must be an integer >= 1 (8 view rays), got {view!r}")
         if reach is not None and (isinstance(reach, bool) or not isinstance(reach, (int, np.integer)) or reach < 1):
             raise ValueError(f"reach: must be an integer >= 1 (cells along each ray) or None, got {reach!r}")
+        if replan_every is not None and (isinstance(replan_every, bool) or not isinstance(replan_every, (int, np.integer))
+                                         or replan_every < 1):
+            raise ValueError(f"replan_every: must be an integer >= 1 or None, got {replan_every!r}")
         self.view = int(view)
         self.reach = None if reach is None else int(reach)
+        self.replan_every = None if replan_every is None else int(replan_every)
         if global_every is not None and (isinstance(global_every, bool) or not isinstance(global_every, (int, np.integer))
                                          or global_every < 1):
             raise ValueError(f"global_every: must be an integer >= 1 or None, got {global_every!r}")
@@ -749,13 +761,15 @@ class WPNViewPlanner:
         :data:`_WALK_STEPS` moves on chunks of the problems still walking, which read the true
         maps (``framed``, :func:`_padded`) and the plans' cells (one device copy per round) by
         index, so a call moves only what its rays meet. Returns their statuses (1 goal, 2
-        replan, 3 path buffer full)."""
+        replan, 3 path buffer full): a walk that stops after ``replan_every`` moves short of its
+        plan's end asks for a new round (2)."""
         m = len(act)
         shape = known.shape[1:]
         L = walked.shape[1]
         c = _walk_chunk(shape)
         st = np.zeros(m, np.int32)
         at = np.zeros(m, np.int64)
+        end = plen - 1 if self.replan_every is None else np.minimum(plen - 1, self.replan_every)
         # the cells each plan passes: the cells entered and the corner cells of its diagonal moves.
         # Rows past m pad the table to one row per problem of the batch where that is small, else
         # to a size of a fixed set, so the walk compiles a few times per shape, not once per round
@@ -780,7 +794,7 @@ class WPNViewPlanner:
                 sel = np.concatenate([part, np.full(n - len(part), part[0])])
                 rows = act[sel]
                 win = plan[sel[:, None], np.minimum(at[sel, None] + ar, np.maximum(plen[sel, None] - 1, 0))]
-                left = np.where(np.arange(n) < len(part), plen[sel] - 1 - at[sel], 0)  # the padding stops at once
+                left = np.where(np.arange(n) < len(part), end[sel] - at[sel], 0)  # the padding stops at once
                 room = L - wlen[rows]
                 ends, ends_in, looks, ss, s2, mv = _follow(framed, rows.astype(np.int32),
                                                            seen[rows] if self.trace else np.zeros((n, 1, 1), bool),
@@ -800,7 +814,7 @@ class WPNViewPlanner:
                 at[part] += mv
                 st[part] = np.asarray(s2)[:q]
             live = live[st[live] == 0]
-        return st
+        return np.where((st == 1) & (at < plen - 1), 2, st)
 
     def plan(self, key: jax.Array, problems: Problems) -> PlanResult:
         """Plans every problem seeing the map only along the rays from the cells walked."""
@@ -882,7 +896,7 @@ class WPNViewPlanner:
 
 @register("wpn_view", family="learned", backend="jax", dims=(2,))
 def make_wpn_view(global_kernel=None, global_options=None, every=8, max_rounds=3, max_replans=None, movement=None,
-                  max_path_len=None, trace=False, global_every=None, view=32, reach=32):
+                  max_path_len=None, trace=False, global_every=None, view=32, reach=32, replan_every=None):
     """WPN-view: WPN on the map its rays have revealed, replanning when its path is seen blocked."""
     return WPNViewPlanner("wpn_view", global_kernel, global_options, every, max_rounds, max_replans, movement,
-                          max_path_len, trace, global_every, view, reach)
+                          max_path_len, trace, global_every, view, reach, replan_every)

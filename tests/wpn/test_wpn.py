@@ -294,6 +294,8 @@ def test_bad_options_are_named():
         make("wpn_view", global_kernel="wpn_test_line", view=0)
     with pytest.raises(ValueError, match="reach"):
         make("wpn_view", global_kernel="wpn_test_line", reach=0)
+    with pytest.raises(ValueError, match="replan_every"):
+        make("wpn_view", global_kernel="wpn_test_line", replan_every=0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -427,6 +429,19 @@ def test_wpn_view_with_fresh_proposals_every_round_or_once(maps, optimal):
     for every_round in (1, None):
         res = make("wpn_view", global_kernel="wpn_test_random", global_every=every_round).plan(jax.random.key(0), maps)
         _check_solved(maps, res, optimal)
+
+
+def test_wpn_view_replan_every_k_moves(maps, optimal):
+    """``replan_every=k``: a plan is walked at most ``k`` moves; on an empty 16x16 map the
+    13-move straight path takes rounds of 4, 4, 4 and 1 moves (3 replans), same path."""
+    empty = np.zeros((1, 16, 16), bool)
+    p = pbjax.make_problems(empty, np.asarray([[8, 1]]), np.asarray([[8, 14]]))
+    for k, want in ((4, 3), (13, 0), (1, 12), (None, 0)):
+        res = make("wpn_view", global_kernel="wpn_test_line", replan_every=k).plan(jax.random.key(0), p)
+        assert int(res.extras["replans"][0]) == want, k
+        assert int(res.extras["stop"][0]) == 1 and cost(np.asarray(res.path[0]), int(res.path_len[0])) == pytest.approx(13.0)
+    res = make("wpn_view", global_kernel="wpn_test_random", replan_every=3).plan(jax.random.key(0), maps)
+    _check_solved(maps, res, optimal)
 
 
 def test_rollout_waypoints_hand_computed():
