@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from wpn_view_unseen_cost import optimal_costs, report, with_unseen_cost  # noqa: E402
+from wpn_view_unseen_cost import held_out, report, with_unseen_cost  # noqa: E402
 
 FAMILIES = ("uniform", "block", "house")
 #: f(p) of the unseen-cell factor 1 + lam f(p), p the prior's blocked probability
@@ -75,24 +75,31 @@ def record_views(problems, planner):
     return np.concatenate(xs), np.concatenate(ys)
 
 
-def make_prior(channels: int, seed: int):
-    """The prior network: ``model(x float32[n, H, W, 3]) -> float32[n, H, W]`` blocked logits."""
+def make_dilated(inputs: int, channels: int, dilations, seed: int, out=None):
+    """Dilated 3x3 convolutions (ReLU, ``channels`` each, one per dilation) and a 1x1 head:
+    ``model(x float32[n, H, W, inputs]) -> float32[n, H, W]``, through ``out`` where given."""
     from flax import nnx
 
-    class Prior(nnx.Module):
+    class Dilated(nnx.Module):
         def __init__(self, rngs):
-            dil = (1, 2, 4, 8, 16, 1)
-            ins = (3,) + (channels,) * (len(dil) - 1)
+            ins = (inputs,) + (channels,) * (len(dilations) - 1)
             self.convs = nnx.List([nnx.Conv(i, channels, (3, 3), kernel_dilation=d, padding="SAME", rngs=rngs)
-                                   for i, d in zip(ins, dil)])
+                                   for i, d in zip(ins, dilations)])
             self.head = nnx.Conv(channels, 1, (1, 1), rngs=rngs)
 
         def __call__(self, x):
             for conv in self.convs:
                 x = nnx.relu(conv(x))
-            return self.head(x)[..., 0]
+            y = self.head(x)[..., 0]
+            return y if out is None else out(y)
 
-    return Prior(nnx.Rngs(seed))
+    return Dilated(nnx.Rngs(seed))
+
+
+def make_prior(channels: int, seed: int):
+    """The prior network: ``model(x float32[n, H, W, 3]) -> float32[n, H, W]`` blocked logits
+    (receptive field ~63 cells)."""
+    return make_dilated(3, channels, (1, 2, 4, 8, 16, 1), seed)
 
 
 def masked_bce(logits, x, y):
@@ -104,36 +111,47 @@ def masked_bce(logits, x, y):
     return (optax.sigmoid_binary_cross_entropy(logits, y.astype(jnp.float32)) * m).sum() / jnp.maximum(m.sum(), 1.0)
 
 
-def train_prior(x, y, *, steps: int, batch: int, channels: int, seed: int):
-    """Fits the prior to the views ``(x, y)``: ``(model, seconds)``."""
+def fit_views(model, loss, arrays, *, steps: int, batch: int, seed: int) -> float:
+    """Fits ``model`` (flax nnx) by optax Adam (learning rate 2e-3, cosine decay over ``steps``):
+    each step draws ``batch`` rows of ``arrays`` (each ``[N, H, W, ...]``), turns them all by one
+    of the square's eight symmetries, drawn at random, and takes a step on ``loss(model, *rows)``.
+    Prints the loss ten times; returns the seconds taken."""
     import jax
     import jax.numpy as jnp
     import optax
     from flax import nnx
 
-    model = make_prior(channels, seed)
     opt = nnx.Optimizer(model, optax.adam(optax.cosine_decay_schedule(2e-3, steps)), wrt=nnx.Param)
 
     @nnx.jit
-    def step(model, opt, xb, yb):
-        loss, grads = nnx.value_and_grad(lambda m: masked_bce(m(xb), xb, yb))(model)
+    def step(model, opt, *rows):
+        value, grads = nnx.value_and_grad(lambda m: loss(m, *rows))(model)
         opt.update(model, grads)
-        return loss
+        return value
 
     rng = np.random.default_rng(seed)
     t = time.perf_counter()
+    value = None
     for i in range(steps):
-        idx = rng.integers(0, len(x), batch)
-        xb, yb = x[idx], y[idx]
-        if rng.random() < 0.5:  # one of the eight symmetries of the square per batch
-            xb, yb = xb.transpose(0, 2, 1, 3), yb.transpose(0, 2, 1)
+        idx = rng.integers(0, len(arrays[0]), batch)
+        rows = [a[idx] for a in arrays]
+        if rng.random() < 0.5:
+            rows = [r.swapaxes(1, 2) for r in rows]
         k = int(rng.integers(4))
-        xb, yb = np.rot90(xb, k, (1, 2)), np.rot90(yb, k, (1, 2))
-        loss = step(model, opt, jnp.asarray(np.ascontiguousarray(xb)), jnp.asarray(np.ascontiguousarray(yb)))
+        rows = [jnp.asarray(np.ascontiguousarray(np.rot90(r, k, (1, 2)))) for r in rows]
+        value = step(model, opt, *rows)
         if (i + 1) % max(steps // 10, 1) == 0:
-            print(f"  step {i + 1}/{steps}: loss {float(loss):.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
-    jax.block_until_ready(loss)
-    return model, time.perf_counter() - t
+            print(f"  step {i + 1}/{steps}: loss {float(value):.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
+    if value is not None:
+        jax.block_until_ready(value)
+    return time.perf_counter() - t
+
+
+def train_prior(x, y, *, steps: int, batch: int, channels: int, seed: int):
+    """Fits the prior to the views ``(x, y)``: ``(model, seconds)``."""
+    model = make_prior(channels, seed)
+    secs = fit_views(model, lambda m, xb, yb: masked_bce(m(xb), xb, yb), (x, y), steps=steps, batch=batch, seed=seed)
+    return model, secs
 
 
 def prior_probabilities(model):
@@ -214,9 +232,7 @@ def main(argv=None) -> int:
           f"for the constant {frac:.3f}", flush=True)
 
     for fam in families:
-        problems, _, _ = ev.generate_families([fam], jax.random.key(args.seed), args.n, shape=(64, 64))
-        opt = optimal_costs(problems)
-        report(P.make("wpn_view"), problems, opt, f"{fam:8s} shipped (A*, unseen free)")
+        problems, opt = held_out(fam, args.n, args.seed)
         for form in forms:
             for lam in lambdas:
                 planner = with_unseen_cost(P.make("wpn_view", trace=True),

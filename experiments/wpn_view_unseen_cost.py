@@ -127,6 +127,20 @@ def report(planner, problems, opt, label: str) -> None:
           f"({time.perf_counter() - t:.0f} s)", flush=True)
 
 
+def held_out(family: str, n: int, seed: int):
+    """``n`` generated 64x64 maps of ``family`` under ``seed`` and their A* optima, the shipped
+    ``wpn_view``'s line printed (:func:`report`): ``(problems, opt)``."""
+    import jax
+
+    from pbjax import eval as ev
+    from pbjax import planners as P
+
+    problems, _, _ = ev.generate_families([family], jax.random.key(seed), n, shape=(64, 64))
+    opt = optimal_costs(problems)
+    report(P.make("wpn_view"), problems, opt, f"{family:8s} shipped (A*, unseen free)")
+    return problems, opt
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--families", default="uniform,block,house")
@@ -141,19 +155,12 @@ def main(argv=None) -> int:
     if not costs or any(not c > 0 for c in costs) or args.n < 1:
         p.error("--costs: numbers > 0; --n: >= 1")
 
-    import jax
-
-    from pbjax import eval as ev
     from pbjax import planners as P
 
     for fam in [f for f in args.families.split(",") if f]:
-        problems, _, _ = ev.generate_families([fam], jax.random.key(args.seed), args.n, shape=(64, 64))
-        opt = optimal_costs(problems)
-        for w in [None] + costs:
-            planner = P.make("wpn_view", trace=True)
-            if w is not None:
-                with_unseen_cost(planner, w)
-            report(planner, problems, opt, f"{fam:8s} " + ("shipped (A*, unseen free)" if w is None else f"unseen cost {w:g}"))
+        problems, opt = held_out(fam, args.n, args.seed)
+        for w in costs:
+            report(with_unseen_cost(P.make("wpn_view", trace=True), w), problems, opt, f"{fam:8s} unseen cost {w:g}")
     return 0
 
 

@@ -308,3 +308,88 @@ def test_wpn_view_unseen_cost_quick(capsys):
     assert all("success 100.0 %" in line for line in lines)
     with pytest.raises(SystemExit):
         mod.main(["--costs", "0"])
+
+
+def test_wpn_view_cost_to_go_frontier_choice_by_hand():
+    """The frontier choice on a 5x7 room (hand-computed): columns 0-2 seen free, 3-6 unseen,
+    agent at (2, 0), goal at (2, 6)."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    mod = _load("wpn_view_cost_to_go")
+    blocked = np.zeros((1, 5, 7), bool)
+    looked = np.zeros((1, 5, 7), bool)
+    looked[:, :, :3] = True
+    pos, goal = jnp.asarray([[2, 0]]), jnp.asarray([[2, 6]])
+    d_opt, d_seen = mod._fields(blocked, looked, pos, goal)
+    assert float(d_opt[0, 2, 3]) == pytest.approx(3.0) and float(d_seen[0, 1, 2]) == pytest.approx(1 + np.sqrt(2))
+    assert not np.isfinite(float(d_seen[0, 2, 3]))  # the cost from the agent runs through seen cells only
+    # optimistic: the straight row, into (2, 3) from (2, 2): 2 + 1 + 3
+    kind, f, u, cost = mod.choose(blocked, looked, pos, goal, d_opt, d_seen, d_opt)
+    assert int(kind[0]) == 2 and f[0].tolist() == [2, 2] and u[0].tolist() == [2, 3] and float(cost[0]) == pytest.approx(6.0)
+    # (2, 3) predicted 3 times dearer: the way through (1, 3) or (3, 3), 2 + sqrt(2) + (2 + sqrt(2))
+    d_hat = d_opt.at[0, 2, 3].multiply(3.0)
+    kind, f, u, cost = mod.choose(blocked, looked, pos, goal, d_opt, d_seen, d_hat)
+    assert int(kind[0]) == 2 and tuple(u[0].tolist()) in {(1, 3), (3, 3)}
+    assert float(cost[0]) == pytest.approx(4 + 2 * np.sqrt(2), abs=1e-5)
+    # a wall at column 3 but for (4, 3): the only way in is the seen corner's diagonal or (4, 3) itself
+    blocked[0, :4, 3] = True
+    d_opt, d_seen = mod._fields(blocked, looked | blocked, pos, goal)
+    kind, f, u, cost = mod.choose(blocked, looked | blocked, pos, goal, d_opt, d_seen, d_opt)
+    assert int(kind[0]) == 2 and u[0].tolist() == [4, 3]
+    assert float(cost[0]) == pytest.approx(float(d_opt[0, 2, 0]), abs=1e-4)  # = the optimistic cost to go
+    # everything seen: the goal itself, through seen cells
+    looked[:] = True
+    d_opt, d_seen = mod._fields(blocked, looked, pos, goal)
+    kind, _, _, cost = mod.choose(blocked, looked, pos, goal, d_opt, d_seen, d_opt)
+    assert int(kind[0]) == 1 and float(cost[0]) == pytest.approx(float(d_opt[0, 2, 0]), abs=1e-4)
+
+
+def test_wpn_view_cost_to_go_targets_by_hand():
+    """log(D_true / D_opt) on unseen cells, capped; weight 1 on the frontier, far_weight beyond."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    mod = _load("wpn_view_cost_to_go")
+    blocked = np.zeros((1, 1, 5), bool)
+    looked = np.array([[[True, True, False, False, False]]])
+    d_opt = jnp.asarray([[[4.0, 3.0, 2.0, 1.0, 0.0]]])
+    d_true = jnp.asarray([[[8.0, 7.0, 6.0, jnp.inf, 0.0]]])
+    y, w = mod.targets(blocked, looked, d_opt, d_true, 0.25)
+    np.testing.assert_allclose(np.asarray(y[0, 0]), [0, 0, np.log(3.0), np.log(mod.RATIO_CAP), 0], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(w[0, 0]), [0, 0, 1.0, 0.25, 0])  # the goal (D_opt 0) is not a target
+
+
+def test_wpn_view_cost_to_go_oracle_walks_optimal_paths_and_quick_run(capsys):
+    """With the true cost to go beyond the seen cells (the oracle mode) the frontier planner
+    walks (nearly) optimal paths, judged against A* on the true maps; the experiment runs end
+    to end on a few maps."""
+    import jax
+    import numpy as np
+
+    from pbjax import eval as ev
+    from pbjax.moves import path_cost
+
+    mod = _load("wpn_view_cost_to_go")
+    problems, _, _ = ev.generate_families(["house"], jax.random.key(7), 6, shape=(64, 64))
+    opt = _load("wpn_view_unseen_cost").optimal_costs(problems)
+    for mode, most in (("oracle", 0.01), ("optimistic", None)):
+        r = mod.make_planner(problems, mode, 1).plan(jax.random.key(0), problems)
+        n = np.asarray(r.path_len)
+        path = np.asarray(r.path)
+        assert np.all(np.asarray(r.extras["stop"]) == 1)
+        assert np.all(path[np.arange(6), n - 1] == np.asarray(problems.goal))
+        dev = np.array([path_cost(path[i], n[i]) / opt[i] - 1 for i in range(6)])
+        assert np.all(dev > -1e-6)
+        if most is not None:
+            assert dev.mean() <= most
+    assert mod.main(["--families", "block", "--train-n", "2", "--n", "2", "--steps", "2", "--channels", "4",
+                     "--moves", "4"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("views:") and "held-out frontier loss" in lines[-5]
+    assert "shipped" in lines[-4]
+    assert [line.split("frontier, ")[1].split(" moves")[0] for line in lines[-3:]] == [f"{m}, 4" for m in mod.MODES]
+    assert all("success 100.0 %" in line for line in lines[-4:])
+    for bad in (["--modes", "greedy"], ["--moves", "0"]):
+        with pytest.raises(SystemExit):
+            mod.main(bad)
