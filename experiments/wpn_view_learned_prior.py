@@ -13,7 +13,7 @@ rays showed:
    each of its problems' partial map (cells seen free, cells seen blocked, cells unseen) and
    the true map: the partial maps the planner replans on.
 2. **Prior.** A small fully convolutional network (dilated 3x3 convolutions, receptive field
-   ~63 cells) reads a partial map and gives each cell a probability of being blocked; trained
+   65 cells) reads a partial map and gives each cell a probability of being blocked; trained
    with optax Adam on the binary cross-entropy over unseen cells, each batch turned by one
    of the square's eight symmetries, drawn at random. The held-out views' loss is printed beside that
    of the best constant (the unseen cells' blocked fraction in the training views).
@@ -98,7 +98,7 @@ def make_dilated(inputs: int, channels: int, dilations, seed: int, out=None):
 
 def make_prior(channels: int, seed: int):
     """The prior network: ``model(x float32[n, H, W, 3]) -> float32[n, H, W]`` blocked logits
-    (receptive field ~63 cells)."""
+    (receptive field 65 cells)."""
     return make_dilated(3, channels, (1, 2, 4, 8, 16, 1), seed)
 
 
