@@ -289,6 +289,8 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=16, help="views per training step")
     p.add_argument("--channels", type=int, default=24, help="channels of the network's convolutions")
     p.add_argument("--far-weight", type=float, default=0.2, help="loss weight of unseen cells off the frontier")
+    p.add_argument("--dagger", type=int, default=0,
+                   help="rounds that add the learned mode's own views (on the training maps) and train steps/2 more")
     p.add_argument("--n", type=int, default=100, help="evaluation maps per family (64x64, generated)")
     p.add_argument("--seed", type=int, default=12345, help="seed of the evaluation maps")
     args = p.parse_args(argv)
@@ -304,8 +306,8 @@ def main(argv=None) -> int:
         p.error(f"--moves: integers >= 1, got {args.moves!r}")
     if min(args.train_n, args.n, args.steps, args.batch, args.channels, args.train_moves) < 1 or args.seed == args.train_seed:
         p.error("--train-n, --n, --steps, --batch, --channels, --train-moves: >= 1; --seed and --train-seed must differ")
-    if not args.far_weight >= 0:
-        p.error("--far-weight: a number >= 0")
+    if not args.far_weight >= 0 or args.dagger < 0:
+        p.error("--far-weight: a number >= 0; --dagger: >= 0")
 
     import jax
 
@@ -334,6 +336,19 @@ def main(argv=None) -> int:
 
         print(f"network: trained in {secs:.0f} s; held-out frontier loss {loss(r, front):.4f} against "
               f"{loss(np.zeros_like(r), front):.4f} for r = 0", flush=True)
+        xf, yf, wf = x[fit], y[fit], wgt[fit]
+        for d in range(args.dagger):  # the learned mode's own views join the training set
+            t = time.perf_counter()
+            record = []
+            make_planner(train, "learned", args.train_moves, predict=predict, record=record).plan(jax.random.key(0), train)
+            xd, yd, wd = views_dataset(record, np.asarray(train.occupancy), np.asarray(train.goal), args.far_weight)
+            xf, yf, wf = np.concatenate([xf, xd]), np.concatenate([yf, yd]), np.concatenate([wf, wd])
+            secs = fit_views(model, lambda mdl, xb, yb, wb: weighted_mse(mdl(xb), yb, wb), (xf, yf, wf),
+                             steps=max(args.steps // 2, 1), batch=args.batch, seed=args.train_seed + 1 + d)
+            predict = predictor(model)
+            r = np.concatenate([np.asarray(predict(x[held][i : i + 64])) for i in range(0, len(held), 64)])
+            print(f"dagger {d + 1}: {len(xd)} views of the learned mode ({time.perf_counter() - t - secs:.0f} s), "
+                  f"{len(xf)} in all; trained {secs:.0f} s more; held-out frontier loss {loss(r, front):.4f}", flush=True)
 
     for fam in families:
         problems, opt = held_out(fam, args.n, args.seed)

@@ -384,12 +384,13 @@ def test_wpn_view_cost_to_go_oracle_walks_optimal_paths_and_quick_run(capsys):
         if most is not None:
             assert dev.mean() <= most
     assert mod.main(["--families", "block", "--train-n", "2", "--n", "2", "--steps", "2", "--channels", "4",
-                     "--moves", "4"]) == 0
+                     "--moves", "4", "--dagger", "1"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[0].startswith("views:") and "held-out frontier loss" in lines[-5]
+    assert lines[0].startswith("views:") and any(line.startswith("network: trained") for line in lines)
+    assert lines[-5].startswith("dagger 1: ") and "held-out frontier loss" in lines[-5]
     assert "shipped" in lines[-4]
     assert [line.split("frontier, ")[1].split(" moves")[0] for line in lines[-3:]] == [f"{m}, 4" for m in mod.MODES]
     assert all("success 100.0 %" in line for line in lines[-4:])
-    for bad in (["--modes", "greedy"], ["--moves", "0"]):
+    for bad in (["--modes", "greedy"], ["--moves", "0"], ["--dagger", "-1"]):
         with pytest.raises(SystemExit):
             mod.main(bad)
